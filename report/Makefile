@@ -6,7 +6,7 @@
 #   make clean      remove LaTeX's auxiliary files and the PDF
 #   make distclean  also remove generated/
 #
-# generated/ is written only by toolkit._report (through studies/reproduce.py); never edit it.
+# generated/ is written only by toolkit.report.paper (through studies/reproduce.py); never edit it.
 
 PYTHON  ?= ../.venv/bin/python
 LATEXMK ?= latexmk

@@ -4,23 +4,23 @@
 The paper claims that "all algorithms lead to stable controllers" and that "CA
 was the most effective", from five runs and a finite-horizon cost. This study
 checks both, in two resumable parts, and writes the report section
-``<report-dir>/analysis/analysis.tex`` (``toolkit._report_analysis``).
+``<report-dir>/analysis/analysis.tex`` (``toolkit.report.analysis``).
 
 (a) Statistics. For every plant, GA, ES, CA (the package's EAs), DE
-    (``toolkit._baselines.de_baseline``) and CMA-ES (``cmaes_baseline``) are
+    (``toolkit.analysis.classical.de_baseline``) and CMA-ES (``cmaes_baseline``) are
     run ``--runs`` times (default 30) at the same budget of cost evaluations
     (``DEFAULT_BUDGET``). One unit = (plant, algorithm, run): the optimizer's
     final J (no polish), its gains, its convergence history and the Nyquist
     verdict of its gains, written atomically to
     ``<out>/<plant>/<algorithm>-<run>.json``. The seed of a unit is
-    ``toolkit._study.unit_seed(seed0, plant, algorithm, run)``.
+    ``toolkit.study.runner.unit_seed(seed0, plant, algorithm, run)``.
 
 (b) Stability and robustness. For every plant and every method -- GA, ES, CA
     (best run of the paper study in ``--paper-results``, default ``results/``,
     when present, else best of part (a)), the polished optimum (best polished
     J of the paper study; without it, Ipopt from the best point of part (a)),
     Ziegler-Nichols PI, BLT, DE and CMA-ES (best of part (a)) and the paper's
-    own CA gains -- ``toolkit._cli.analyze`` gives J, the stability verdict
+    own CA gains -- ``toolkit.cli.commands.analyze`` gives J, the stability verdict
     (sampled spectral radius and Nyquist, with their agreement), Luyben's L_cm,
     the per-loop gain and phase margins and the worst J when every plant gain
     and delay is off by +-20 %. The worst case uses a random sample of
@@ -66,7 +66,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit._cliargs import Parser, clock, names, nonneg_int, positive_int, raise_interrupt  # noqa: E402
+from toolkit.cli.args import Parser, clock, names, nonneg_int, positive_int, raise_interrupt  # noqa: E402
 
 #: Optimizers of the statistics study, in report order.
 ALGORITHMS = ("ga", "es", "ca", "de", "cmaes")
@@ -107,9 +107,9 @@ def _problem(plant: str, threads: int):
 
 def _run_guarded(compute, spec, path):
     """``compute(spec)``, then write the record to ``path`` atomically; a SIGINT/SIGTERM during
-    the unit writes nothing (``toolkit._study._Signals``)."""
-    from toolkit._report_analysis import encode
-    from toolkit._study import _Signals, atomic_write_json
+    the unit writes nothing (``toolkit.study.runner._Signals``)."""
+    from toolkit.report.analysis import encode
+    from toolkit.study.runner import _Signals, atomic_write_json
     with _Signals() as sig:
         try:
             rec = compute(spec)
@@ -124,22 +124,22 @@ def _run_guarded(compute, spec, path):
 
 def stat_unit(spec: dict) -> dict:
     """One statistics unit (top level: process pools pickle it)."""
-    from toolkit._study import unit_path
+    from toolkit.study.runner import unit_path
     return _run_guarded(_compute_stat_unit, spec,
                         unit_path(spec["out_dir"], spec["plant"], spec["algorithm"], spec["run"]))
 
 
 def _optimize(name: str, problem, budget: int, seed: int):
     if name in ("de", "cmaes"):
-        from toolkit._baselines import cmaes_baseline, de_baseline
+        from toolkit.analysis.classical import cmaes_baseline, de_baseline
         return (de_baseline if name == "de" else cmaes_baseline)(problem, budget, seed)
-    from toolkit._study import _optimizer
+    from toolkit.study.runner import _optimizer
     return _optimizer(name)(lambda X: problem.cost_batch(X), problem.bounds, budget=budget, seed=seed)
 
 
 def _compute_stat_unit(spec: dict) -> dict:
-    from toolkit._stability import nyquist_stable
-    from toolkit._study import versions
+    from toolkit.loop.stability import nyquist_stable
+    from toolkit.study.runner import versions
     t0 = time.perf_counter()
     problem = _problem(spec["plant"], spec["threads"])
     res = _optimize(spec["algorithm"], problem, spec["budget"], spec["seed"])
@@ -174,13 +174,13 @@ def robustness_unit(spec: dict) -> dict:
 
 
 def _compute_robustness_unit(spec: dict) -> dict:
-    from toolkit._cli import analyze
-    from toolkit._study import versions
+    from toolkit.cli.commands import analyze
+    from toolkit.study.runner import versions
     t0 = time.perf_counter()
     problem = _problem(spec["plant"], spec["threads"])
     polish_info = None
     if spec["gains"] is None:
-        from toolkit._polish import polish
+        from toolkit.optimize.polish import polish
         x0 = np.asarray(spec["polish_start"], dtype=float)
         pol = polish(problem, x0, **(spec.get("polish_options") or {}))
         J0 = float(problem.cost(x0))
@@ -223,8 +223,8 @@ def robustness_key(spec: dict) -> dict:
 
 
 def _read(path) -> dict | None:
-    from toolkit._report_analysis import decode
-    from toolkit._study import read_unit
+    from toolkit.report.analysis import decode
+    from toolkit.study.runner import read_unit
     rec = read_unit(path)
     return None if rec is None else decode(rec)
 
@@ -246,7 +246,7 @@ def _robustness_finished(rec, spec) -> bool:
 
 def _json_roundtrip(v):
     import json
-    from toolkit._report_analysis import decode, encode
+    from toolkit.report.analysis import decode, encode
     return decode(json.loads(json.dumps(encode(v))))
 
 
@@ -281,8 +281,8 @@ def run_statistics(out_dir, plants, algorithms=ALGORITHMS, runs: int = DEFAULT_R
     serially. ``jobs`` is the executor's number of workers (it sets the CasADi
     threads per unit, ``cpu_count // jobs``).
     """
-    from toolkit._ea_common import DEFAULT_BUDGET, check_budget
-    from toolkit._study import unit_path, unit_seed
+    from toolkit.optimize.common import DEFAULT_BUDGET, check_budget
+    from toolkit.study.runner import unit_path, unit_seed
     budget = check_budget(DEFAULT_BUDGET if budget is None else budget)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -323,8 +323,8 @@ def paper_study_records(paper_results, plant: str, step: float) -> list[dict]:
     """The paper study's unit records of ``plant`` at sample step ``step`` (none if absent)."""
     if paper_results is None or not Path(paper_results).is_dir():
         return []
-    from toolkit._report_analysis import decode
-    from toolkit._study import load_results
+    from toolkit.report.analysis import decode
+    from toolkit.study.runner import load_results
     return [decode(r) for r in load_results(paper_results)
             if r.get("plant") == plant and r.get("step") is not None and abs(float(r["step"]) - step) <= 1e-12 * step]
 
@@ -333,9 +333,9 @@ def method_specs(out_dir, plants, stat_records, paper_results, corners, corner_s
                  polish_options: dict | None = None) -> list[dict]:
     """Part (b)'s units: the gains of every method on every plant, and where they come from."""
     from toolkit import Problem
-    from toolkit import _paperdata as paper
-    from toolkit._baselines import blt, ziegler_nichols_pi
-    from toolkit._report_analysis import LABEL
+    from toolkit.plants import paper
+    from toolkit.analysis.classical import blt, ziegler_nichols_pi
+    from toolkit.report.analysis import LABEL
     threads = _threads(jobs)
     specs = []
     for p in plants:
@@ -414,8 +414,8 @@ def run_robustness(specs, executor: cf.Executor | None = None, fresh: bool = Fal
         rec = None if fresh else _read(robustness_path(spec["out_dir"], spec["plant"], spec["method"]))
         if _robustness_finished(rec, spec):
             if rec.get("source") != spec["source"]:  # only the description changed: no recomputation
-                from toolkit._report_analysis import encode
-                from toolkit._study import atomic_write_json
+                from toolkit.report.analysis import encode
+                from toolkit.study.runner import atomic_write_json
                 rec["source"] = spec["source"]
                 atomic_write_json(robustness_path(spec["out_dir"], spec["plant"], spec["method"]), encode(rec))
             report(spec, rec, True)
@@ -431,7 +431,7 @@ def run_robustness(specs, executor: cf.Executor | None = None, fresh: bool = Fal
 # ====================================================================== main
 def parser() -> argparse.ArgumentParser:
     from toolkit import PAPER_PLANTS, plant_names
-    from toolkit._ea_common import DEFAULT_BUDGET
+    from toolkit.optimize.common import DEFAULT_BUDGET
     plant_keys = {k.lower(): k for k in plant_names()}
     algs = {a: a for a in ALGORITHMS}
     ap = Parser(prog="analysis.py", description=__doc__.split("\n\n")[0])
@@ -468,8 +468,8 @@ def main(argv=None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
     from toolkit import load_plant
-    from toolkit._ea_common import DEFAULT_BUDGET
-    from toolkit._study import _stop_pool, _worker_init, versions, write_study_meta
+    from toolkit.optimize.common import DEFAULT_BUDGET
+    from toolkit.study.runner import _stop_pool, _worker_init, versions, write_study_meta
     for p in args.plants:
         if load_plant(p).shape != (2, 2):
             ap.error(f"plant {p!r} is not 2x2; the analysis is of the paper's 2x2 plants")
@@ -552,7 +552,7 @@ def main(argv=None) -> int:
                                     "finished_at"))
 
     if not args.no_report:
-        from toolkit._report_analysis import generate
+        from toolkit.report.analysis import generate
         t2 = time.perf_counter()
         summary = generate(out, Path(args.report_dir) / "analysis", paper_results=args.paper_results, meta=meta)
         print(f"report: {len(summary['files'])} files in {Path(args.report_dir) / 'analysis'} "

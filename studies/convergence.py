@@ -3,7 +3,7 @@
 
 Every (plant, algorithm, run) unit runs the evolutionary algorithm alone (no
 polish) on ``Problem(plant).cost_batch`` for ``--budget`` evaluations, with the
-seed that ``studies/reproduce.py`` gives the same unit (``toolkit._study.unit_seed``
+seed that ``studies/reproduce.py`` gives the same unit (``toolkit.study.runner.unit_seed``
 with ``--seed`` as seed0), so runs 0-4 are exactly the EA runs of the paper
 study. Each evaluation's cost is recorded, so the best cost after ``n``
 evaluations is known exactly for every ``n``. All three algorithms are budget
@@ -73,9 +73,9 @@ def _problem(plant: str):
 
 
 def _optimizer(name: str):
-    from toolkit._ca import ca
-    from toolkit._es import es
-    from toolkit._ga import ga
+    from toolkit.optimize.ca import ca
+    from toolkit.optimize.es import es
+    from toolkit.optimize.ga import ga
     return {"ga": ga, "es": es, "ca": ca}[name]
 
 
@@ -88,7 +88,7 @@ def grid(budget: int) -> list[int]:
 
 def run_unit(spec: dict) -> dict:
     """Run one EA for the whole budget and record the best cost after every evaluation."""
-    from toolkit._ea_common import clean_costs
+    from toolkit.optimize.common import clean_costs
 
     problem = _problem(spec["plant"])
     costs, rows, t_fun = [], [], [0.0]
@@ -138,7 +138,7 @@ def _first(budgets, ok) -> int | None:
 
 def summarise(units: list[dict], budget: int, tol: float = TOL) -> dict:
     """Curves, budgets to the criterion and the chosen default budget."""
-    from toolkit import _paperdata as paper
+    from toolkit.plants import paper
 
     budgets = grid(budget)
     plants = [p for p in PLANTS if any(u["plant"] == p for u in units)]
@@ -178,7 +178,7 @@ def summarise(units: list[dict], budget: int, tol: float = TOL) -> dict:
 def table(units: list[dict], n: int, runs: int | None = None) -> dict:
     """Mean, std (ddof=1, as Table III), min, max of the best J after ``n``
     evaluations over runs ``0..runs-1`` (all runs if None)."""
-    from toolkit import _paperdata as paper
+    from toolkit.plants import paper
 
     out = {}
     for p in PLANTS:
@@ -200,7 +200,7 @@ def table(units: list[dict], n: int, runs: int | None = None) -> dict:
 
 def stability(units: list[dict], n: int) -> dict:
     """Sampled spectral radius of every run's best gains after ``n`` evaluations."""
-    from toolkit._stability import STABILITY_TOL, sampled_spectral_radius
+    from toolkit.loop.stability import STABILITY_TOL, sampled_spectral_radius
 
     out, cache = {}, {}
     for u in units:
@@ -222,7 +222,7 @@ def figure(summary: dict, path: Path, default_budget: int | None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from toolkit import _paperdata as paper
+    from toolkit.plants import paper
 
     plants = list(summary["plants"])
     fig, axes = plt.subplots(2, len(plants), figsize=(3.6 * len(plants), 6.4), squeeze=False)
@@ -309,7 +309,7 @@ def report(data: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from toolkit._study import unit_seed
+    from toolkit.study.runner import unit_seed
 
     ap = argparse.ArgumentParser(prog="convergence.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--budget", type=int, default=20000, help="evaluations per run (default 20000)")
@@ -366,7 +366,7 @@ def main(argv=None) -> int:
                            "load_average": list(os.getloadavg())},
                 "units": sorted(units, key=lambda u: (u["plant"], u["algorithm"], u["run"]))}
 
-    from toolkit._ea_common import DEFAULT_BUDGET
+    from toolkit.optimize.common import DEFAULT_BUDGET
     summary = summarise(units, budget)
     data["summary"] = summary
     n = args.table_budget or summary["default_budget"] or DEFAULT_BUDGET

@@ -4,8 +4,8 @@
 Every unit (plant, algorithm, run) runs the evolutionary algorithm with its own
 seed, polishes its best gains with Ipopt and is written to
 ``<out>/<plant>/<algorithm>-<run>.json`` as soon as it finishes
-(:func:`toolkit._study.run_study`: atomic files, resumable; ``--fresh``
-recomputes). Then :mod:`toolkit._report_nxn` checks the results (step accuracy
+(:func:`toolkit.study.runner.run_study`: atomic files, resumable; ``--fresh``
+recomputes). Then :mod:`toolkit.report.nxn` checks the results (step accuracy
 and closed-loop stability of the polished controllers, BLT reference) and
 writes ``<report-dir>/nxn/nxn.tex``, its figures and ``summary.json``; the
 report includes that section when the file exists.
@@ -14,7 +14,7 @@ Plants
 ------
 ``--plants`` takes catalogue keys (default ``OLMR,TY,A1``: Ogunnaike et al.'s
 3x3, Tyreus's 3x3 and Alatiqi's 4x4 column) and/or TOML plant files
-(:mod:`toolkit._plantfile`). A file's results are keyed by a safe name made
+(:mod:`toolkit.plants.files`). A file's results are keyed by a safe name made
 from its ``key`` (else its file name): letters, digits, ``-`` and ``_`` only.
 A file that holds exactly a catalogue plant (same elements, horizon and time
 unit, e.g. ``toolkit/plants/olmr.toml``) is run as that catalogue plant; a name
@@ -49,9 +49,9 @@ A1    0.05    9600   1.63   55 s wall (27 s CPU)
 
 so the full default study (18 units on 2 processes) needs a few minutes at
 0.1 and about twice that at 0.05. Off-grid delays make the sampled loop
-first order in ``h`` (:mod:`toolkit._discretize`), so the step is verified,
+first order in ``h`` (:mod:`toolkit.loop.sampling`), so the step is verified,
 not assumed: for each plant's polished optimum the report lists
-:func:`toolkit._cli.convergence_rows` (J at h, h/2, h/4 and the Richardson
+:func:`toolkit.cli.commands.convergence_rows` (J at h, h/2, h/4 and the Richardson
 limit) and the relative error at the study step. At 0.1 min it was -0.07 %
 (TY) and -0.02 % (A1) at the optimum when the step was chosen, below the 0.1 %
 this study aims at. ``--step`` overrides (``--step 0.05`` for every plant, or
@@ -79,7 +79,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit._cliargs import Parser, names, nonneg_int, positive_int, run_with_progress  # noqa: E402
+from toolkit.cli.args import Parser, names, nonneg_int, positive_int, run_with_progress  # noqa: E402
 
 DEFAULT_PLANTS = ("OLMR", "TY", "A1")
 DEFAULT_RUNS = 2
@@ -139,8 +139,8 @@ def _steps(text: str):
 
 
 def parser() -> argparse.ArgumentParser:
-    from toolkit._ea_common import DEFAULT_BUDGET
-    from toolkit._study import ALGORITHMS
+    from toolkit.optimize.common import DEFAULT_BUDGET
+    from toolkit.study.runner import ALGORITHMS
 
     algs = {a: a for a in ALGORITHMS}
     ap = Parser(prog="nxn.py", description=__doc__.split("\n\n")[0])
@@ -190,8 +190,8 @@ def _same_model(a, b) -> bool:
 def resolve_plants(items) -> list[PlantSpec]:
     """Catalogue keys and plant files -> :class:`PlantSpec` (raises PlantError / ValueError)."""
     from toolkit import PlantError, load_plant, plant_names
-    from toolkit._benchmarks import study_horizon
-    from toolkit._catalogue import _resolve
+    from toolkit.plants.nxn import study_horizon
+    from toolkit.plants.catalogue import _resolve
 
     taken = {k.lower() for k in plant_names()}
     for key in plant_names():
@@ -215,7 +215,7 @@ def resolve_plants(items) -> list[PlantSpec]:
                 if plant.horizon is None:
                     try:
                         hint = f"; e.g. horizon = {study_horizon(plant):g} (the catalogue's rule, " \
-                               f"toolkit._benchmarks.study_horizon)"
+                               f"toolkit.plants.nxn.study_horizon)"
                     except Exception:
                         hint = ""
                     raise PlantError(f"plant file {item!r}: no 'horizon' (the study horizon T){hint}")
@@ -260,8 +260,8 @@ def main(argv=None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
     from toolkit import PlantError
-    from toolkit._ea_common import DEFAULT_BUDGET
-    from toolkit._study import run_study, versions, write_study_meta
+    from toolkit.optimize.common import DEFAULT_BUDGET
+    from toolkit.study.runner import run_study, versions, write_study_meta
 
     try:
         specs = resolve_plants(args.plants)
@@ -314,7 +314,7 @@ def main(argv=None) -> int:
                                               "polish_options", "stability"), state["computed"])
 
     if not args.no_report:
-        from toolkit._report_nxn import generate
+        from toolkit.report.nxn import generate
         t1 = time.perf_counter()
         try:
             summary = generate(out, args.report_dir, meta=meta, jobs=jobs, log=lambda m: print(m, flush=True))

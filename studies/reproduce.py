@@ -5,7 +5,7 @@ Each unit (plant, algorithm, run) runs the evolutionary algorithm with its own
 seed, polishes its best gains with Ipopt and is written to
 ``<out>/<plant>/<algorithm>-<run>.json`` as soon as it finishes. Running the
 command again resumes: finished units are not recomputed (``--fresh`` does).
-Then ``toolkit._report`` writes the tables, figures and ``numbers.tex`` into
+Then ``toolkit.report.paper`` writes the tables, figures and ``numbers.tex`` into
 ``--report-dir``.
 
 Examples::
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit._cliargs import (Parser, add_stability_flags, names, nonneg_int, positive_int,  # noqa: E402
+from toolkit.cli.args import (Parser, add_stability_flags, names, nonneg_int, positive_int,  # noqa: E402
                               run_with_progress, stability_mode)
 
 QUICK_BUDGET = 2000
@@ -39,8 +39,8 @@ QUICK_POLISH = {"max_iter": 12}
 
 def parser() -> argparse.ArgumentParser:
     from toolkit import PAPER_PLANTS, plant_names
-    from toolkit._ea_common import DEFAULT_BUDGET
-    from toolkit._study import ALGORITHMS
+    from toolkit.optimize.common import DEFAULT_BUDGET
+    from toolkit.study.runner import ALGORITHMS
 
     plant_keys = {k.lower(): k for k in plant_names()}
     algs = {a: a for a in ALGORITHMS}
@@ -71,8 +71,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
-    from toolkit._ea_common import DEFAULT_BUDGET
-    from toolkit._study import run_study, versions, write_study_meta
+    from toolkit.optimize.common import DEFAULT_BUDGET
+    from toolkit.study.runner import run_study, versions, write_study_meta
 
     from toolkit import load_plant
     for p in args.plants:
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
                                               "polish_options", "stability"), state["computed"])
 
     if not args.no_report:
-        from toolkit._report import generate
+        from toolkit.report.paper import generate
         t1 = time.perf_counter()
         summary = generate(out, args.report_dir, meta=meta)
         print(f"report: {len(summary['files'])} files in {args.report_dir} "

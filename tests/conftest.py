@@ -7,7 +7,7 @@ import pytest
 # One compile cache per test session, shared by its subprocesses; set before toolkit is used.
 os.environ.setdefault("TOOLKIT_CACHE", os.path.join(tempfile.gettempdir(), "toolkit-test-cache"))
 
-from toolkit._paperdata import GAINS  # noqa: E402
+from toolkit.plants.paper import GAINS  # noqa: E402
 
 PAPER = ("WB", "VL", "WW", "OR")
 

@@ -7,12 +7,12 @@ The public namespace::
     p.cost(g); p.cost_batch(G); p.gradient(g); p.simulate(g)
 """
 
-from ._plant import Element, Plant, PlantError
-from ._catalogue import PAPER_PLANTS, catalogue, load_plant, plant_names
-from ._problem import GAIN_BOUNDS, Problem, Simulation, default_step
-from . import _benchmarks  # noqa: F401  (registers the n x n catalogue plants)
-from ._plantfile import plant_to_toml, read_plant_file
-from ._pairing import niederlinski, pairing_advice
+from .plants.model import Element, Plant, PlantError
+from .plants.catalogue import PAPER_PLANTS, catalogue, load_plant, plant_names
+from .loop.problem import GAIN_BOUNDS, Problem, Simulation, default_step
+from .plants import nxn as _benchmarks  # noqa: F401  (registers the n x n catalogue plants)
+from .plants.files import plant_to_toml, read_plant_file
+from .plants.pairing import niederlinski, pairing_advice
 
 __all__ = ["Element", "Plant", "PlantError", "PAPER_PLANTS", "catalogue", "load_plant",
            "plant_names", "GAIN_BOUNDS", "Problem", "Simulation", "default_step",

@@ -1,0 +1,223 @@
+"""Closed-loop stability: sampled spectral radius against the continuous Nyquist count."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import toolkit
+from toolkit import Element, Plant
+from toolkit.analysis.classical import ultimate_gain
+from toolkit.loop.graph import SampledLoop
+from toolkit.loop.stability import (closed_loop_stable, neutral_check, nyquist_stable, one_step_function,
+                                return_difference, sampled_closed_loop_matrix,
+                                sampled_spectral_radius)
+
+PAPER = ("WB", "VL", "WW", "OR")
+
+
+@pytest.fixture(scope="module")
+def problems():
+    # backend="vm": nothing here evaluates J through the compiled path
+    return {k: toolkit.Problem(k, backend="vm") for k in PAPER}
+
+
+def _siso(gain=2.0, lag=5.0, delay=1.0):
+    return Plant(((Element.from_lags(gain, [lag], [], delay),),), name="siso", horizon=50.0)
+
+
+@pytest.mark.parametrize("key", PAPER)
+@pytest.mark.parametrize("alg", ("ga", "es", "ca"))
+def test_paper_gains_stable_both_ways(problems, paper_gains, key, alg):
+    r = closed_loop_stable(problems[key], paper_gains[key][alg])
+    assert r["stable"] and r["sampled_stable"] and r["agree"]
+    assert 0.99 < r["spectral_radius"] < 1.0          # slow integrating modes just inside
+    ny = r["nyquist"]
+    assert ny["encirclements"] == 0 and abs(ny["winding"]) < 1e-3
+    assert ny["n_integrators"] == pytest.approx(2.0, abs=0.01)
+    assert ny["neutral"]["stable"] and ny["unresolved"] == 0
+
+
+@pytest.mark.parametrize("name,scale", [
+    ("10x", np.full(6, 10.0)),
+    ("flip loop 1", np.array([-1, -1, -1, 1, 1, 1.0])),
+    ("flip loop 2", np.array([1, 1, 1, -1, -1, -1.0])),
+    ("flip both", -np.ones(6)),
+    ("3x derivative", np.array([1, 1, 3, 1, 1, 3.0])),
+])
+def test_unstable_gains_both_ways(problems, paper_gains, name, scale):
+    r = closed_loop_stable(problems["WB"], paper_gains["WB"]["ca"] * scale)
+    assert not r["stable"] and not r["sampled_stable"] and r["agree"]
+    assert r["spectral_radius"] > 1.0
+    assert r["nyquist"]["encirclements"] >= 1 or not r["nyquist"]["neutral"]["stable"]
+
+
+def test_sign_flip_counts_one_real_pole(problems, paper_gains):
+    # positive feedback in one integrating loop: one real right-half-plane pole
+    g = paper_gains["WB"]["ca"] * np.array([-1, -1, -1, 1, 1, 1.0])
+    ny = nyquist_stable(problems["WB"].loop.plant, g)
+    assert ny["encirclements"] == 1 and ny["neutral"]["stable"]
+
+
+@pytest.mark.parametrize("key", ("WB", "OR"))
+def test_marginal_family_boundaries_agree(problems, paper_gains, key):
+    """Scale both Kp until instability: the Nyquist boundary brackets the sampled one within 1 %."""
+    p = problems[key]
+    g0 = paper_gains[key]["ca"]
+
+    def fam(k):
+        g = g0.copy()
+        g[[0, 3]] *= k
+        return g
+
+    a, b = 1.0, 1.0
+    while nyquist_stable(p.loop.plant, fam(b))["stable"]:
+        a, b = b, 2 * b
+    for _ in range(25):
+        m = 0.5 * (a + b)
+        if nyquist_stable(p.loop.plant, fam(m))["stable"]:
+            a = m
+        else:
+            b = m
+    k_nyq = 0.5 * (a + b)
+    assert sampled_spectral_radius(p, fam(0.99 * k_nyq)) < 1.0
+    assert sampled_spectral_radius(p, fam(1.01 * k_nyq)) > 1.0
+
+
+def test_siso_proportional_boundary_is_ultimate_gain():
+    pl = _siso()
+    Ku, wu = ultimate_gain(pl[0, 0])
+    loop = SampledLoop(pl, 0.05, 50.0)
+    for f, stable in ((0.98, True), (1.02, False)):
+        g = [f * Ku, 0.0, 0.0]                      # Ki = 0: the unread integrator is left out
+        assert (sampled_spectral_radius(loop, g) < 1.0) is stable
+        ny = nyquist_stable(pl, g)
+        assert ny["stable"] is stable
+        assert ny["encirclements"] == (0 if stable else 2)   # a complex pair crosses
+        assert ny["n_integrators"] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_siso_integrator_sign():
+    pl = _siso()
+    ok = nyquist_stable(pl, [0.5, 0.05, 0.0])
+    bad = nyquist_stable(pl, [0.5, -0.05, 0.0])        # integral action of the wrong sign
+    assert ok["stable"] and ok["n_integrators"] == pytest.approx(1.0, abs=1e-3)
+    assert not bad["stable"] and bad["encirclements"] == 1
+    loop = SampledLoop(pl, 0.05, 50.0)
+    assert sampled_spectral_radius(loop, [0.5, 0.05, 0.0]) < 1 < sampled_spectral_radius(loop, [0.5, -0.05, 0.0])
+
+
+@pytest.mark.parametrize("a,stable", [(0.5, True), (-0.9, True), (1.5, False), (-1.1, False)])
+def test_neutral_difference_operator(a, stable):
+    # c g -> Kd * gain/lag * exp(-s): the neutral chain is stable iff |a| < 1
+    pl = _siso()
+    g = [0.1, 0.05, a * 5.0 / 2.0]
+    neu = neutral_check(pl, g)
+    assert neu["neutral"] and neu["A"][0, 0] == pytest.approx(a)
+    assert neu["stable"] is stable
+    assert neu["abscissa"] == pytest.approx(-np.log(1 / abs(a)), rel=1e-9)
+    assert nyquist_stable(pl, g)["stable"] is stable
+    assert (sampled_spectral_radius(SampledLoop(pl, 0.05, 50.0), g) < 1.0) is stable
+    # a derivative filter removes the neutral part
+    assert not neutral_check(pl, g, derivative_filter=0.1)["neutral"]
+
+
+def test_filtered_derivative_agrees(paper_gains):
+    p = toolkit.Problem("WB", derivative_filter=0.1, backend="vm")
+    for scale, stable in ((1.0, True), (3.0, False)):
+        r = closed_loop_stable(p, paper_gains["WB"]["ca"] * scale)
+        assert r["agree"] and r["stable"] is stable
+
+
+def test_jacobian_is_the_one_step_map(problems, paper_gains):
+    """A z equals the one-step map on the dynamic coordinates (r = 0, linear)."""
+    p = problems["OR"]
+    g = paper_gains["OR"]["ca"]
+    A, idx = sampled_closed_loop_matrix(p, g)
+    l1 = SampledLoop(p.loop.plant, p.step, p.horizon, block=1)
+    F = one_step_function(l1)
+    rng = np.random.default_rng(0)
+    z = np.zeros(l1.n_state + l1.n_hist)
+    z[idx] = rng.standard_normal(idx.size)
+    zn = np.array(F(z, g, ca.DM.zeros(2), ca.DM([0, 0, 0, 0, 1]))).ravel()
+    np.testing.assert_allclose(A @ z[idx], zn[idx], rtol=1e-12, atol=1e-12)
+    # accumulators and the unused filter state are not in the matrix
+    lay = l1.state_layout
+    for key in ("itse", "isco", "xi"):
+        assert not set(range(lay[key].start, lay[key].stop)) & set(idx.tolist())
+
+
+def test_return_difference_matches_freqresp(problems, paper_gains):
+    pl = problems["WB"].loop.plant
+    g = paper_gains["WB"]["ca"]
+    w = np.array([0.01, 0.3, 2.0])
+    G = pl.freqresp(w)
+    C = np.array([[g[3 * i] + g[3 * i + 1] / (1j * x) + g[3 * i + 2] * 1j * x for i in range(2)] for x in w])
+    ref = np.linalg.det(np.eye(2) + G * C[:, None, :])
+    np.testing.assert_allclose(return_difference(pl, g, 1j * w), ref, rtol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1.0, 10.0, -1.0])
+@pytest.mark.parametrize("key", PAPER)
+def test_is_stable_is_the_nyquist_verdict(problems, paper_gains, key, scale):
+    from toolkit.loop.stability import is_stable
+    g = paper_gains[key]["ca"] * scale
+    assert is_stable(problems[key], g) == closed_loop_stable(problems[key], g)["stable"]
+    if scale != 10.0:                                # 10x is stable on WW, unstable elsewhere
+        assert is_stable(problems[key], g) == (scale == 1.0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_closed_form_determinants_match_lapack(n):
+    from toolkit.loop.stability import _det_identity_plus
+    rng = np.random.default_rng(n)
+    M = rng.normal(size=(50, n, n)) + 1j * rng.normal(size=(50, n, n))
+    np.testing.assert_allclose(_det_identity_plus(M), np.linalg.det(np.eye(n) + M), rtol=1e-12, atol=1e-12)
+
+
+def test_contour_cache_does_not_change_the_verdict(problems, paper_gains):
+    """The plant's response on the contour is cached per plant: a second call, and a call after
+    clearing the cache, give the same count to the last bit."""
+    from toolkit.loop import stability as _stability
+    plant, g = problems["OR"].loop.plant, paper_gains["OR"]["ga"]
+    a = nyquist_stable(plant, g)
+    _stability._CONTOUR_CACHE.clear()
+    b = nyquist_stable(plant, g)
+    c = nyquist_stable(plant, g)
+    assert a["winding"] == b["winding"] == c["winding"] and np.array_equal(a["w"], c["w"])
+
+
+def test_contour_radius_is_set_by_the_fastest_lag_not_the_shortest_delay():
+    """Alatiqi's A1 has a 0.01 min delay; its fastest lag is ~4 min. The grid stays small."""
+    from toolkit.loop.stability import default_w_max, dynamic_time_scale, frequency_grid, time_scales
+    a1 = toolkit.load_plant("A1")
+    assert time_scales(a1)[0] == pytest.approx(0.01)
+    assert 1.0 < dynamic_time_scale(a1) < 10.0
+    assert default_w_max(a1) == pytest.approx(1e3 / dynamic_time_scale(a1))
+    assert frequency_grid(a1).size < 100_000
+    siso = _siso(lag=5.0, delay=1.0)
+    assert dynamic_time_scale(siso) == pytest.approx(5.0)
+    pure = Plant(((Element.from_lags(2.0, [], [], 1.5),),), name="pure", horizon=10.0)
+    assert dynamic_time_scale(pure) == pytest.approx(1.5)            # no lag: the delay
+
+
+@pytest.mark.parametrize("key", ["WB", "WW"])
+def test_shifted_count_matches_the_sampled_slowest_mode(problems, paper_gains, key):
+    """nyquist_decay(sigma) says 'settled' iff sigma is below 1/tau, tau = -h/ln(rho) from the
+    sampled loop (an independent computation), on either side of it by 10 %."""
+    import math
+    from toolkit.loop.stability import is_stable, nyquist_decay
+    p, g = problems[key], paper_gains[key]["ca"]
+    tau = -p.step / math.log(sampled_spectral_radius(p, g))
+    assert tau > p.horizon                       # these optima have a mode slower than T
+    below, above = nyquist_decay(p.loop.plant, g, 0.9 / tau), nyquist_decay(p.loop.plant, g, 1.1 / tau)
+    assert below["settled"] and below["encirclements"] == 0 and below["unresolved"] == 0
+    assert not above["settled"] and above["encirclements"] >= 1
+    assert not is_stable(p, g, 1.0 / p.horizon) and is_stable(p, g)
+
+
+def test_shifted_count_refuses_a_rate_beyond_the_plant_poles(problems, paper_gains):
+    from toolkit.loop.stability import nyquist_decay
+    with pytest.raises(ValueError, match="slowest"):
+        nyquist_decay(problems["VL"].loop.plant, paper_gains["VL"]["ca"], 1.0)
+    with pytest.raises(ValueError, match="positive"):
+        nyquist_decay(problems["VL"].loop.plant, paper_gains["VL"]["ca"], 0.0)

@@ -1,0 +1,291 @@
+"""Ipopt polish (toolkit.optimize.polish)."""
+
+import concurrent.futures as cf
+import math
+import multiprocessing
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import toolkit
+from toolkit.optimize.polish import build_solver, minimize_bounded, polish, polish_many, variable_scale
+
+# The paper's Table I/II gains (Kp1, Ki1, Kd1, Kp2, Ki2, Kd2).
+PAPER_GAINS = {
+    "WB": [0.273853, 0.001801, 0.25349, -0.25855, -0.01177, -0.5521],
+    "VL": [-1.21045, -0.15963, -0.41414, 1.648765, 0.16293, 0.572449],
+    "WW": [4.917404, 0.045597, 0.010642, -5.54188, -0.05698, 0.002082],
+    "OR": [0.65208, 0.241827, -0.01971, 0.25331, 0.144433, 0.053634],
+}
+
+_PROBLEMS = {}
+
+
+def problem(key):
+    if key not in _PROBLEMS:
+        _PROBLEMS[key] = toolkit.Problem(key)
+    return _PROBLEMS[key]
+
+
+# --------------------------------------------------------------- generic builder
+# A convex quadratic 0.5 x'Qx - c'x with badly mixed scales (x2 ~ 100x smaller
+# than x0) and the box x0 <= 0.5, whose bound is active at the minimum.
+Q = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 20.0], [0.0, 20.0, 1e4]])
+C = np.array([3.0, 1.0, 5.0])
+LB = np.array([-6.0, -6.0, -6.0])
+UB = np.array([0.5, 6.0, 6.0])
+
+
+def quadratic():
+    x = ca.MX.sym("x", 3)
+    return ca.Function("q", [x], [0.5 * ca.bilin(ca.DM(Q), x, x) - ca.dot(ca.DM(C), x)])
+
+
+def quadratic_solution():
+    # x0 = 0.5 on its upper bound; the free (x1, x2) solve Q[1:,1:] y = c[1:] - Q[1:,0] * 0.5
+    y = np.linalg.solve(Q[1:, 1:], C[1:] - Q[1:, 0] * 0.5)
+    x = np.concatenate([[0.5], y])
+    assert (Q @ x - C)[0] < 0  # the bound really is active (J decreases outward)
+    return x
+
+
+@pytest.mark.parametrize("hessian", ["exact", "limited-memory"])
+def test_quadratic_reaches_the_kkt_point(hessian):
+    xs = quadratic_solution()
+    r = minimize_bounded(quadratic(), [0.1, 0.2, 0.003], LB, UB, hessian=hessian)
+    assert r.success, r.message
+    assert r.status == "Solve_Succeeded"
+    np.testing.assert_allclose(r.x, xs, rtol=1e-7, atol=1e-9)
+    assert r.x[0] <= UB[0]  # bound_relax_factor 0: never outside
+    # KKT: grad J + lam_x = 0, lam_x > 0 on the active upper bound, 0 on free variables
+    grad = Q @ r.x - C
+    np.testing.assert_allclose(grad + r.lam_x, 0.0, atol=1e-6)
+    assert r.lam_x[0] > 0 and abs(r.lam_x[0] + grad[0]) < 1e-6
+    np.testing.assert_allclose(grad[1:], 0.0, atol=1e-6)
+    assert r.fun == pytest.approx(0.5 * xs @ Q @ xs - C @ xs, rel=1e-10)
+    assert r.nit > 0 and r.nfev > 0 and r.wall_time > 0
+
+
+def test_exact_hessian_converges_in_fewer_iterations_on_the_quadratic():
+    x0 = [0.1, 0.2, 0.003]
+    ex = minimize_bounded(quadratic(), x0, LB, UB, hessian="exact")
+    lm = minimize_bounded(quadratic(), x0, LB, UB, hessian="limited-memory")
+    assert ex.nhev > 0 and lm.nhev == 0
+    assert ex.nit <= lm.nit
+
+
+def test_builder_solver_is_reusable():
+    f = quadratic()
+    solver = build_solver(f)
+    xs = quadratic_solution()
+    for x0 in ([0.0, 0.0, 0.0], [-3.0, 4.0, 1.0]):
+        r = minimize_bounded(f, x0, LB, UB, solver=solver)
+        np.testing.assert_allclose(r.x, xs, rtol=1e-7, atol=1e-9)
+
+
+def test_variable_scale_rule():
+    s = variable_scale([0.27, 0.0018, 0.0, -5.5], [-6] * 4, [6] * 4)
+    np.testing.assert_allclose(s, [0.27, 0.012, 0.012, 5.5])
+    np.testing.assert_allclose(variable_scale([0.0], [-np.inf], [np.inf]), [1e-3])
+
+
+def test_start_outside_the_box_is_clipped():
+    r = minimize_bounded(quadratic(), [9.0, 0.0, 0.0], LB, UB)
+    np.testing.assert_allclose(r.x, quadratic_solution(), rtol=1e-7, atol=1e-9)
+
+
+def test_bad_hessian_option_is_refused():
+    with pytest.raises(ValueError, match="hessian"):
+        polish(problem("WB"), PAPER_GAINS["WB"], hessian="newton")
+
+
+# --------------------------------------------------------------- fake problems
+class _Loop:
+    def __init__(self, fun):
+        self.fun = fun
+
+    def cost_function(self, name="cost"):
+        return self.fun(name)
+
+
+class FakeProblem:
+    """The attributes polish uses, around J = sum((g - 1)^2 * w1) + w2 * 0 on [-6, 6]^2."""
+
+    n_gains = 2
+    setpoints = np.ones(1)
+    weights = np.array([1.0, 1.0])
+
+    def __init__(self, cost_offset=lambda g: 0.0, fun=None):
+        self.cost_offset = cost_offset
+        self.loop = _Loop(fun or self._graph)
+
+    @property
+    def bounds(self):
+        return np.full(2, -6.0), np.full(2, 6.0)
+
+    @staticmethod
+    def _graph(name):
+        g, r, w = ca.MX.sym("g", 2), ca.MX.sym("r", 1), ca.MX.sym("w", 2)
+        J = w[0] * ca.sumsqr(g - r)
+        return ca.Function(name, [g, r, w], [J, J, ca.MX(0)])
+
+    def cost(self, g):
+        g = np.asarray(g, float)
+        return float(np.sum((g - 1.0) ** 2)) + self.cost_offset(g)
+
+
+def test_fake_problem_is_polished_to_its_minimum():
+    r = polish(FakeProblem(), [3.0, -2.0])
+    assert r.success and r.status == "Solve_Succeeded", r.message
+    np.testing.assert_allclose(r.x, [1.0, 1.0], atol=1e-8)
+    assert r.fun0 == 13.0 and r.fun < 1e-12
+
+
+def test_never_worse_when_the_compiled_cost_disagrees():
+    # problem.cost (the judge) penalizes anything but the start: Ipopt's point must be refused
+    x0 = np.array([3.0, -2.0])
+    p = FakeProblem(cost_offset=lambda g: 0.0 if np.array_equal(g, x0) else 100.0)
+    r = polish(p, x0)
+    assert not r.success
+    np.testing.assert_array_equal(r.x, x0)
+    assert r.fun == r.fun0 == 13.0
+    assert "returning x0" in r.message
+
+
+def test_casadi_errors_are_reported_not_raised():
+    def broken(name):
+        raise RuntimeError("graph exploded")
+
+    r = polish(FakeProblem(fun=broken), [3.0, -2.0])
+    assert not r.success and r.status == "exception"
+    assert "graph exploded" in r.message
+    np.testing.assert_array_equal(r.x, [3.0, -2.0])
+    assert r.fun == r.fun0 == 13.0
+
+
+def test_ipopt_errors_in_the_builder_are_reported():
+    # a function with a non-column input: refused by build_solver, reported by minimize_bounded
+    x = ca.MX.sym("x", 2, 2)
+    f = ca.Function("f", [x], [ca.sumsqr(x)])
+    r = minimize_bounded(f, [1.0, 2.0, 3.0, 4.0], -1.0, 1.0)
+    assert r.status == "exception" and not r.success and "column" in r.message
+    np.testing.assert_array_equal(r.x, [1.0, 2.0, 3.0, 4.0])
+
+
+# --------------------------------------------------------------- the paper's plants
+def vm_gradient(p, x):
+    """dJ/dgains by reverse mode on the VM (compiling the gradient would cost ~10 s per plant)."""
+    g = ca.MX.sym("g", p.n_gains)
+    J = p.loop.cost_function()(g, ca.DM(p.setpoints), ca.DM(p.weights))[0]
+    return np.array(ca.Function("grad", [g], [ca.gradient(J, g)])(x)).ravel()
+
+
+@pytest.mark.parametrize("key", list(PAPER_GAINS))
+def test_polish_lowers_j_from_the_paper_gains(key):
+    p = problem(key)
+    x0 = np.array(PAPER_GAINS[key])
+    r = polish(p, x0)
+    assert r.fun0 == pytest.approx(p.cost(x0), rel=0, abs=0)
+    assert r.success, r.message
+    assert r.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert r.fun < r.fun0
+    assert r.fun == p.cost(r.x)  # the compiled cost, as the EAs see it
+    lb, ub = p.bounds
+    assert np.all((r.x >= lb) & (r.x <= ub))
+    # KKT (first order, box): the gradient, in units of the variable and cost
+    # scales, vanishes on free variables and points into the box on active ones
+    grad = vm_gradient(p, r.x) * variable_scale(r.x, lb, ub) / r.fun
+    active_up, active_lo = r.x == ub, r.x == lb
+    free = ~(active_up | active_lo)
+    assert np.max(np.abs(grad[free])) < 1e-6, grad
+    assert np.all(grad[active_up] < 0) and np.all(grad[active_lo] > 0)
+    assert r.nit > 0 and r.nfev > 0 and r.wall_time > 0
+
+
+def test_polishing_a_polished_point_is_never_worse():
+    p = problem("WB")
+    first = polish(p, PAPER_GAINS["WB"])
+    again = polish(p, first.x)
+    assert again.fun0 == first.fun
+    assert again.fun <= again.fun0
+    np.testing.assert_allclose(again.x, first.x, rtol=1e-5, atol=1e-7)
+
+
+def test_limited_memory_reaches_the_same_point():
+    p = problem("WB")
+    ex = polish(p, PAPER_GAINS["WB"], hessian="exact")
+    lm = polish(p, PAPER_GAINS["WB"], hessian="limited-memory")
+    assert lm.hessian == "limited-memory" and lm.nhev == 0
+    assert lm.fun == pytest.approx(ex.fun, rel=1e-9)
+
+
+@pytest.mark.parametrize("key, x0", [("OR", [6.0] * 6), ("VL", [-6.0] * 6)])
+def test_unstable_start_returns_cleanly(key, x0):
+    p = problem(key)
+    assert math.isinf(p.cost(x0))
+    r = polish(p, x0)
+    assert r.status == "unstable start" and not r.success and r.nit == 0
+    assert math.isinf(r.fun) and math.isinf(r.fun0)
+    np.testing.assert_array_equal(r.x, x0)
+    assert "not finite" in r.message
+
+
+def test_non_finite_start_returns_cleanly():
+    r = polish(problem("WB"), [np.nan, 0, 0, 0, 0, 0])
+    assert r.status == "invalid start" and not r.success and "non-finite" in r.message
+    r = polish(problem("WB"), [0.1, 0.2])
+    assert r.status == "invalid start" and "expected 6 gains" in r.message
+
+
+def test_polish_many_serial_and_on_processes():
+    p = problem("WB")
+    starts = np.array([PAPER_GAINS["WB"], np.array(PAPER_GAINS["WB"]) * 1.1])
+    serial = polish_many(p, starts)
+    assert [r.fun <= r.fun0 for r in serial] == [True, True]
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as ex:
+        par = polish_many(p, starts, executor=ex)
+    for a, b in zip(serial, par):
+        assert b.fun == pytest.approx(a.fun, rel=1e-12)
+        np.testing.assert_allclose(b.x, a.x, rtol=1e-8, atol=1e-10)
+
+
+def test_astronomical_but_finite_start_is_restarted_rescaled():
+    # [6]*6 destabilizes Wood-Berry; J stays finite (~7e144) over the horizon.
+    # One pass on J / J0 "converges" at J ~ 1e131; the rescaled restarts go on.
+    p = problem("WB")
+    r = polish(p, [6.0] * 6)
+    assert 1e100 < r.fun0 < math.inf
+    assert r.restarts >= 1 and "restart" in r.message
+    assert r.fun <= r.fun0 and r.fun < 1e3
+
+
+#: Stable gains on the 3 x 3 OLMR plant (a guarded GA's best, J = 31359): Ipopt on the plain
+#: cost walks from here to the slowly unstable finite-horizon optimum J = 20533.
+OLMR_STABLE = [-0.878693, 0.000117, 3.384623, -0.773806, -0.018389, -0.059701, 2.245666, 1.308257, -0.750782]
+
+
+def test_require_stable_keeps_the_polish_stable():
+    from toolkit.loop.stability import is_stable
+    p = toolkit.Problem("OLMR", step=0.05)
+    J0 = p.cost(OLMR_STABLE)
+    assert is_stable(p, OLMR_STABLE)
+    plain = polish(p, OLMR_STABLE)
+    assert plain.fun < J0 and not is_stable(p, plain.x) and plain.stable is None
+    guarded = polish(p, OLMR_STABLE, require_stable=True)
+    assert guarded.stable is True and is_stable(p, guarded.x)
+    assert plain.fun < guarded.fun < J0
+    assert guarded.fun == pytest.approx(p.cost(guarded.x), rel=1e-12)
+    # the kept point lies on the segment from the start towards Ipopt's unstable end
+    d, e = np.subtract(guarded.x, OLMR_STABLE), np.subtract(plain.x, OLMR_STABLE)
+    t = float(d @ e / (e @ e))
+    assert 0 < t < 1 and np.allclose(d, t * e, atol=1e-9)
+    assert "unstable" in guarded.message
+
+
+def test_require_stable_from_an_unstable_start_says_so():
+    p = toolkit.Problem("VL")
+    unstable = [-1.35749, -0.17572, -0.707481, 1.599109, -0.071907, 0.794382]
+    res = polish(p, unstable, require_stable=True, max_iter=5)
+    assert res.stable is False and "start is closed-loop unstable" in res.message

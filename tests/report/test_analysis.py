@@ -1,0 +1,188 @@
+"""studies/analysis.py and toolkit.report.analysis: a --quick run end to end, resume, the section."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit.report.analysis import decode, encode
+from toolkit.study.runner import SCHEMA as STUDY_SCHEMA
+from toolkit.study.runner import atomic_write_json
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "studies" / "analysis.py"
+PY = sys.executable
+PLANT = "WW"   # the cheapest paper plant
+N_STAT = 3 * 5  # --quick: 3 runs x 5 optimizers
+N_ROB = 9       # GA, ES, CA, polished, ZN, BLT, DE, CMA-ES, paper CA
+
+
+def _analysis_module():
+    spec = importlib.util.spec_from_file_location("analysis_study", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(args, cwd):
+    return subprocess.run([PY, str(SCRIPT), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+
+
+def _mtimes(root: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in sorted(root.rglob("*.json"))}
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    """One --quick run on one plant, without a paper study (the polish then runs here)."""
+    tmp = tmp_path_factory.mktemp("analysis")
+    args = ["--quick", "--plants", PLANT, "--jobs", "2", "--out", str(tmp / "res"),
+            "--paper-results", str(tmp / "no-paper-study"), "--report-dir", str(tmp / "gen")]
+    proc = _run(args, tmp)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return {"tmp": tmp, "args": args, "proc": proc, "res": tmp / "res", "gen": tmp / "gen" / "analysis"}
+
+
+# ------------------------------------------------------------------ JSON with inf
+def test_encode_decode_roundtrip():
+    v = {"a": math.inf, "b": [-math.inf, 1.5, np.float64(2.0)], "c": np.array([1.0, np.inf]), "d": "x",
+         "e": None, "f": np.bool_(True)}
+    text = json.dumps(encode(v), allow_nan=False)
+    back = decode(json.loads(text))
+    assert back == {"a": math.inf, "b": [-math.inf, 1.5, 2.0], "c": [1.0, math.inf], "d": "x", "e": None, "f": True}
+    assert math.isnan(decode(json.loads(json.dumps(encode(float("nan"))))))
+
+
+# ------------------------------------------------------------------ end to end
+def test_quick_run_writes_results_and_section(quick):
+    res, gen = quick["res"], quick["gen"]
+    stats = sorted((res / PLANT).glob("*.json"))
+    assert len(stats) == N_STAT
+    rec = decode(json.loads(stats[0].read_text()))
+    assert rec["kind"] == "statistics" and rec["budget"] == 300 and rec["nyquist_stable"] in (True, False)
+    assert np.asarray(rec["history"]).shape[1] == 2
+    rob = sorted((res / "robustness").glob(f"{PLANT}-*.json"))
+    assert {p.stem.split("-", 1)[1] for p in rob} == {"ga", "es", "ca", "polished", "zn", "blt", "de", "cmaes",
+                                                     "paper_ca"}
+    r = decode(json.loads((res / "robustness" / f"{PLANT}-paper_ca.json").read_text()))
+    assert r["worst_case_mode"] == "sample" and r["worst_case_corners"] == 4 and r["worst_case_seed"] == 0
+    assert r["stable"] is True and len(r["margins"]) == 2 and math.isfinite(r["Lcm_db"])
+    assert (res / "analysis.json").is_file()
+
+    tex = (gen / "analysis.tex").read_text()
+    assert r"\section{Analysis beyond the paper}" in tex
+    for label in (f"tab:analysis-{PLANT}", "tab:analysis-gains", "tab:analysis-stats", "tab:analysis-pairs",
+                  "fig:analysis-box", "fig:analysis-convergence"):
+        assert rf"\label{{{label}}}" in tex
+    # every tuned-controller table has the stability and robustness columns
+    for head in (r"stable & $\rho$ & $L_{cm}$ (dB)", r"worst $J$"):
+        assert head in tex
+    assert tex.count("Paper CA &") == 2 and "ZN &" in tex and "BLT &" in tex and "CMA-ES &" in tex
+    assert r"\paragraph{``All algorithms lead to stable controllers.''}" in tex
+    assert r"\paragraph{``CA was the most effective.''}" in tex
+    assert "Holm--Bonferroni" in tex
+    for f in (f"{PLANT}-box.pdf", f"{PLANT}-convergence.pdf"):
+        assert (gen / f).read_bytes()[:5] == b"%PDF-"
+        assert rf"\includegraphics[width=0.49\linewidth]{{generated/analysis/{f}}}" in tex
+    summary = decode(json.loads((gen / "analysis-summary.json").read_text()))
+    assert len(summary["statistics"]["plants"][PLANT]["tests"]) == 10
+    assert summary["controllers"] and summary["claims"]["all_stable"]["paper_ea_runs"] == 9
+
+
+def test_section_text_uses_only_its_own_macros(quick):
+    tex = (quick["gen"] / "analysis.tex").read_text()
+    defined = set(re.findall(r"\\providecommand\{\\(An[A-Za-z]+)\}", tex))
+    body = tex.split(r"\section{Analysis beyond the paper}", 1)[1]
+    used = set(re.findall(r"\\(An[A-Za-z]+)", body))
+    assert used and used <= defined, sorted(used - defined)
+    # the claim paragraphs quote no number that is not a macro
+    claims = body.split(r"\subsection{The paper's claims}", 1)[1]
+    text = re.sub(r"\\[A-Za-z]+|\\ref\{[^}]*\}|tab:analysis-[A-Za-z]+|G\(0\)", "", claims)
+    assert not re.search(r"\d", text), re.findall(r".{20}\d.{20}", text)
+
+
+def test_resume_recomputes_nothing(quick):
+    before = _mtimes(quick["res"] / PLANT) | _mtimes(quick["res"] / "robustness")
+    proc = _run(quick["args"], quick["tmp"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"statistics: 0 computed, {N_STAT} already finished" in proc.stdout
+    assert f"robustness: 0 computed, {N_ROB} cached" in proc.stdout
+    after = _mtimes(quick["res"] / PLANT) | _mtimes(quick["res"] / "robustness")
+    assert after == before
+    assert (quick["gen"] / "analysis.tex").is_file()
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="no pdflatex")
+def test_section_compiles(quick, tmp_path):
+    (tmp_path / "generated").mkdir()
+    shutil.copytree(quick["gen"], tmp_path / "generated" / "analysis")
+    (tmp_path / "t.tex").write_text("\n".join([
+        r"\documentclass[10pt,a4paper]{article}", r"\usepackage[margin=2.2cm]{geometry}",
+        r"\usepackage{amsmath,amssymb,booktabs,array,longtable,graphicx,caption}",
+        r"\setlength{\tabcolsep}{4pt}", r"\begin{document}",
+        r"\IfFileExists{generated/analysis/analysis.tex}{\input{generated/analysis/analysis.tex}}{}",
+        r"\end{document}", ""]))
+    proc = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    if shutil.which("pdftotext"):
+        text = subprocess.run(["pdftotext", "t.pdf", "-"], cwd=tmp_path, capture_output=True, text=True).stdout
+        assert "Analysis beyond the paper" in text and "CA was the most effective" in text
+
+
+# ------------------------------------------------------------------ the methods' sources
+def _fake_stat(plant, alg, run, J, gains):
+    return {"plant": plant, "algorithm": alg, "run": run, "J": J, "gains": list(gains)}
+
+
+def test_method_specs_take_paper_study_best_runs_when_present(tmp_path):
+    from toolkit import Problem
+    from toolkit.plants import paper
+    mod = _analysis_module()
+    step = Problem(PLANT).step
+    g = paper.gains(PLANT, "ca")
+    ours = [_fake_stat(PLANT, a, r, 100.0 + r, g + 0.01 * r) for a in ("ga", "es", "ca", "de", "cmaes")
+            for r in range(2)]
+    specs = {s["method"]: s for s in mod.method_specs(tmp_path / "out", [PLANT], ours, tmp_path / "none", 4)}
+    assert list(specs) == ["ga", "es", "ca", "polished", "zn", "blt", "de", "cmaes", "paper_ca"]
+    assert "this study" in specs["ga"]["source"] and specs["ga"]["gains"] == list(g)
+    assert specs["polished"]["gains"] is None and specs["polished"]["polish_start"] == list(g)
+    assert specs["paper_ca"]["gains"] == list(g)
+
+    for a, J in (("ga", 5.0), ("es", 4.0), ("ca", 6.0)):
+        for r in range(2):
+            atomic_write_json(tmp_path / "paper" / PLANT / f"{a}-{r}.json", {
+                "schema": STUDY_SCHEMA, "plant": PLANT, "algorithm": a, "run": r, "step": step,
+                "gains": list(g * (1 + 0.001 * r)), "J": J - r, "polished_gains": list(g * 1.01),
+                "J_polished": J - 2 + (a != "es") * 0.5})
+    specs = {s["method"]: s for s in mod.method_specs(tmp_path / "out", [PLANT], ours, tmp_path / "paper", 4)}
+    assert "paper study" in specs["ga"]["source"] and "run 1," in specs["ga"]["source"]
+    assert specs["ga"]["gains"] == list(g * 1.001)
+    assert specs["polished"]["gains"] == list(g * 1.01) and "ES run 0" in specs["polished"]["source"]
+    assert "this study" in specs["de"]["source"]
+
+
+def test_robustness_cache_key(tmp_path):
+    mod = _analysis_module()
+    spec = dict(out_dir=str(tmp_path), plant=PLANT, method="zn", source="x", gains=[0.1, 0.2, 0.0, -0.1, -0.2, 0.0],
+                polish_start=None, polish_options={}, corners=4, corner_seed=0, threads=1)
+    rec = decode(json.loads(json.dumps(encode({"schema": mod.SCHEMA, "kind": "robustness",
+                                               "key": mod.robustness_key(spec)}))))
+    assert mod._robustness_finished(rec, spec)
+    for change in ({"corners": 8}, {"corners": "all"}, {"corner_seed": 1}, {"gains": [0.1] * 6}):
+        assert not mod._robustness_finished(rec, {**spec, **change})
+    assert mod._robustness_finished(rec, {**spec, "source": "another description", "threads": 2})
+
+
+def test_bad_plant_is_one_line_exit_2(tmp_path):
+    proc = _run(["--plants", "NOPE", "--out", str(tmp_path)], tmp_path)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "NOPE" in proc.stderr

@@ -1,0 +1,263 @@
+"""The n x n study and its report section, end to end on a hand-written 3x3 plant file (quick settings)."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit import PlantError, Problem, default_step, load_plant
+from toolkit.report.paper import fmt
+from toolkit.study.runner import _finished, load_results, plant_digest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: A plant that is in no catalogue: three loops, delays that are no catalogue plant's, one second-order
+#: element per row, a positive-definite-ish interaction (all pairings but one acceptable).
+PLANT = """\
+# hand-written for tests/report/test_nxn.py
+name = "Hand-written 3x3 test plant"
+time_unit = "min"
+horizon = 70.0
+inputs = ["feed", "reflux", "steam"]
+outputs = ["x_1", "x_2", "T_3"]
+gain = [
+    [1.4, -0.45, 0.2],
+    [0.35, 1.1, -0.3],
+    [-0.25, 0.4, 0.9],
+]
+delay = [
+    [1.15, 2.35, 1.6],
+    [3.05, 1.0, 2.7],
+    [1.45, 1.85, 1.2],
+]
+lags = [
+    [6.5, 8.0, [5.0, 3.0]],
+    [7.0, [4.5, 2.0], 9.5],
+    [10.0, 6.0, 5.5],
+]
+"""
+KEY = "hand-3x3"  # from the file name "hand 3x3.toml" (no key in the file)
+
+
+def _nxn():
+    spec = importlib.util.spec_from_file_location("nxn_study", ROOT / "studies" / "nxn.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(argv) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = _nxn().main(argv)
+        except SystemExit as e:
+            rc = e.code
+    return rc, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    base = tmp_path_factory.mktemp("nxn")
+    plant = base / "hand 3x3.toml"
+    plant.write_text(PLANT)
+    out, gen = base / "res", base / "generated"
+    argv = ["--quick", "--plants", str(plant), "--jobs", "1", "--out", str(out), "--report-dir", str(gen)]
+    rc, stdout, stderr = _run(argv)
+    assert rc == 0, stderr
+    return {"base": base, "plant": plant, "out": out, "gen": gen, "argv": argv, "stdout": stdout}
+
+
+# ------------------------------------------------------------------ the study
+def test_results_written_and_keyed_by_safe_name(study):
+    out = study["out"]
+    files = sorted(p.name for p in (out / KEY).glob("*.json"))
+    assert files == ["ca-0.json", "es-0.json", "ga-0.json"]
+    assert not list(out.rglob(".*.tmp"))
+    recs = load_results(out)
+    assert len(recs) == 3 and {r["plant"] for r in recs} == {KEY}
+    digest = plant_digest(load_plant(study["plant"]))
+    for r in recs:
+        assert r["plant_source"] == str(study["plant"].resolve()) and r["plant_digest"] == digest
+        assert r["budget"] == 300 and r["step"] == default_step(load_plant(study["plant"]))
+        assert r["J_polished"] <= r["J"]
+    meta = json.loads((out / "study.json").read_text())
+    assert meta["study"] == "nxn" and meta["plants"] == [KEY] and meta["quick"] is True
+    assert f"[3/3] {KEY} ca run 0: J = " in study["stdout"]
+    # an edited plant file is another plant: its units are no longer finished
+    spec = {k: recs[0][k] for k in ("plant", "algorithm", "run", "budget", "seed", "step")}
+    spec.update(polish_options=recs[0]["polish_options"], plant_digest=digest)
+    assert _finished(recs[0], spec)
+    assert not _finished(recs[0], {**spec, "plant_digest": "0" * 16})
+
+
+def _table_rows(tex: str, label: str) -> list[list[str]]:
+    block = tex.split(rf"\label{{{label}}}", 1)[1].split(r"\end{table}", 1)[0]
+    body = block.split(r"\midrule", 1)[1].split(r"\bottomrule", 1)[0]
+    return [[c.strip() for c in line.rsplit(r"\\", 1)[0].split("&")]
+            for line in body.splitlines() if line.strip().endswith(r"\\")]
+
+
+def test_section_tables_and_figures(study):
+    gen = study["gen"] / "nxn"
+    tex = (gen / "nxn.tex").read_text()
+    assert r"\section{Larger plants}" in tex
+    for label in ("tab:nxn-plants", "tab:nxn-rga", "tab:nxn-pairing", "tab:nxn-steps", "tab:nxn-accuracy",
+                  "tab:nxn-j", f"tab:nxn-gains-{KEY}", "tab:nxn-stability", f"fig:nxn-response-{KEY}",
+                  "fig:nxn-convergence"):
+        assert rf"\label{{{label}}}" in tex, label
+    for name in (f"{KEY}-response.pdf", f"{KEY}-convergence.pdf"):
+        assert (gen / name).read_bytes().startswith(b"%PDF"), name
+        assert f"generated/nxn/{name}" in tex
+    recs = load_results(study["out"])
+    summary = json.loads((gen / "summary.json").read_text())
+    Jopt = min(r["J_polished"] for r in recs)
+    assert summary["plants"][KEY]["optimum"]["J"] == Jopt
+    rows = _table_rows(tex, "tab:nxn-j")
+    assert [r[1] for r in rows[:3]] == ["GA", "ES", "CA"]
+    assert rows[3][-1] == fmt(Jopt, 4)  # the polished optimum row
+    # the gains table: 3 loops x (GA, ES, CA, polished, BLT)
+    g = _table_rows(tex, f"tab:nxn-gains-{KEY}")
+    assert len(g) == 15 and g[3][1] == "Polished"
+    opt = summary["plants"][KEY]["optimum"]["gains"]
+    assert g[3][2:] == [fmt(v, 6) for v in opt[:3]]
+    # accuracy at the polished optimum: J(h), J(h/2), J(h/4) and the extrapolated limit
+    acc = _table_rows(tex, "tab:nxn-accuracy")[0]
+    conv = summary["checks"][KEY]["convergence"]
+    assert acc[0] == KEY and float(acc[1]) == conv["step"] and acc[2] == fmt(conv["J"][0], 4)
+    assert abs(conv["J"][0] / conv["J_limit"] - 1) < 2e-3
+    # stability of every unit's polished controller and BLT (and the optimum's EA point only if it is unstable)
+    st = _table_rows(tex, "tab:nxn-stability")
+    assert len(st) == 3 + 1 and st[-1][1] == "BLT PI"
+    assert [r[1].split(" (= ")[0] for r in st[:3]] == ["GA run 0, polished", "ES run 0, polished",
+                                                       "CA run 0, polished"]
+    ctrls = summary["checks"][KEY]["controllers"]
+    best = next(c for c in ctrls if c["kind"] == "polished" and c["J"] == Jopt)
+    assert best["stability"]["stable"] and best["stability"]["agree"]
+    assert ctrls[-1]["stability"]["stable"]  # BLT is a stabilizing tuning
+    # pairing: the diagonal is acceptable and recommended on this plant
+    pr = _table_rows(tex, "tab:nxn-pairing")[0]
+    assert pr[0] == KEY and pr[4] == "yes" and pr[5] == "diagonal"
+
+
+def test_text_quotes_numbers_by_macro_only(study):
+    tex = (study["gen"] / "nxn" / "nxn.tex").read_text()
+    defined = set(re.findall(r"\\providecommand\{\\(Nxn[A-Za-z]+)\}", tex))
+    used = set(re.findall(r"\\(Nxn[A-Za-z]+)", tex))
+    assert used <= defined, sorted(used - defined)
+    # prose: outside the definitions and the table/figure environments, no digit is typed by hand
+    prose = re.sub(r"\\begin\{(table|figure|center)\}.*?\\end\{\1\}", "", tex, flags=re.S)
+    prose = "\n".join(line for line in prose.splitlines()
+                      if line.strip() and not line.startswith(("%", r"\providecommand")))
+    prose = re.sub(r"\\(ref|label|includegraphics)(\[[^]]*\])?\{[^}]*\}", "", prose).replace(KEY, "")
+    allowed = ("$t = 0$", "$L_{cm} = 2n$", "1-2-5", "$10^3/t_{\\min}", "$1/h$", "[0, T]", "(0)", "> 0", "^2",
+               "$\\pi/8$")
+    for a in allowed:
+        prose = prose.replace(a, "")
+    assert not re.findall(r".{0,30}\d.{0,30}", prose)
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
+def test_section_compiles(study, tmp_path):
+    shutil.copytree(study["gen"], tmp_path / "generated")
+    doc = "\n".join([r"\documentclass{article}", r"\usepackage[margin=2cm]{geometry}",
+                     r"\usepackage{amsmath,amssymb,booktabs,array,longtable,graphicx,caption}",
+                     r"\begin{document}", r"\IfFileExists{generated/nxn/nxn.tex}{\input{generated/nxn/nxn.tex}}{}",
+                     r"\end{document}", ""])
+    (tmp_path / "t.tex").write_text(doc)
+    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
+    assert (tmp_path / "t.pdf").read_bytes().startswith(b"%PDF")
+
+
+# ------------------------------------------------------------------ accuracy of the cost
+def test_default_step_matches_fine_c_reference(study):
+    """J at the default step against the independent plain-C loop at h/16, for stabilizing gains."""
+    from toolkit.analysis.classical import blt
+    from toolkit.loop.graph import SampledLoop
+    from toolkit.testing.cloop import CLoop
+    plant = load_plant(study["plant"])
+    h, T = default_step(plant), plant.horizon
+    prob = Problem(plant)
+    assert prob.step == h
+    ref = CLoop(SampledLoop(plant, h / 16, T))
+    summary = json.loads((study["gen"] / "nxn" / "summary.json").read_text())
+    gain_sets = {"BLT": np.asarray(blt(plant)["gains"]),
+                 "polished": np.asarray(summary["plants"][KEY]["optimum"]["gains"])}
+    for name, g in gain_sets.items():
+        J = prob.cost(g)
+        Jref = ref(g)[0]
+        assert np.isfinite(J) and abs(J / Jref - 1) < 2e-3, (name, J, Jref)
+
+
+# ------------------------------------------------------------------ resume
+def test_resume_recomputes_nothing(study):
+    out = study["out"]
+    files = sorted(out.rglob("*.json"))
+    before = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in files}
+    tex_before = (study["gen"] / "nxn" / "nxn.tex").read_text()
+    rc, stdout, stderr = _run(study["argv"])
+    assert rc == 0, stderr
+    assert stdout.count("already done") == 3 and "0 computed and 3 already finished" in stdout
+    assert "checks: 0 computed" in stdout and "check hand-3x3" not in stdout
+    for p in files:
+        if p.name == "study.json":
+            continue
+        assert (p.stat().st_mtime_ns, p.read_bytes()) == before[p], p  # units and checks.json untouched
+    meta = json.loads((out / "study.json").read_text())
+    assert meta["wall_time"] == json.loads(before[out / "study.json"][1])["wall_time"]
+    assert (study["gen"] / "nxn" / "nxn.tex").read_text() == tex_before
+
+
+# ------------------------------------------------------------------ plants and arguments
+def test_plant_names(tmp_path):
+    nxn = _nxn()
+    assert nxn.safe_name("my plant (v2).toml") == "my-plant-v2-toml" and nxn.safe_name("__") == "plant"
+    # a file holding exactly a catalogue plant is that plant
+    specs = nxn.resolve_plants([str(ROOT / "toolkit" / "plants" / "olmr.toml"), "ty"])
+    assert [(s.key, s.source) for s in specs] == [("OLMR", None), ("TY", None)]
+    # a different plant under a catalogue key gets a suffix; the file name is used without a key
+    text = (ROOT / "toolkit" / "plants" / "olmr.toml").read_text().replace("0.66, -0.61", "0.7, -0.61")
+    (tmp_path / "olmr-edited.toml").write_text(text)
+    (tmp_path / "tyreus.toml").write_text(PLANT)
+    specs = nxn.resolve_plants([str(tmp_path / "olmr-edited.toml"), str(tmp_path / "tyreus.toml"), "OLMR"])
+    assert [s.key for s in specs] == ["OLMR-2", "tyreus-2", "OLMR"]
+    assert specs[0].source == str((tmp_path / "olmr-edited.toml").resolve())
+    assert nxn.study_steps(specs, {"OLMR-2": 0.1}) == {"OLMR-2": 0.1, "tyreus-2": 0.05, "OLMR": 0.05}
+    assert nxn.study_steps(specs[2:]) == {"OLMR": nxn.STUDY_STEPS["OLMR"]}
+    (tmp_path / "nohorizon.toml").write_text(PLANT.replace("horizon = 70.0\n", ""))
+    with pytest.raises(PlantError, match=r"no 'horizon'.*horizon = 67"):
+        nxn.resolve_plants([str(tmp_path / "nohorizon.toml")])
+
+
+@pytest.mark.parametrize("args", [["--plants", "nonexistent.toml"], ["--plants", "XX"], ["--step", "TY=abc"],
+                                  ["--step", "ZZ=0.1"], ["--runs", "0"], ["--algorithms", "pso"]])
+def test_bad_arguments_one_line_exit_2(args, tmp_path):
+    rc, stdout, stderr = _run([*args, "--out", str(tmp_path / "res"), "--no-report"])
+    assert rc == 2 and stdout == ""
+    assert len(stderr.strip().splitlines()) == 1 and "error" in stderr
+    assert not (tmp_path / "res").exists()
+
+
+def test_capped_frequency_grid_agrees(study):
+    """The grid cap used for plants with huge Nyquist grids (A1) changes neither BLT nor a verdict."""
+    from toolkit.report.nxn import blt_reference, nyquist_cap, stability
+    plant = load_plant(study["plant"])
+    assert nyquist_cap(plant) is None and nyquist_cap(plant, 8000) is not None
+    full, capped = blt_reference(plant), blt_reference(plant, max_points=8000)
+    assert capped["w_max"] == nyquist_cap(plant, 8000)
+    assert abs(capped["F"] / full["F"] - 1) < 1e-6
+    prob = Problem(plant)
+    a, b = stability(prob, full["gains"]), stability(prob, full["gains"], max_points=8000)
+    assert a["stable"] and b["stable"] and b["grid_capped"] and not a["grid_capped"]
+    assert a["spectral_radius"] == b["spectral_radius"] and a["encirclements"] == b["encirclements"] == 0

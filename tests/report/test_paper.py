@@ -1,0 +1,320 @@
+"""The generated report: paper data, tables, figures, numbers.tex, summaries (and LaTeX, if installed)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit.plants import paper
+from toolkit.report.paper import DAGGER, ROB_CORNERS, ROB_CORNERS_QUICK, ROB_FILE, fmt, generate
+from toolkit.study.runner import atomic_write_json, load_results, read_unit, run_study
+
+ROOT = Path(__file__).resolve().parents[2]
+PLANTS = ["WB", "WW"]
+
+
+# ------------------------------------------------------------------ paper data
+def test_paper_data_complete_and_exact():
+    assert paper.PLANTS == ("WB", "VL", "WW", "OR") and paper.ALGORITHMS == ("ga", "es", "ca")
+    assert sum(len(v) for v in paper.GAINS.values()) == 12
+    assert all(len(g) == 6 for v in paper.GAINS.values() for g in v.values())
+    assert paper.GAINS["WB"]["ga"] == (0.252294, 0.001602, 0.252587, -0.25612, -0.01075, -0.52361)
+    assert paper.GAINS["OR"]["ca"] == (0.65208, 0.241827, -0.01971, 0.25331, 0.144433, 0.053634)
+    assert paper.GAINS["WW"]["es"][3:] == (-5.58605, -0.05802, 0.002066)
+    assert paper.TABLE3["WW"]["ga"] == (22386.76045, 27.45458538)
+    assert paper.TABLE3["OR"]["es"] == (2.180784464, 0.00223164)
+    assert paper.rga("WW").tolist() == [[2.6875, -1.6875], [-1.6875, 2.6875]]
+    for p in paper.PLANTS:  # every RGA row and column of a 2x2 sums to one
+        assert np.allclose(paper.rga(p).sum(axis=0), 1, atol=1e-4)
+
+
+def test_our_rga_matches_paper_equations():
+    from toolkit import load_plant
+    for p in paper.PLANTS:
+        assert np.allclose(load_plant(p).rga(), paper.rga(p), atol=6e-5)
+
+
+def test_fmt():
+    assert fmt(-1.23456, 3) == "$-1.235$"
+    assert fmt(float("inf")) == r"$\infty$"
+    assert fmt(None) == r"\textemdash"
+    assert fmt(2.5e50, 3) == r"$2.50\times 10^{50}$"
+    assert fmt(-0.00001, 2) == "$0.00$"
+    assert fmt(1.5, 1, math_mode=False) == r"\ensuremath{1.5}"
+
+
+# ------------------------------------------------------------------ a generated report
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    base = tmp_path_factory.mktemp("rep")
+    out = base / "results"
+    run_study(out, PLANTS, ["ga", "es", "ca"], runs=2, budget=60, seed0=0, polish_options={"max_iter": 3})
+    gen = base / "generated"
+    summary = generate(out, gen, meta={"wall_time": 12.5, "jobs": 1, "quick": True})
+    return base, gen, summary
+
+
+def _rows(tex: str) -> list[list[str]]:
+    body = tex.split(r"\midrule", 1)[1].split(r"\bottomrule", 1)[0]
+    rows = []
+    for line in body.splitlines():
+        line = line.strip()
+        if line.endswith(r"\\") or line.endswith(r"\\[6pt]"):
+            rows.append([c.strip() for c in line.rsplit(r"\\", 1)[0].split("&")])
+    return rows
+
+
+def test_files_written(generated):
+    _, gen, summary = generated
+    for name in ("table1.tex", "table2.tex", "table3.tex", "rga.tex", "fidelity.tex", "runs.tex", "plants.tex",
+                 "settings.tex", "figures.tex", "numbers.tex", "summary.json", "summary.csv", "robustness.tex"):
+        assert (gen / name).stat().st_size > 0, name
+        assert name in summary["files"]
+    assert not list(gen.glob(".*.tmp"))
+
+
+def test_gain_tables_rows(generated):
+    _, gen, _ = generated
+    for loop in (1, 2):
+        rows = _rows((gen / f"table{loop}.tex").read_text())
+        assert len(rows) == 2 * 4
+        assert [r[1].replace(DAGGER, "") for r in rows] == ["GA", "ES", "CA", "Polished"] * 2
+        assert rows[0][0] == "Wood and Berry" and rows[4][0] == "Wardle and Wood"
+        assert all(len(r) == 8 for r in rows)
+        # the paper's gains as printed, e.g. Table I WB GA Kp1 = 0.252294, Table II WB GA Kp2 = -0.25612
+        want = "$0.252294$" if loop == 1 else "$-0.25612$"
+        assert rows[0][5].startswith(want)
+        assert rows[3][5:] == [r"\textemdash"] * 3  # no paper value for the polished optimum
+        for r in rows:  # our gains: fixed 6 decimals (aligned)
+            for c in r[2:5]:
+                assert re.fullmatch(r"\$-?\d+\.\d{6}\$", c), c
+
+
+def test_table3_rows(generated):
+    _, gen, summary = generated
+    rows = _rows((gen / "table3.tex").read_text())
+    assert len(rows) == 6 and [r[1] for r in rows] == ["GA", "ES", "CA"] * 2
+    assert all(len(r) == 9 for r in rows)
+    assert rows[0][6] == fmt(paper.j_mean("WB", "ga"), 5)  # paper mean beside ours
+    st = summary["plants"]["WB"]["algorithms"]["ga"]
+    assert st["runs"] == 2 and st["paper_mean"] == paper.j_mean("WB", "ga")
+    assert st["rel_mean_pct"] == pytest.approx(100 * (st["mean"] - st["paper_mean"]) / st["paper_mean"])
+
+
+def test_fidelity_and_rga_tables(generated):
+    _, gen, summary = generated
+    rows = _rows((gen / "fidelity.tex").read_text())
+    assert len(rows) == 6 and rows[0][0] == "Wood and Berry" and rows[3][0] == "Wardle and Wood"
+    fid = summary["fidelity"]
+    assert set(fid) == set(PLANTS)
+    for p in PLANTS:
+        for a in paper.ALGORITHMS:  # the paper's gains reproduce its Table III level
+            assert abs(fid[p][a] / paper.j_mean(p, a) - 1) < 0.02
+    rga_rows = _rows((gen / "rga.tex").read_text())
+    assert [r[1] for r in rga_rows] == ["this study", "paper, eq.~(7)", "this study", "paper, eq.~(9)"]
+
+
+def test_runs_and_plants_tables(generated):
+    _, gen, _ = generated
+    runs = (gen / "runs.tex").read_text()
+    assert runs.count(r" \\") == 12 + 2  # 12 units, 2 header rows
+    assert _rows((gen / "plants.tex").read_text())[1][0] == "Wardle and Wood (WW)"
+
+
+def test_figures_are_pdf(generated):
+    _, gen, _ = generated
+    for p in PLANTS:
+        for kind in ("response", "convergence"):
+            f = gen / f"{p}-{kind}.pdf"
+            data = f.read_bytes()
+            assert data.startswith(b"%PDF") and len(data) > 5000
+        assert f"generated/{p}-response.pdf" in (gen / "figures.tex").read_text()
+
+
+def _macros(gen) -> dict[str, str]:
+    text = (gen / "numbers.tex").read_text()
+    return dict(re.findall(r"\\renewcommand\{\\([A-Za-z]+)\}\{(.*)\}$", text, flags=re.M))
+
+
+def test_numbers_tex(generated):
+    _, gen, summary = generated
+    m = _macros(gen)
+    assert m["Runs"] == "2" and m["Budget"] == "60" and m["NumUnits"] == "12" and m["NumPlants"] == "2"
+    assert m["WallTime"] == r"\ensuremath{12.5}"
+    assert m["StudyKind"] == "quick"
+    assert m["LowestMeanAlgWB"] in ("GA", "ES", "CA")
+    opt = summary["plants"]["WB"]["optimum"]  # marked when no WB run ended stable (budget 60)
+    assert m["JpolWB"] == fmt(opt["J"], 5, math_mode=False) + (r"\ensuremath{^\dagger}" if opt["stable"] is False
+                                                               else "")
+    assert m["JpolVL"] == r"\textemdash"  # a plant not in the study is still defined
+    assert m["PaperCountLowestMeanCA"] == "4"
+    assert r"\quickstudytrue" in (gen / "numbers.tex").read_text()
+
+
+def test_report_tex_uses_only_defined_macros(generated):
+    _, gen, _ = generated
+    defined = set(_macros(gen))
+    tex = (ROOT / "report" / "report.tex").read_text()
+    own = set(re.findall(r"\\newcommand\{\\([A-Za-z]+)\}", tex))
+    latex = {"Delta", "LaTeX", "TeX", "IfFileExists"}  # LaTeX built-ins
+    used = {name for name in re.findall(r"\\([A-Z][A-Za-z]*)", tex)} - own - latex
+    assert used, "report.tex quotes no generated numbers"
+    assert used <= defined, sorted(used - defined)
+    # the conclusions type no digits by hand
+    concl = tex.split(r"\section{Conclusions}", 1)[1].split(r"\appendix", 1)[0]
+    assert not re.search(r"(?<![\\{a-zA-Z])\d", concl.replace("10^{-6}", ""))
+
+
+def test_summary_files(generated):
+    _, gen, summary = generated
+    js = json.loads((gen / "summary.json").read_text())
+    assert js["order"] == PLANTS and set(js["plants"]) == set(PLANTS)
+    rows = list(csv.DictReader((gen / "summary.csv").open()))
+    assert len(rows) == 12 and {r["plant"] for r in rows} == set(PLANTS)
+    assert float(rows[0]["J_polished"]) <= float(rows[0]["J"])
+
+
+def test_generate_is_deterministic(generated, tmp_path):
+    base, gen, _ = generated
+    again = tmp_path / "g"
+    generate(base / "results", again, meta={"wall_time": 12.5, "jobs": 1, "quick": True}, figures=False)
+    for name in ("table1.tex", "table3.tex", "numbers.tex", "fidelity.tex", "summary.csv"):
+        assert (again / name).read_text() == (gen / name).read_text(), name
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
+def test_generated_files_compile(generated, tmp_path):
+    _, gen, _ = generated
+    shutil.copytree(gen, tmp_path / "generated")
+    doc = "\n".join([r"\documentclass{article}", r"\usepackage[margin=2cm]{geometry}",
+                     r"\usepackage{amsmath,amssymb,booktabs,array,longtable,graphicx}",
+                     r"\input{generated/numbers.tex}", r"\begin{document}",
+                     r"J = \JpolWB, \LowestMeanAlgWB, \WallTime, \PlatformName.",
+                     *[rf"\input{{generated/{n}}}" for n in ("plants.tex", "table1.tex", "table2.tex",
+                                                            "table3.tex", "rga.tex", "fidelity.tex",
+                                                            "robustness.tex",
+                                                            "settings.tex", "figures.tex", "runs.tex")],
+                     r"\end{document}", ""])
+    (tmp_path / "t.tex").write_text(doc)
+    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
+    assert (tmp_path / "t.pdf").read_bytes().startswith(b"%PDF")
+
+
+# ------------------------------------------------------------------ stability and robustness
+def test_robustness_table(generated):
+    base, gen, summary = generated
+    tex = (gen / "robustness.tex").read_text()
+    assert r"\label{tab:robustness}" in tex
+    for col in ("Controller", "$J$", "stable", r"$\rho$", r"$\tau$", "$L_{cm}$", "GM", "PM", "worst $J$", "unst."):
+        assert col in tex, col
+    assert f"over {ROB_CORNERS_QUICK} corners drawn at random (seed 0)" in tex  # quick study: fewer corners
+    rows = _rows(tex)
+    labels = ["GA", "ES", "CA", "Polished", "Paper GA", "Paper ES", "Paper CA"]
+    assert [r[1] for r in rows] == labels * len(PLANTS) and [r[0] for r in rows][::7] == PLANTS
+    assert all(len(r) == 13 for r in rows)
+    assert all(r[3] in ("yes", r"\textbf{no}") for r in rows)
+    rob = summary["robustness"]
+    for p in PLANTS:
+        recs = {(r["algorithm"], r["run"]): r for r in load_results(base / "results") if r["plant"] == p}
+        opt = summary["plants"][p]["optimum"]
+        pol = next(r for r in rob[p] if r["kind"] == "polished")
+        assert pol["verdict"] == recs[opt["algorithm"], opt["run"]]["stable"]  # the record's verdict
+        for r in rob[p]:
+            assert r["analysis"]["worst_case_corners"] == ROB_CORNERS_QUICK
+            assert len(r["analysis"]["margins"]) == 2
+    m = _macros(gen)
+    recs = load_results(base / "results")
+    assert m["NumStable"] == str(sum(r["stable"] is True for r in recs))
+    assert m["NumUnstable"] == str(sum(r["stable"] is False for r in recs))
+    assert m["RobCorners"] == str(ROB_CORNERS_QUICK) and m["NumRobControllers"] == "14"
+    assert m["StabilityMode"] == "require"
+    assert "of the 12 runs ended with a closed-loop stable polished controller" in m["StabilitySentence"]
+
+
+def _copy_results(generated, dst: Path, keep_cache: bool = True) -> Path:
+    base, _, _ = generated
+    shutil.copytree(base / "results", dst)
+    if not keep_cache:
+        (dst / ROB_FILE).unlink()
+    return dst
+
+
+def test_unstable_runs_marked_and_not_best(generated, tmp_path):
+    res = _copy_results(generated, tmp_path / "res")
+    recs = [r for r in load_results(res) if r["plant"] == "WW"]
+    # synthetic verdicts: every WW run stable but its best polished run, and every GA run's EA gains
+    for r in recs:
+        r.update(stable=True, stable_ea=True)
+    worst = min(recs, key=lambda r: r["J_polished"])
+    worst.update(stable=False, stable_ea=False)
+    for r in recs:
+        if r["algorithm"] == "ga":
+            r["stable_ea"] = False
+    for r in recs:
+        atomic_write_json(res / "WW" / f"{r['algorithm']}-{r['run']}.json", r)
+    gen = tmp_path / "gen"
+    s = generate(res, gen, meta={"quick": True}, figures=False, robustness=False)
+    e = s["plants"]["WW"]
+    assert (e["optimum"]["algorithm"], e["optimum"]["run"]) != (worst["algorithm"], worst["run"])
+    assert e["optimum"]["stable"] is True
+    ok = [r for r in recs if r is not worst]
+    assert e["optimum"]["J"] == min(r["J_polished"] for r in ok)
+    ga = e["algorithms"]["ga"]
+    assert ga["best_stable"] is False  # no stable GA run: the lowest is shown, marked
+    assert ga["min"] == min(r["J"] for r in recs if r["algorithm"] == "ga")
+    others = [r for r in recs if r["algorithm"] != "ga" and r is not worst]
+    assert e["ea_best"] == min(r["J"] for r in others)
+    # the tables mark what is unstable
+    t1 = _rows((gen / "table1.tex").read_text())
+    ww = [r for r in t1 if r[1].startswith("GA")][1]
+    assert ww[1] == "GA" + DAGGER
+    t3 = _rows((gen / "table3.tex").read_text())
+    assert t3[3][4].endswith(DAGGER) and not t3[4][4].endswith(DAGGER)  # WW GA best J; WW ES is stable
+    assert r"$^\dagger$: closed loop unstable" in (gen / "table3.tex").read_text()
+    runs = [line for line in (gen / "runs.tex").read_text().splitlines() if line.startswith("WW & ")]
+    row = next(line for line in runs if line.startswith(f"WW & {worst['algorithm'].upper()} & {worst['run']} &"))
+    assert row.count(DAGGER) == 2  # EA and polished J
+    m = _macros(gen)
+    assert m["NumUnstable"] == str(sum(r["stable"] is False for r in load_results(res)))
+    assert m["StableRunsWW"] == "5" and r"\dagger" not in m["JpolWW"]
+
+
+def test_robustness_cache_reused(generated, tmp_path, monkeypatch):
+    import toolkit.cli.commands
+    calls = []
+
+    def fake(problem, gains, worst_case="sample", n=32, seed=0):
+        calls.append((problem.plant.key, tuple(gains), n, seed))
+        return {"J": 1.0, "stable": True, "spectral_radius": 0.99, "nyquist_stable": True, "Lcm_db": 1.0,
+                "margins": [{"gain_margin_db": float("inf"), "phase_margin_deg": 60.0}] * 2,
+                "J_worst_20pct": float("inf"), "worst_case_corners": n, "worst_case_unstable": 1}
+
+    monkeypatch.setattr(toolkit.cli.commands, "analyze", fake)
+    # the fixture's cache: nothing to compute
+    res = _copy_results(generated, tmp_path / "res")
+    generate(res, tmp_path / "g0", meta={"quick": True}, figures=False, jobs=1)
+    assert calls == []
+    # without the cache every distinct controller is analyzed once, then read back
+    res = _copy_results(generated, tmp_path / "res2", keep_cache=False)
+    s = generate(res, tmp_path / "g1", meta={"quick": True}, figures=False, jobs=1)
+    n = len(calls)
+    assert 0 < n <= 14 and s["robustness_timing"]["computed"] == n
+    assert {c[2] for c in calls} == {ROB_CORNERS_QUICK} and {c[3] for c in calls} == {0}
+    cache = read_unit(res / ROB_FILE)
+    assert len(cache["entries"]) == n and not list(res.glob(".*.tmp"))
+    s = generate(res, tmp_path / "g2", meta={"quick": True}, figures=False, jobs=1)
+    assert len(calls) == n and s["robustness_timing"]["cached"] == 14
+    assert (tmp_path / "g2" / "robustness.tex").read_text() == (tmp_path / "g1" / "robustness.tex").read_text()
+    assert r"$\infty$" in (tmp_path / "g2" / "robustness.tex").read_text()  # inf survives the cache
+    # other settings (the full study's corners) are other keys
+    generate(res, tmp_path / "g3", meta={"quick": False}, figures=False, jobs=1)
+    assert len(calls) == 2 * n and {c[2] for c in calls[n:]} == {ROB_CORNERS}

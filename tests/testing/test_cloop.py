@@ -1,0 +1,23 @@
+import numpy as np
+import pytest
+
+import toolkit
+from toolkit.loop.graph import SampledLoop
+from toolkit.testing.cloop import CLoop, c_source
+from toolkit.testing.reference import simulate_reference
+
+
+@pytest.mark.parametrize("key", ["WB", "VL", "WW", "OR"])
+def test_c_loop_equals_numpy_reference(key, paper_gains):
+    p = toolkit.load_plant(key)
+    loop = SampledLoop(p, 0.1 if key != "OR" else 0.02, p.horizon / 5)
+    g = paper_gains[key]["es"]
+    J, itse, isco = CLoop(loop)(g)
+    ref = simulate_reference(loop, g)
+    assert J == pytest.approx(ref["J"], rel=1e-12)
+    np.testing.assert_allclose(isco, ref["isco"], rtol=1e-12)
+
+
+def test_source_has_ring_buffers():
+    src = c_source(SampledLoop(toolkit.load_plant("WB"), 0.05, 10.0))
+    assert "& (R-1)" in src and "for (int k = 0;" in src

@@ -1,0 +1,397 @@
+"""Statistics of the final cost over independent runs: summaries, rank tests, success, verdicts.
+
+Everything works on plain samples ``{algorithm: [final J of each run]}`` (one
+plant at a time) and returns plain data (dicts, lists, floats), so that the
+report (:mod:`toolkit.report.analysis`) and the tests use the same numbers.
+
+* :func:`distribution` -- median, quartiles and IQR, min, max, mean and sample
+  standard deviation (``ddof = 1``) of one sample. Non-finite costs (``inf``:
+  a diverging closed loop) are kept: they rank above every finite cost, so the
+  median and quartiles stay meaningful while the mean and standard deviation
+  of such a sample are ``inf`` / None.
+* :func:`holm` -- Holm--Bonferroni step-down adjusted p-values.
+* :func:`pairwise_tests` -- two-sided Mann--Whitney U tests
+  (:func:`scipy.stats.mannwhitneyu`, ``method="auto"``: exact for small samples
+  without ties, otherwise the normal approximation with tie correction) between
+  every pair of algorithms, with the Holm--Bonferroni correction over the
+  family of all pairs of one plant.
+* :func:`success_rate` -- the fraction of runs within ``SUCCESS_TOL`` (0.1 %)
+  of the best cost known for the plant.
+* :func:`most_effective` -- does "``candidate`` is the most effective" hold:
+  lowest median among ``candidate`` and its rivals *and* significantly better
+  (corrected ``p < alpha``, and the rank sum on the candidate's side) than
+  each rival?
+* :func:`plant_statistics` / :func:`study_statistics` -- all of it for one
+  plant / every plant.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["ALPHA", "SUCCESS_TOL", "PAPER_EAS", "distribution", "holm", "mann_whitney", "pairwise_tests",
+           "success_rate", "best_known", "most_effective", "best_by_median", "plant_statistics",
+           "study_statistics", "CORRECTION"]
+
+#: Significance level of every test.
+ALPHA = 0.05
+#: A run is a success when ``J <= J_best + SUCCESS_TOL |J_best|`` (0.1 %).
+SUCCESS_TOL = 1e-3
+#: The paper's evolutionary algorithms, the rivals in its claim "CA was the most effective".
+PAPER_EAS = ("ga", "es", "ca")
+#: How the p-values of one plant's family of pairwise tests are corrected.
+CORRECTION = "Holm-Bonferroni"
+
+
+def _array(values) -> np.ndarray:
+    """Costs as floats; None and NaN (a missing or failed run) become ``+inf``."""
+    a = np.array([math.inf if v is None else float(v) for v in values], dtype=float)
+    a[np.isnan(a)] = math.inf
+    return a
+
+
+# ====================================================================== one sample
+def _quantiles(a: np.ndarray, qs) -> list[float]:
+    """NumPy's linear-interpolation quantiles of ``a``, ``+inf`` allowed: a quantile that puts
+    any weight on an infinite order statistic is ``inf`` (NumPy would give NaN, even for zero
+    weight)."""
+    fin = a[np.isfinite(a)]
+    if fin.size == a.size:
+        return [float(v) for v in np.quantile(a, qs)]
+    top = float(fin.max()) if fin.size else 0.0
+    stand_in = abs(top) * 2.0 + 1.0   # above every finite value
+    vals = np.quantile(np.where(np.isfinite(a), a, stand_in), qs)
+    return [float(v) if v <= top else math.inf for v in vals]
+
+
+def distribution(values) -> dict:
+    """Summary of one sample of final costs.
+
+    Returns
+    -------
+    dict
+        ``n``, ``n_finite``, ``median``, ``q25``, ``q75``, ``iqr`` (``q75 - q25``,
+        NumPy's linear interpolation between order statistics; ``inf`` when
+        the upper quartile is), ``min``, ``max``, ``mean`` (``inf`` if any
+        cost is), ``std`` (sample, ``ddof = 1``; None for fewer than two runs
+        or any non-finite cost). All None for an empty sample.
+    """
+    a = _array(values)
+    keys = ("median", "q25", "q75", "iqr", "min", "max", "mean", "std")
+    if a.size == 0:
+        return {"n": 0, "n_finite": 0, **{k: None for k in keys}}
+    fin = np.isfinite(a)
+    q25, med, q75 = _quantiles(a, (0.25, 0.5, 0.75))
+    iqr = q75 - q25 if math.isfinite(q75) else math.inf
+    with np.errstate(invalid="ignore", over="ignore"):
+        mean = float(np.mean(a)) if fin.all() else math.inf
+        std = float(np.std(a, ddof=1)) if fin.all() and a.size > 1 else None
+    if std is not None and not math.isfinite(std):
+        std = None
+    if not math.isfinite(mean):
+        mean = math.inf
+    return {"n": int(a.size), "n_finite": int(fin.sum()), "median": med, "q25": q25, "q75": q75, "iqr": iqr,
+            "min": float(a.min()), "max": float(a.max()), "mean": mean, "std": std}
+
+
+def best_known(*samples) -> float:
+    """The lowest finite cost in any of the given iterables of costs (``inf`` if none)."""
+    best = math.inf
+    for s in samples:
+        a = _array(s)
+        a = a[np.isfinite(a)]
+        if a.size:
+            best = min(best, float(a.min()))
+    return best
+
+
+def success_rate(values, best: float, tol: float = SUCCESS_TOL, valid=None) -> float | None:
+    """Fraction of ``values`` with ``J <= best + tol |best|`` (None for an empty sample or no best).
+
+    ``best`` is the best cost known for the plant (see :func:`best_known`);
+    it should come from every result available, the polished ones included,
+    so that a success means "found the optimum", not "matched the others".
+    ``valid`` (booleans, one per value) excludes runs from success whatever
+    their cost, e.g. the runs whose controller is not closed-loop stable.
+    """
+    a = _array(values)
+    if a.size == 0 or best is None or not math.isfinite(best):
+        return None
+    ok = a <= best + tol * abs(best)
+    if valid is not None:
+        v = np.asarray([bool(x) for x in valid], dtype=bool)
+        if v.size != a.size:
+            raise ValueError(f"valid has {v.size} entries for {a.size} values")
+        ok &= v
+    return float(np.mean(ok))
+
+
+# ====================================================================== tests
+def holm(pvalues) -> np.ndarray:
+    """Holm--Bonferroni adjusted p-values, in the order given.
+
+    With the ``m`` p-values sorted ascending, ``p_(1) <= ... <= p_(m)``, the
+    adjusted ``p~_(k) = max_{j <= k} min(1, (m - j + 1) p_(j))`` (Holm 1979);
+    rejecting every hypothesis with ``p~ < alpha`` controls the family-wise
+    error rate at ``alpha``. NaN p-values are treated as 1.
+    """
+    p = np.asarray(pvalues, dtype=float).ravel()
+    m = p.size
+    if m == 0:
+        return p.copy()
+    p = np.where(np.isnan(p), 1.0, p)
+    order = np.argsort(p, kind="stable")
+    adj_sorted = np.minimum(1.0, (m - np.arange(m)) * p[order])
+    adj_sorted = np.maximum.accumulate(adj_sorted)
+    out = np.empty(m)
+    out[order] = adj_sorted
+    return out
+
+
+def mann_whitney(x, y) -> dict:
+    """Two-sided Mann--Whitney U test of ``x`` against ``y`` (costs; lower is better).
+
+    Returns ``U`` (the statistic of ``x``), ``p``, ``method`` ("exact" or
+    "asymptotic", what ``method="auto"`` chose), ``prob_lower`` (the
+    probability that a run of ``x`` ends below one of ``y``, ties counted
+    half: ``1 - U / (n_x n_y)``) and ``lower`` (``"x"``, ``"y"`` or None:
+    the side the ranks favour). Identical samples (all ties) give ``p = 1``.
+    """
+    from scipy.stats import mannwhitneyu
+    a, b = _array(x), _array(y)
+    if a.size == 0 or b.size == 0:
+        return {"U": None, "p": None, "method": None, "prob_lower": None, "lower": None}
+    # scipy ranks +inf above every finite value; replace it by a finite stand-in above all
+    # finite values so that the rank arithmetic never sees inf - inf
+    both = np.concatenate([a, b])
+    fin = both[np.isfinite(both)]
+    big = (float(np.max(np.abs(fin))) * 2 + 1.0) if fin.size else 1.0
+    a2, b2 = np.where(np.isfinite(a), a, big), np.where(np.isfinite(b), b, big)
+    ties = np.unique(np.concatenate([a2, b2])).size < a2.size + b2.size
+    method = "exact" if (not ties and max(a2.size, b2.size) <= 8) else "asymptotic"
+    if np.all(np.concatenate([a2, b2]) == a2[0]):
+        U, p = a2.size * b2.size / 2.0, 1.0
+    else:
+        res = mannwhitneyu(a2, b2, alternative="two-sided", method=method)
+        U, p = float(res.statistic), float(res.pvalue)
+    if not math.isfinite(p):
+        p = 1.0
+    prob_lower = 1.0 - U / (a2.size * b2.size)
+    half = a2.size * b2.size / 2.0
+    lower = "x" if U < half else ("y" if U > half else None)
+    return {"U": U, "p": min(1.0, p), "method": method, "prob_lower": prob_lower, "lower": lower}
+
+
+def pairwise_tests(samples: Mapping[str, Sequence[float]], alpha: float = ALPHA) -> list[dict]:
+    """Mann--Whitney U tests between every pair of algorithms, Holm--Bonferroni corrected.
+
+    The family is all ``k (k - 1) / 2`` pairs of the ``k`` algorithms in
+    ``samples`` (one plant). Pairs are in the order of ``itertools.combinations``
+    over the keys.
+
+    Returns
+    -------
+    list of dict
+        ``a``, ``b``, ``n_a``, ``n_b``, ``median_a``, ``median_b``, ``U`` (of
+        ``a``), ``p`` (raw, two-sided), ``p_holm``, ``method``,
+        ``prob_a_lower``, ``better`` (``a``, ``b`` or None: the side the
+        ranks favour, reported only when significant), ``significant``
+        (``p_holm < alpha``).
+    """
+    names = list(samples)
+    rows = []
+    for a, b in itertools.combinations(names, 2):
+        r = mann_whitney(samples[a], samples[b])
+        rows.append({"a": a, "b": b, "n_a": len(samples[a]), "n_b": len(samples[b]),
+                     "median_a": distribution(samples[a])["median"], "median_b": distribution(samples[b])["median"],
+                     "U": r["U"], "p": r["p"], "method": r["method"], "prob_a_lower": r["prob_lower"],
+                     "_lower": r["lower"]})
+    adj = holm([r["p"] if r["p"] is not None else 1.0 for r in rows])
+    for r, q in zip(rows, adj):
+        lower = r.pop("_lower")
+        r["p_holm"] = float(q)
+        r["significant"] = bool(r["p"] is not None and q < alpha)
+        r["better"] = (r["a"] if lower == "x" else r["b"] if lower == "y" else None) if r["significant"] else None
+        r["alpha"] = alpha
+        r["correction"] = CORRECTION
+    return rows
+
+
+def _test(tests, a, b) -> dict | None:
+    for t in tests:
+        if {t["a"], t["b"]} == {a, b}:
+            return t
+    return None
+
+
+def best_by_median(summaries: Mapping[str, dict], tests: Sequence[dict], among: Sequence[str] | None = None) -> dict:
+    """The algorithm with the lowest median (ties: the lower mean, then the order given) and
+    whether it is significantly better than every other one of ``among``.
+
+    Returns ``algorithm``, ``median``, ``significant_vs`` (``{other: bool}``),
+    ``significant_all`` (better than each other one after correction),
+    ``strictly_lowest`` (no other median equal to it).
+    """
+    names = [a for a in (among if among is not None else summaries) if a in summaries]
+    if not names:
+        return {"algorithm": None, "median": None, "significant_vs": {}, "significant_all": False,
+                "strictly_lowest": False}
+
+    def key(a):
+        s = summaries[a]
+        med = s["median"] if s["median"] is not None else math.inf
+        mean = s["mean"] if s["mean"] is not None else math.inf
+        return (med, mean, names.index(a))
+
+    best = min(names, key=key)
+    sig = {}
+    for o in names:
+        if o == best:
+            continue
+        t = _test(tests, best, o)
+        sig[o] = bool(t is not None and t["significant"] and t["better"] == best)
+    med = summaries[best]["median"]
+    strictly = all((summaries[o]["median"] if summaries[o]["median"] is not None else math.inf) > med
+                   for o in names if o != best)
+    return {"algorithm": best, "median": med, "significant_vs": sig,
+            "significant_all": bool(sig) and all(sig.values()), "strictly_lowest": bool(strictly)}
+
+
+def most_effective(summaries: Mapping[str, dict], tests: Sequence[dict], candidate: str = "ca",
+                   rivals: Sequence[str] = ("ga", "es"), alpha: float = ALPHA) -> dict:
+    """Does "``candidate`` is the most effective" hold on one plant?
+
+    It holds when the candidate's median final cost is strictly below each
+    rival's *and* each two-sided Mann--Whitney test against a rival is
+    significant after the Holm--Bonferroni correction (``p_holm < alpha``,
+    ``tests`` from :func:`pairwise_tests`, whose family may include further
+    algorithms) with the ranks favouring the candidate.
+
+    Returns
+    -------
+    dict
+        ``holds``, ``candidate``, ``rivals``, ``lowest_median`` (strictly),
+        ``median`` (the candidate's), ``rival_medians``, ``significant_vs``
+        (``{rival: bool}``), ``p_holm`` (``{rival: float}``), ``alpha``, and
+        ``reason`` (one line).
+    """
+    rivals = [r for r in rivals if r != candidate]
+    if candidate not in summaries or any(r not in summaries for r in rivals):
+        missing = [a for a in [candidate, *rivals] if a not in summaries]
+        return {"holds": False, "candidate": candidate, "rivals": rivals, "lowest_median": False,
+                "median": None, "rival_medians": {}, "significant_vs": {}, "p_holm": {}, "alpha": alpha,
+                "reason": f"no runs of {', '.join(missing)}"}
+    med = summaries[candidate]["median"]
+    rmed = {r: summaries[r]["median"] for r in rivals}
+    lowest = all(med is not None and m is not None and med < m for m in rmed.values())
+    sig, pq = {}, {}
+    for r in rivals:
+        t = _test(tests, candidate, r)
+        pq[r] = None if t is None else t["p_holm"]
+        sig[r] = bool(t is not None and t["p_holm"] < alpha and t["better"] == candidate)
+    holds = bool(lowest and all(sig.values()))
+    if holds:
+        reason = f"{candidate} has the lowest median and is significantly better than " + ", ".join(rivals)
+    elif not lowest:
+        beat = [r for r in rivals if rmed[r] is not None and med is not None and rmed[r] <= med]
+        reason = f"{', '.join(beat)} has a median at or below {candidate}'s"
+    else:
+        ns = [r for r in rivals if not sig[r]]
+        reason = f"{candidate} has the lowest median but is not significantly better than {', '.join(ns)}"
+    return {"holds": holds, "candidate": candidate, "rivals": rivals, "lowest_median": bool(lowest),
+            "median": med, "rival_medians": rmed, "significant_vs": sig, "p_holm": pq, "alpha": alpha,
+            "reason": reason}
+
+
+# ====================================================================== all of it
+def _penalize(values, stable) -> list[float]:
+    """``values`` with the runs whose controller is not stable set to ``inf`` (ranked last)."""
+    return [float(v) if (v is not None and ok) else math.inf for v, ok in zip(_array(values), stable)]
+
+
+def plant_statistics(samples: Mapping[str, Sequence[float]], best: float | None = None, alpha: float = ALPHA,
+                     tol: float = SUCCESS_TOL, candidate: str = "ca", rivals: Sequence[str] = ("ga", "es"),
+                     stable: Mapping[str, Sequence[bool]] | None = None) -> dict:
+    """Summaries, success rates, pairwise tests and the verdicts of one plant.
+
+    Parameters
+    ----------
+    samples : mapping
+        ``{algorithm: final costs of its runs}``.
+    best : float, optional
+        Best cost known for the plant (default: the best of ``samples``;
+        pass the best over every result, polished ones included).
+    stable : mapping, optional
+        ``{algorithm: closed-loop stability of each run's controller}``. A
+        run counts as a success only when it is stable, and the same
+        statistics are also computed with every unstable run's cost set to
+        ``inf`` (``penalized``: an unstable controller ranked below every
+        stable one, whatever its finite-horizon cost).
+
+    Returns
+    -------
+    dict
+        ``algorithms`` (``{a: distribution + success_rate + successes
+        (+ unstable)}``), ``best_known``, ``tests`` (:func:`pairwise_tests`),
+        ``verdict`` (:func:`most_effective` of ``candidate`` against
+        ``rivals``), ``best_median`` (over all algorithms,
+        :func:`best_by_median`), ``best_median_paper`` (over the paper's EAs
+        present), ``alpha``, ``tol``, ``correction``; with ``stable`` also
+        ``penalized`` (``algorithms``, ``tests``, ``verdict``, ``best_median``
+        of the penalized costs).
+    """
+    if best is None:
+        best = best_known(*samples.values())
+    algs = {}
+    for a, v in samples.items():
+        d = distribution(v)
+        ok = None if stable is None else stable[a]
+        d["success_rate"] = success_rate(v, best, tol, ok)
+        d["successes"] = None if d["success_rate"] is None else int(round(d["success_rate"] * d["n"]))
+        if ok is not None:
+            d["unstable"] = int(sum(not bool(x) for x in ok))
+        algs[a] = d
+    tests = pairwise_tests(samples, alpha)
+    out = {"algorithms": algs, "best_known": best, "tests": tests,
+           "verdict": most_effective(algs, tests, candidate, rivals, alpha),
+           "best_median": best_by_median(algs, tests),
+           "best_median_paper": best_by_median(algs, tests, [a for a in PAPER_EAS if a in algs]),
+           "alpha": alpha, "tol": tol, "correction": CORRECTION}
+    if stable is not None:
+        pen = {a: _penalize(v, stable[a]) for a, v in samples.items()}
+        palgs = {a: distribution(v) for a, v in pen.items()}
+        ptests = pairwise_tests(pen, alpha)
+        out["penalized"] = {"algorithms": palgs, "tests": ptests,
+                            "verdict": most_effective(palgs, ptests, candidate, rivals, alpha),
+                            "best_median": best_by_median(palgs, ptests)}
+    return out
+
+
+def study_statistics(samples_by_plant: Mapping[str, Mapping[str, Sequence[float]]],
+                     best_by_plant: Mapping[str, float] | None = None, alpha: float = ALPHA,
+                     tol: float = SUCCESS_TOL,
+                     stable_by_plant: Mapping[str, Mapping[str, Sequence[bool]]] | None = None) -> dict:
+    """:func:`plant_statistics` for every plant, plus the overall verdict.
+
+    ``claim_holds`` is True when the verdict holds on every plant;
+    ``holds_on`` lists the plants where it does (``penalized_holds_on``
+    likewise for the penalized costs, when ``stable_by_plant`` is given).
+    """
+    plants = {}
+    for p, s in samples_by_plant.items():
+        best = None if best_by_plant is None else best_by_plant.get(p)
+        st = None if stable_by_plant is None else stable_by_plant.get(p)
+        plants[p] = plant_statistics(s, best, alpha, tol, stable=st)
+    holds_on = [p for p, e in plants.items() if e["verdict"]["holds"]]
+    out = {"plants": plants, "holds_on": holds_on,
+           "claim_holds": bool(plants) and len(holds_on) == len(plants), "alpha": alpha, "tol": tol,
+           "correction": CORRECTION}
+    if stable_by_plant is not None:
+        pen = [p for p, e in plants.items() if "penalized" in e and e["penalized"]["verdict"]["holds"]]
+        out["penalized_holds_on"] = pen
+        out["penalized_claim_holds"] = bool(plants) and len(pen) == len(plants)
+    return out

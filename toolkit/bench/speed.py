@@ -1,0 +1,146 @@
+"""``python -m toolkit bench``: speed of the compiled cost against in-process baselines.
+
+For each plant, at its default step (and Wood-Berry also at h = 0.01, 10,000
+steps, the acceptance point), it measures in one process:
+
+* ``cost_batch`` evaluations per second (a batch of 64, all cores),
+* ``cost`` evaluations per second (one call per evaluation),
+* gradient time over cost time,
+* (a) the NumPy step loop of :mod:`toolkit.testing.reference` and
+  (b) the plain C ring-buffer loop of :mod:`toolkit.testing.cloop` (one core, -O2),
+
+and prints the ratios, so machine noise cancels. Timings are the best of
+several repeats.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["run_bench", "format_bench"]
+
+
+def _best(fn, reps: int, inner: int) -> float:
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / inner)
+    return best
+
+
+def bench_one(plant: str, step: float | None, quick: bool = False) -> dict:
+    from ..testing.cloop import CLoop
+    from ..plants.paper import GAINS
+    from ..loop.problem import Problem
+    from ..testing.reference import simulate_reference
+
+    p = Problem(plant, step=step)
+    key = p.plant.key or p.plant.name
+    g = np.asarray(GAINS[key]["ca"]) if key in GAINS else np.tile([0.1, 0.01, 0.0], p.n)
+    reps = 3 if quick else 5
+    p.cost(g)
+    p.gradient(g)  # compile (or load) both before timing
+    m = 64
+    G = np.tile(g, (m, 1)) * (1 + 1e-3 * np.random.default_rng(0).standard_normal((m, p.n_gains)))
+    p.cost_batch(G)
+    t_batch = _best(lambda: p.cost_batch(G), reps, 2 if quick else 5) / m
+    t_cost = _best(lambda: p.cost(g), reps, 20 if quick else 50)
+    t_grad = _best(lambda: p.gradient(g), reps, 5 if quick else 20)
+    c = CLoop(p.loop)
+    t_c = _best(lambda: c(g), reps, 20 if quick else 50)
+    t_np = _best(lambda: simulate_reference(p.loop, g), 1, 1)
+    return {"plant": key, "step": p.step, "steps": p.loop.N, "block": p.loop.L,
+            "backend": p.how,
+            "batch_evals_per_s": 1 / t_batch, "cost_evals_per_s": 1 / t_cost,
+            "c_loop_evals_per_s": 1 / t_c, "numpy_evals_per_s": 1 / t_np,
+            "gradient_over_cost": t_grad / t_cost,
+            "batch_over_c": t_c / t_batch, "cost_over_c": t_c / t_cost,
+            "batch_over_numpy": t_np / t_batch,
+            "J": p.cost(g), "J_c_loop": c(g)[0]}
+
+
+def _batch_time(p, g, quick: bool) -> float:
+    m = 32
+    G = np.tile(g, (m, 1)) * (1 + 1e-3 * np.random.default_rng(0).standard_normal((m, p.n_gains)))
+    p.cost_batch(G)
+    return _best(lambda: p.cost_batch(G), 3 if quick else 5, 2 if quick else 4) / m
+
+
+def run_scaling(quick: bool = False, steps: int = 4000) -> dict:
+    """Cost per element-step against plant size (2x2, 3x3, 4x4) and against the number of steps.
+
+    Every plant runs ``steps`` steps at its default step (the horizon is set
+    to ``steps * h``); the gains are small stabilizing PI gains, since the
+    arithmetic per step does not depend on their values. Wood-Berry is also
+    run at 1/4, 1/2, 1 and 2 times ``steps``.
+    """
+    from ..loop.problem import Problem, default_step
+    from ..plants.catalogue import load_plant
+    size_rows = []
+    for key in ("WB", "OLMR", "A1"):
+        plant = load_plant(key)
+        h = default_step(plant)
+        p = Problem(plant, step=h, horizon=steps * h)
+        n_el = len(p.loop.elements)
+        g = np.tile([0.05, 0.001, 0.0], p.n)
+        t = _batch_time(p, g, quick)
+        size_rows.append({"plant": key, "n": p.n, "elements": n_el, "steps": p.loop.N,
+                          "eval_s": t, "ns_per_element_step": 1e9 * t / (n_el * p.loop.N)})
+    step_rows = []
+    plant = load_plant("WB")
+    h = default_step(plant)
+    for mult in (0.25, 0.5, 1, 2):
+        p = Problem(plant, step=h, horizon=mult * steps * h)
+        t = _batch_time(p, np.array([0.2, 0.002, 0.2, -0.2, -0.01, -0.5]), quick)
+        step_rows.append({"steps": p.loop.N, "eval_s": t, "ns_per_step": 1e9 * t / p.loop.N})
+    base = size_rows[0]["ns_per_element_step"]
+    return {"by_size": size_rows, "by_steps": step_rows,
+            "size_ratio_4x4_over_2x2": size_rows[-1]["ns_per_element_step"] / base,
+            "steps_ratio_max_over_min": max(r["ns_per_step"] for r in step_rows)
+            / min(r["ns_per_step"] for r in step_rows)}
+
+
+def run_bench(plants=None, quick: bool = False, scaling: bool = True) -> dict:
+    from ..plants.catalogue import PAPER_PLANTS
+    import os
+    cases = [(k, None) for k in (plants or PAPER_PLANTS)]
+    if plants is None:
+        cases.append(("WB", 0.01))
+    rows = [bench_one(k, h, quick) for k, h in cases]
+    out = {"cpus": os.cpu_count(), "rows": rows}
+    if scaling:
+        out["scaling"] = run_scaling(quick)
+    return out
+
+
+def format_bench(res: dict) -> str:
+    head = (f"{'plant':5} {'h':>6} {'steps':>6} {'batch/s':>9} {'cost/s':>9} {'C/s':>9} {'NumPy/s':>8} "
+            f"{'batch/C':>8} {'cost/C':>7} {'grad/cost':>9}")
+    lines = [f"cost evaluations per second ({res['cpus']} CPUs; C loop and NumPy on one core)", head]
+    for r in res["rows"]:
+        lines.append(f"{r['plant']:5} {r['step']:6g} {r['steps']:6d} {r['batch_evals_per_s']:9.0f} "
+                     f"{r['cost_evals_per_s']:9.0f} {r['c_loop_evals_per_s']:9.0f} "
+                     f"{r['numpy_evals_per_s']:8.2f} {r['batch_over_c']:8.2f} {r['cost_over_c']:7.2f} "
+                     f"{r['gradient_over_cost']:9.2f}")
+    wb = [r for r in res["rows"] if r["plant"] == "WB" and abs(r["step"] - 0.01) < 1e-12]
+    if wb:
+        r = wb[0]
+        lines.append(f"Wood-Berry at h = 0.01 ({r['steps']} steps): cost_batch reaches "
+                     f"{r['batch_over_c']:.2f}x the plain C loop's rate (bar: >= 0.5); "
+                     f"a gradient costs {r['gradient_over_cost']:.2f} cost evaluations (bar: <= 5)")
+    sc = res.get("scaling")
+    if sc:
+        lines.append("cost_batch time per element-step against plant size (same number of steps)")
+        for r in sc["by_size"]:
+            lines.append(f"  {r['plant']:5} {r['n']}x{r['n']} {r['elements']:3d} elements {r['steps']:6d} steps "
+                         f"{1e3 * r['eval_s']:8.3f} ms/eval {r['ns_per_element_step']:7.2f} ns/element-step")
+        lines.append(f"  4x4 / 2x2 per element-step: {sc['size_ratio_4x4_over_2x2']:.2f} (bar: <= 2)")
+        lines.append("cost_batch time against the number of steps (Wood-Berry)")
+        for r in sc["by_steps"]:
+            lines.append(f"  {r['steps']:6d} steps {1e3 * r['eval_s']:8.3f} ms/eval {r['ns_per_step']:7.2f} ns/step")
+        lines.append(f"  largest / smallest ns per step: {sc['steps_ratio_max_over_min']:.2f} (1 = linear)")
+    return "\n".join(lines)

@@ -1,0 +1,141 @@
+"""Argument parsing shared by the study scripts in ``studies/``.
+
+Every script reports a bad argument as one line on stderr with exit status 2
+(:class:`Parser`), parses comma-separated names case-insensitively
+(:func:`names`), and prints elapsed times as ``m:ss`` or ``h:mm:ss``
+(:func:`clock`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+
+__all__ = ["Parser", "names", "positive_int", "nonneg_int", "clock", "raise_interrupt", "run_with_progress",
+           "add_stability_flags", "stability_mode"]
+
+
+class Parser(argparse.ArgumentParser):
+    """Bad arguments: one line on stderr, exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def names(text: str, what: str, allowed: dict[str, str]) -> list[str]:
+    """Comma-separated names, looked up in ``allowed`` (lower-case spelling -> canonical name).
+
+    Duplicates are dropped, order is kept. Raises ``argparse.ArgumentTypeError``
+    naming the first unknown item, or when no name is given.
+    """
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        key = allowed.get(item.lower())
+        if key is None:
+            raise argparse.ArgumentTypeError(
+                f"unknown {what} {item!r} (choose from {', '.join(sorted(set(allowed.values())))})")
+        if key not in out:
+            out.append(key)
+    if not out:
+        raise argparse.ArgumentTypeError(f"no {what} given")
+    return out
+
+
+def _int(text: str, least: int, what: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a {what} integer, got {text!r}") from None
+    if v < least:
+        raise argparse.ArgumentTypeError(f"expected a {what} integer, got {v}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """An integer ``>= 1`` (argparse ``type=``)."""
+    return _int(text, 1, "positive")
+
+
+def nonneg_int(text: str) -> int:
+    """An integer ``>= 0`` (argparse ``type=``)."""
+    return _int(text, 0, "non-negative")
+
+
+def clock(seconds) -> str:
+    """``m:ss`` (or ``h:mm:ss`` from an hour on); ``"?"`` for None or non-finite."""
+    if seconds is None or not math.isfinite(seconds):
+        return "?"
+    s = int(round(seconds))
+    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:d}:{s % 60:02d}"
+
+
+def add_stability_flags(parser: argparse.ArgumentParser) -> None:
+    """``--allow-unstable`` and ``--settle``, mutually exclusive (see :func:`stability_mode`)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--allow-unstable", action="store_true",
+                       help="minimize the paper's plain cost, which can prefer slowly unstable gains "
+                            "(default: only closed-loop stable gains are accepted)")
+    group.add_argument("--settle", action="store_true",
+                       help="accept only gains whose every closed-loop mode decays with a time constant of "
+                            "at most the horizon")
+
+
+def stability_mode(args) -> str:
+    """The ``stability`` of :func:`toolkit.study.runner.run_study` chosen by :func:`add_stability_flags`."""
+    return "ignore" if args.allow_unstable else "settle" if args.settle else "require"
+
+
+def raise_interrupt(signum, frame):
+    """Signal handler (for SIGTERM) that raises KeyboardInterrupt, so a study stops as on Ctrl-C."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def run_with_progress(total: int, run) -> tuple[int, float, dict]:
+    """Call ``run(progress)`` (a :func:`toolkit.study.runner.run_study` call), printing a line per unit.
+
+    SIGTERM stops the study as Ctrl-C does; either way the units already
+    finished stay on disk and one line on stderr says how to resume.
+
+    Parameters
+    ----------
+    total : int
+        Number of units of the study (for the ``[k/total]`` counter).
+    run : callable
+        ``run(progress)``; ``progress`` is the callback to pass to ``run_study``.
+
+    Returns
+    -------
+    (int, float, dict)
+        Exit status (0, or 130 when interrupted), wall time in seconds, and the
+        counts ``{"computed", "skipped"}`` of units computed now and found finished.
+    """
+    width = len(str(total))
+    state = {"computed": 0, "skipped": 0}
+
+    def progress(p):
+        state["skipped" if p.skipped else "computed"] += 1
+        what = "already done" if p.skipped else f"J = {p.J:.10g}"
+        print(f"[{p.done:{width}d}/{p.total}] {p.plant} {p.algorithm} run {p.run}: {what}; "
+              f"best {p.plant} J {p.best:.10g}; elapsed {clock(p.elapsed)}, "
+              f"remaining ~{clock(p.remaining)}", flush=True)
+
+    old = signal.signal(signal.SIGTERM, raise_interrupt)
+    t0 = time.perf_counter()
+    try:
+        run(progress)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted after {clock(time.perf_counter() - t0)}: {state['computed'] + state['skipped']} "
+              f"of {total} units finished and kept; run the same command again to resume", file=sys.stderr)
+        return 130, time.perf_counter() - t0, state
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    wall = time.perf_counter() - t0
+    print(f"total wall time {wall:.1f} s ({clock(wall)}) for {state['computed']} computed and "
+          f"{state['skipped']} already finished units", flush=True)
+    return 0, wall, state

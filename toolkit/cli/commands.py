@@ -1,0 +1,298 @@
+"""``python -m toolkit``: cost, convergence, fidelity, bench, tune, analyze and baseline commands.
+
+Every user error (unknown plant, bad gains, bad horizon or step, malformed plant
+file) ends with one line on stderr naming the problem and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+from ..plants.model import PlantError
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """A one-line user error."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _floats(text: str, what: str) -> np.ndarray:
+    out = []
+    for item in text.split(","):
+        try:
+            out.append(float(item))
+        except ValueError:
+            raise UsageError(f"{what}: {item.strip()!r} is not a number") from None
+    return np.array(out)
+
+
+def _problem(args, **kw):
+    from ..loop.problem import Problem
+    return Problem(args.plant, step=args.step, horizon=args.horizon, **kw)
+
+
+def _emit(args, payload: dict, text: str):
+    print(json.dumps(payload, indent=2) if args.json else text)
+
+
+# ---------------------------------------------------------------------- commands
+def cmd_cost(args):
+    p = _problem(args)
+    g = p.check_gains(_floats(args.gains, "gains"))
+    J = p.cost(g)
+    itse, isco = p.terms(g)
+    payload = {"plant": p.plant.key or p.plant.name, "J": J, "itse": itse.tolist(),
+               "isco": isco.tolist(), "horizon": p.horizon, "step": p.step, "gains": g.tolist(),
+               "time_unit": p.plant.time_unit, "backend": p.how}
+    lines = [f"{p.plant.name}: J = {J:.10g}  (horizon {p.horizon:g} {p.plant.time_unit}, "
+             f"step {p.step:g}, {p.how})"]
+    for i in range(p.n):
+        lines.append(f"  loop {i + 1}: ITSE = {itse[i]:.10g}  ISCO = {isco[i]:.10g}")
+    _emit(args, payload, "\n".join(lines))
+
+
+def convergence_rows(plant, gains, step=None, horizon=None):
+    """J at h, h/2, h/4 and the Richardson-extrapolated limit, on CasADi's VM."""
+    from ..loop.problem import Problem
+    base = Problem(plant, step=step, horizon=horizon, backend="vm")
+    h = base.step
+    Js = [base.cost(gains)] + [Problem(plant, step=h / m, horizon=horizon, backend="vm").cost(gains)
+                               for m in (2, 4)]
+    d1, d2 = Js[0] - Js[1], Js[1] - Js[2]
+    order = math.log2(d1 / d2) if d1 * d2 > 0 else float("nan")
+    p_eff = order if math.isfinite(order) and order > 0.5 else 2.0
+    limit = Js[2] + (Js[2] - Js[1]) / (2 ** p_eff - 1)
+    return {"plant": base.plant.key or base.plant.name, "step": h, "J": Js, "order": order,
+            "J_limit": limit, "rel_error_at_step": Js[0] / limit - 1}
+
+
+def cmd_convergence(args):
+    from ..plants.catalogue import PAPER_PLANTS
+    from ..plants.paper import GAINS
+    plants = [args.plant] if args.plant else list(PAPER_PLANTS)
+    rows = []
+    for key in plants:
+        if args.gains:
+            g = _floats(args.gains, "gains")
+        else:
+            if key not in GAINS:
+                raise UsageError(f"convergence: no paper gains for {key!r}; pass --gains")
+            g = np.asarray(GAINS[key]["ca"])
+        rows.append(convergence_rows(key, g, args.step, args.horizon))
+    text = [f"{'plant':6} {'h':>8} {'J(h)':>16} {'J(h/2)':>16} {'J(h/4)':>16} {'order':>6} "
+            f"{'J limit':>16} {'err(h)':>10}"]
+    for r in rows:
+        text.append(f"{r['plant']:6} {r['step']:8g} {r['J'][0]:16.10g} {r['J'][1]:16.10g} {r['J'][2]:16.10g} "
+                    f"{r['order']:6.2f} {r['J_limit']:16.10g} {100 * r['rel_error_at_step']:+9.5f}%")
+    _emit(args, {"rows": rows}, "\n".join(text))
+
+
+def fidelity_rows(step=None):
+    """The paper's Table I/II gains evaluated by our cost against its Table III means."""
+    from ..plants.paper import GAINS, TABLE3
+    from ..loop.problem import Problem
+    rows = []
+    for key, algos in GAINS.items():
+        p = Problem(key, step=step)
+        for algo, g in algos.items():
+            J = p.cost(g)
+            mean = TABLE3[key][algo][0]
+            rows.append({"plant": key, "algorithm": algo, "J": J, "paper_mean": mean,
+                         "rel_diff": J / mean - 1})
+    return rows
+
+
+def cmd_fidelity(args):
+    rows = fidelity_rows(args.step)
+    text = [f"{'plant':5} {'alg':4} {'J (ours)':>14} {'Table III mean':>15} {'diff':>8}"]
+    text += [f"{r['plant']:5} {r['algorithm']:4} {r['J']:14.8g} {r['paper_mean']:15.8g} "
+             f"{100 * r['rel_diff']:+7.3f}%" for r in rows]
+    worst = max(abs(r["rel_diff"]) for r in rows)
+    text.append(f"largest |difference|: {100 * worst:.3f}% (bar: 1.5%)")
+    _emit(args, {"rows": rows, "max_abs_rel_diff": worst}, "\n".join(text))
+
+
+def cmd_bench(args):
+    from ..bench.speed import run_bench, format_bench
+    res = run_bench(plants=args.plants.split(",") if args.plants else None, quick=args.quick,
+                    scaling=not args.no_scaling)
+    _emit(args, res, format_bench(res))
+
+
+def cmd_tune(args):
+    from .args import stability_mode
+    from ..optimize.tune import tune
+    res = tune(args.plant, args.algorithm, seed=args.seed, budget=args.budget, polish=args.polish,
+               step=args.step, horizon=args.horizon,
+               stability=stability_mode(args))
+    from ..optimize.tune import format_tune
+    _emit(args, res, format_tune(res))
+
+
+def analyze(problem, gains, worst_case: str = "sample", n: int = 32, seed: int = 0) -> dict:
+    """Stability verdict and robustness figures of decentralized PID ``gains`` on ``problem``."""
+    from ..analysis.robustness import loop_margins, luyben_lcm, worst_case_cost
+    from ..loop.stability import closed_loop_stable
+    g = problem.check_gains(gains)
+    st = closed_loop_stable(problem, g)
+    Tf = problem.loop.derivative_filter
+    plant = problem.loop.plant
+    Lcm, w_peak = luyben_lcm(plant, g, Tf)
+    margins = loop_margins(plant, g, Tf)
+    wc = worst_case_cost(problem, g, rel=0.2, mode=worst_case, n=n, seed=seed)
+    keep = ("gain_margin", "gain_margin_db", "phase_margin_deg", "w_phase_crossover", "w_gain_crossover")
+    return {"plant": problem.plant.key or problem.plant.name, "gains": g.tolist(), "J": problem.cost(g),
+            "stable": bool(st["stable"]), "spectral_radius": float(st["spectral_radius"]),
+            "nyquist_stable": bool(st["nyquist"]["stable"]), "agree": bool(st["agree"]),
+            "Lcm_db": float(Lcm), "Lcm_w": float(w_peak),
+            "margins": [{k: _plainf(m.get(k)) for k in keep if k in m} for m in margins],
+            "J_worst_20pct": float(wc["worst_J"]), "worst_case_mode": worst_case,
+            "worst_case_corners": int(np.size(wc["J"])), "worst_case_unstable": int(wc["n_unstable"])}
+
+
+def _plainf(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return v
+
+
+def cmd_analyze(args):
+    p = _problem(args)
+    r = analyze(p, _floats(args.gains, "gains"), "corners" if args.all_corners else "sample", args.samples)
+    lines = [f"{p.plant.name}: J = {r['J']:.8g}; closed loop {'STABLE' if r['stable'] else 'UNSTABLE'} "
+             f"(sampled spectral radius {r['spectral_radius']:.6f}, Nyquist "
+             f"{'stable' if r['nyquist_stable'] else 'unstable'}{'' if r['agree'] else ', DISAGREE'})",
+             f"  Luyben L_cm = {r['Lcm_db']:.3f} dB at {r['Lcm_w']:.4g} rad/{p.plant.time_unit}"]
+    for i, m in enumerate(r["margins"]):
+        lines.append(f"  loop {i + 1} (others closed): GM = {m.get('gain_margin_db', float('nan')):.3f} dB, "
+                     f"PM = {m.get('phase_margin_deg', float('nan')):.2f} deg")
+    lines.append(f"  worst J with every plant gain and delay off by +-20 % ({r['worst_case_corners']} "
+                 f"{'corners' if r['worst_case_mode'] == 'corners' else 'sampled corners'}, "
+                 f"{r['worst_case_unstable']} unstable): {r['J_worst_20pct']:.6g}")
+    _emit(args, r, "\n".join(lines))
+
+
+def cmd_baseline(args):
+    from ..analysis.classical import blt, ziegler_nichols_pi
+    from ..plants.catalogue import load_plant
+    plant = load_plant(args.plant)
+    r = ziegler_nichols_pi(plant) if args.method == "zn" else blt(plant)
+    out = {"plant": plant.key or plant.name, "method": args.method,
+           "Kc": np.asarray(r["Kc"]).tolist(), "tauI": np.asarray(r["tauI"]).tolist(),
+           "gains": np.asarray(r["gains"]).tolist()}
+    if args.method == "blt":
+        out.update(F=float(r["F"]), Lcm_db=float(r["Lcm_db"]), stable=bool(r["stable"]))
+    else:
+        out.update(Ku=np.asarray(r["Ku"]).tolist(), Pu=np.asarray(r["Pu"]).tolist())
+    lines = [f"{plant.name} {args.method.upper()} PI" + (f" (F = {out['F']:.4f}, L_cm = {out['Lcm_db']:.3f} dB)"
+                                                           if args.method == "blt" else "")]
+    for i, (kc, ti) in enumerate(zip(out["Kc"], out["tauI"])):
+        lines.append(f"  loop {i + 1}: Kc = {kc:.5g}, tauI = {ti:.5g} {plant.time_unit}")
+    lines.append("  gains: " + ",".join(f"{v:.6g}" for v in out["gains"]))
+    _emit(args, out, "\n".join(lines))
+
+
+# ---------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    from .args import add_stability_flags
+    ap = _Parser(prog="python -m toolkit",
+                 description="Multiloop PID tuning for delayed multivariable plants.")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def common(p, gains=True, gains_required=True):
+        p.add_argument("--plant", required=True, help="catalogue name/alias (WB, VL, WW, OR, ...) or TOML file")
+        if gains:
+            p.add_argument("--gains", required=gains_required,
+                           help="Kp1,Ki1,Kd1,Kp2,... (3 per loop, comma-separated)")
+        p.add_argument("--horizon", type=float, help="cost horizon T (plant time unit)")
+        p.add_argument("--step", type=float, help="sample step h (plant time unit)")
+        p.add_argument("--json", action="store_true", help="print a JSON object")
+
+    p = sub.add_parser("cost", help="J and per-loop ITSE/ISCO of given gains")
+    common(p)
+    p.set_defaults(func=cmd_cost)
+
+    p = sub.add_parser("convergence", help="J at h, h/2, h/4 and the extrapolated limit")
+    p.add_argument("--plant", help="one plant (default: the paper's four)")
+    p.add_argument("--gains", help="gains (default: the paper's CA gains)")
+    p.add_argument("--horizon", type=float)
+    p.add_argument("--step", type=float)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_convergence)
+
+    p = sub.add_parser("fidelity", help="the paper's gains against its Table III")
+    p.add_argument("--step", type=float)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_fidelity)
+
+    p = sub.add_parser("bench", help="evaluations per second against NumPy and plain C loops")
+    p.add_argument("--plants", help="comma-separated plants (default: the paper's four)")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--no-scaling", action="store_true", help="skip the plant-size and step-count sweep")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("analyze", help="stability verdict and robustness figures of given gains")
+    common(p)
+    p.add_argument("--all-corners", action="store_true",
+                   help="worst case over all 2^(2 n^2) corners (default: 32 sampled corners, seed 0)")
+    p.add_argument("--samples", type=int, default=32, help="sampled corners for the worst case")
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser("baseline", help="classical PI settings: Ziegler-Nichols or Luyben's BLT")
+    p.add_argument("--plant", required=True)
+    p.add_argument("--method", required=True, choices=["zn", "blt"])
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_baseline)
+
+    p = sub.add_parser("tune", help="tune with an EA, optionally polish with Ipopt")
+    common(p, gains=False)
+    p.add_argument("--algorithm", required=True, choices=["ga", "es", "ca"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--budget", type=int, help="cost evaluations (default: the shared EA budget)")
+    p.add_argument("--polish", action="store_true", help="polish the EA's best with Ipopt")
+    add_stability_flags(p)
+    p.set_defaults(func=cmd_tune)
+    return ap
+
+
+def _join_negative_values(argv):
+    # "--gains -0.2,0.1" would read as an option: glue values that look like numbers.
+    out, it = [], iter(argv)
+    for a in it:
+        if a in ("--gains", "--horizon", "--step", "--seed", "--budget"):
+            nxt = next(it, None)
+            out.append(a if nxt is None else f"{a}={nxt}")
+        else:
+            out.append(a)
+    return out
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_parser().parse_args(_join_negative_values(argv))
+        args.func(args)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, PlantError, OSError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return 0

@@ -1,0 +1,369 @@
+"""The sampled decentralized-PID closed loop as a CasADi graph.
+
+Formulation
+-----------
+The step-by-step simulation is unrolled, in SX, over a *block* of ``L`` steps;
+a chain of block calls covers the ``N + 1`` samples. The block state carries,
+per plant input ``j``, only the last ``H_j`` one-sided inputs ``u+-`` (``H_j``
+= the largest lag any element on that input reads), the element states, the
+PID states and the cost accumulators. Inside a block a delayed input is a
+plain symbolic reference, into that history or to an input computed earlier
+in the same block, so a step costs the same arithmetic whatever the delays;
+the history is copied once per block, ``2 H_j / L`` copies per step. ``L``
+near ``max H_j`` (capped, to keep gcc fast) makes that a few copies per step
+and keeps the generated C small enough to compile in seconds.
+
+Controller (per loop ``i``; one-sided values at node ``t = k h``, see
+:mod:`toolkit.loop.sampling`)::
+
+    e+-  = r - y+-
+    I[k] = I[k-1] + h/2 (e+[k-1] + e-[k])                 trapezoidal integral, I[0] = 0
+    D+-  = -Kd dy/dt+-                                    ideal derivative (Tf = 0), or
+    D+-  = Kd (e+- - xi[k]) / Tf,  xi' = (e - xi) / Tf    filtered, xi exact for linear e
+    u+-  = Kp e+- + Ki I[k] + D+-
+
+with the loop at rest before the step (``u-[0] = 0``) and ``e(0-) = e(0)``
+for the derivative (no kick). Between nodes ``u`` is the line from ``u+[k]``
+to ``u-[k+1]``.
+
+Cost (per loop), trapezoidal over each step with one-sided end values::
+
+    ITSE = int_0^T t e^2 dt,   ISCO = int_0^T u^2 dt
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .sampling import MINUS, PLUS, DiscreteElement, discretize, foh_integrals
+from ..plants.model import Plant
+
+__all__ = ["SampledLoop"]
+
+#: Largest block (steps unrolled into one SX function).
+MAX_BLOCK = 100
+#: Smallest block: below this the per-block call overhead dominates.
+MIN_BLOCK = 25
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    """A decentralized PID loop around a (paired, square) plant, sampled at ``h``.
+
+    Parameters
+    ----------
+    plant : Plant
+        Square plant whose input ``i`` is driven by loop ``i`` (see
+        :meth:`Plant.paired`).
+    h : float
+        Sample step, in the plant's time unit.
+    horizon : float
+        Cost horizon ``T``, same unit; ``N = round(T/h)`` steps.
+    derivative_filter : float
+        Derivative filter time constant ``Tf`` (0: unfiltered).
+    block : int or None
+        Steps per block; default chosen from the delays.
+    """
+
+    plant: Plant
+    h: float
+    horizon: float
+    derivative_filter: float = 0.0
+    block: int | None = None
+
+    def __post_init__(self):
+        n, m = self.plant.shape
+        if n != m:
+            raise ValueError(f"closed loop needs a square (paired) plant, got {n}x{m}")
+        if not (math.isfinite(self.h) and self.h > 0):
+            raise ValueError(f"step must be positive, got {self.h}")
+        if not (math.isfinite(self.horizon) and self.horizon > 0):
+            raise ValueError(f"horizon must be positive, got {self.horizon}")
+        if self.horizon < self.h:
+            raise ValueError(f"horizon {self.horizon} is shorter than the step {self.h}")
+        if not (math.isfinite(self.derivative_filter) and self.derivative_filter >= 0):
+            raise ValueError(f"derivative filter must be >= 0, got {self.derivative_filter}")
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def n(self) -> int:
+        """Number of loops."""
+        return self.plant.shape[0]
+
+    @property
+    def N(self) -> int:
+        """Number of steps; samples run over ``k = 0..N``."""
+        return max(1, int(round(self.horizon / self.h)))
+
+    @cached_property
+    def elements(self) -> dict[tuple[int, int], DiscreteElement]:
+        """Sampled nonzero elements keyed by ``(output, input)``."""
+        out = {}
+        for i in range(self.n):
+            for j in range(self.n):
+                el = self.plant[i, j]
+                if not el.is_zero:
+                    out[i, j] = discretize(el, self.h)
+        return out
+
+    @cached_property
+    def history(self) -> tuple[int, ...]:
+        """``H_j``: past inputs kept per plant input."""
+        H = [1] * self.n
+        for (_, j), de in self.elements.items():
+            H[j] = max(H[j], de.lookback)
+        return tuple(H)
+
+    @cached_property
+    def L(self) -> int:
+        """Steps per block."""
+        if self.block is not None:
+            return max(1, min(int(self.block), self.N + 1))
+        want = min(max(max(self.history), MIN_BLOCK), MAX_BLOCK)
+        # Even out the blocks so the padded tail is small.
+        nb = math.ceil((self.N + 1) / want)
+        return math.ceil((self.N + 1) / nb)
+
+    @property
+    def n_blocks(self) -> int:
+        return math.ceil((self.N + 1) / self.L)
+
+    @cached_property
+    def hist_layout(self) -> dict[tuple[int, str], slice]:
+        """Slices ``(input j, sign)`` of the history vector (oldest first) and of a block's new inputs.
+
+        The history holds ``u<sign>_j[k-H_j], ..., u<sign>_j[k-1]``; a block's
+        new-input vector holds ``L`` values per ``(j, sign)`` in the same order.
+        """
+        lay, pos = {}, 0
+        for j, H in enumerate(self.history):
+            for sign in (PLUS, MINUS):
+                lay[j, sign] = slice(pos, pos + H)
+                pos += H
+        return lay
+
+    @property
+    def n_hist(self) -> int:
+        return sum(self.history) * 2
+
+    @cached_property
+    def state_layout(self) -> dict[str, slice]:
+        """Slices of the (small) block state vector: element, PID and cost states."""
+        lay, pos = {}, 0
+        for (i, j), de in self.elements.items():
+            lay[f"el{i}_{j}"] = slice(pos, pos + de.order)
+            pos += de.order
+        for name in ("I", "eprev", "xi", "itse", "isco"):
+            lay[name] = slice(pos, pos + self.n)
+            pos += self.n
+        lay["_size"] = slice(0, pos)
+        return lay
+
+    @property
+    def n_state(self) -> int:
+        return self.state_layout["_size"].stop
+
+    def initial_state(self, r):
+        """Fold state at ``t = 0`` for set-points ``r`` (numeric or symbolic)."""
+        lay = self.state_layout
+        parts = []
+        for key, sl in lay.items():
+            if key == "_size":
+                continue
+            size = sl.stop - sl.start
+            if key == "I":
+                parts.append(-self.h * r)  # e = r "before" 0, so I[0] = 0 after the first trapezoid
+            elif key in ("eprev", "xi"):
+                parts.append(r)  # e(0-) = e(0) = r: no derivative kick
+            else:
+                parts.append(ca.DM.zeros(size))
+        return ca.vertcat(*parts)
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        """``(5L, n_blocks)`` per-sample weights, row groups of ``L``.
+
+        ITSE weight of ``e+`` and of ``e-``, ISCO weight of ``u+`` and of ``u-``
+        (half a step each side of a node, times ``t`` for ITSE), and the rest
+        mask (``u-[0] = 0``).
+        """
+        N, h, L = self.N, self.h, self.L
+        k = np.arange(self.n_blocks * L)
+        t = k * h
+        right = np.where(k < N, h / 2, 0.0)
+        left = np.where((k >= 1) & (k <= N), h / 2, 0.0)
+        rows = [right * t, left * t, right, left, (k >= 1).astype(float)]
+        return np.vstack([r.reshape(-1, L).T for r in rows])
+
+    # ------------------------------------------------------------------ graph
+    def block_function(self, trajectories: bool = False) -> ca.Function:
+        """SX function ``(s, hist, gains, r, w) -> (s_next, u_new[, y, u])`` for one block.
+
+        ``hist`` is laid out by :attr:`hist_layout`; ``u_new`` holds the block's
+        ``L`` new one-sided inputs per ``(j, sign)``; ``gains`` is
+        ``(Kp1, Ki1, Kd1, Kp2, ...)``; ``w`` one column of :attr:`weights`;
+        ``y`` and ``u`` are ``(n, L)`` right-limit samples. The history is not
+        passed through: shifting it is left to the MX level (one memcpy-like
+        copy), which keeps the SX code, and gcc's time, to the arithmetic.
+        """
+        n, L, h, Tf = self.n, self.L, self.h, self.derivative_filter
+        lay = self.state_layout
+        s = ca.SX.sym("s", self.n_state)
+        hist = ca.SX.sym("hist", self.n_hist)
+        g = ca.SX.sym("gains", 3 * n)
+        r = ca.SX.sym("r", n)
+        w = ca.SX.sym("w", 5 * L)
+
+        def part(key):
+            return [s[k] for k in range(lay[key].start, lay[key].stop)]
+
+        x = {ij: part(f"el{ij[0]}_{ij[1]}") for ij in self.elements}
+        H = self.history
+        # buf[j][sign][H[j] + q - lag] is u<sign>_j[k - lag] at block step q
+        hl = self.hist_layout
+        buf = [{sign: [hist[k] for k in range(hl[j, sign].start, hl[j, sign].stop)]
+                for sign in (PLUS, MINUS)} for j in range(n)]
+        I, ep, xi, itse, isco = (part(k) for k in ("I", "eprev", "xi", "itse", "isco"))
+        Kp, Ki, Kd = ([g[3 * i + c] for i in range(n)] for c in range(3))
+        if Tf:
+            fE, fF1, fF2 = foh_integrals(np.array([[-1 / Tf]]), np.array([[1 / Tf]]), h)
+            fa, fb = float(fF1[0] - fF2[0] / h), float(fF2[0] / h)
+        ys, us = [], []
+
+        def lin(terms, j, q):
+            acc = 0
+            for sign, lag, c in terms:
+                acc = acc + float(c) * buf[j][sign][H[j] + q - lag]
+            return acc
+
+        for q in range(L):
+            y = {PLUS: [0] * n, MINUS: [0] * n}
+            yd = {PLUS: [0] * n, MINUS: [0] * n}
+            for (i, j), de in self.elements.items():
+                cx = _dot(de.C, x[i, j])
+                cax = _dot(de.CA, x[i, j])
+                for side in (PLUS, MINUS):
+                    v = lin(de.v_terms[side], j, q)
+                    y[side][i] = y[side][i] + cx + _scale(de.D, v)
+                    if not Tf:
+                        sl = lin(de.s_terms[side], j, q) if de.D != 0.0 else 0
+                        yd[side][i] = yd[side][i] + cax + _scale(de.CB, v) + _scale(de.D, sl)
+            up = []
+            for i in range(n):
+                em, epl = r[i] - y[MINUS][i], r[i] - y[PLUS][i]
+                I[i] = I[i] + (h / 2) * (ep[i] + em)
+                if Tf:
+                    xi[i] = float(fE[0, 0]) * xi[i] + fa * ep[i] + fb * em
+                    Dm, Dp = Kd[i] * ((em - xi[i]) / Tf), Kd[i] * ((epl - xi[i]) / Tf)
+                else:
+                    Dm, Dp = -Kd[i] * yd[MINUS][i], -Kd[i] * yd[PLUS][i]
+                um = w[4 * L + q] * (Kp[i] * em + Ki[i] * I[i] + Dm)
+                upl = Kp[i] * epl + Ki[i] * I[i] + Dp
+                ep[i] = epl
+                itse[i] = itse[i] + w[q] * epl ** 2 + w[L + q] * em ** 2
+                isco[i] = isco[i] + w[2 * L + q] * upl ** 2 + w[3 * L + q] * um ** 2
+                buf[i][MINUS].append(um)
+                buf[i][PLUS].append(upl)
+                up.append(upl)
+            for (i, j), de in self.elements.items():
+                xo = x[i, j]
+                xn = [_dot(de.Phi[a], xo) for a in range(de.order)]
+                for sign, lag, c in de.x_terms:
+                    u_ref = buf[j][sign][H[j] + q - lag]
+                    xn = [xn[a] + _scale(c[a], u_ref) for a in range(de.order)]
+                x[i, j] = xn
+            if trajectories:
+                ys.append(ca.vertcat(*y[PLUS]))
+                us.append(ca.vertcat(*up))
+
+        parts = []
+        for key in lay:
+            if key.startswith("el"):
+                i, j = map(int, key[2:].split("_"))
+                parts += x[i, j]
+        parts += I + ep + xi + itse + isco
+        new = [v for j in range(n) for sign in (PLUS, MINUS) for v in buf[j][sign][H[j]:]]
+        outs, names = [ca.vertcat(*parts), ca.vertcat(*new)], ["s_next", "u_new"]
+        if trajectories:
+            outs += [ca.horzcat(*ys), ca.horzcat(*us)]
+            names += ["y", "u"]
+        return ca.Function("block_traj" if trajectories else "block", [s, hist, g, r, w], outs,
+                           ["s", "hist", "gains", "r", "w"], names, {"cse": True})
+
+    @cached_property
+    def _block(self) -> ca.Function:
+        # One instance shared by the cost and gradient graphs, so that code
+        # generation emits it (and gcc compiles it) once.
+        return self.block_function()
+
+    def cost_function(self, name: str = "cost") -> ca.Function:
+        """MX function ``(gains, r, wJ) -> (J, itse, isco)``; ``wJ = (w1, w2)``."""
+        n = self.n
+        g = ca.MX.sym("gains", 3 * n)
+        r = ca.MX.sym("r", n)
+        wJ = ca.MX.sym("wJ", 2)
+        sN = self._chain(self._block, g, r)
+        lay = self.state_layout
+        itse = sN[lay["itse"]]
+        isco = sN[lay["isco"]]
+        J = wJ[0] * ca.sum1(itse) + wJ[1] * ca.sum1(isco)
+        return ca.Function(name, [g, r, wJ], [J, itse, isco], ["gains", "r", "wJ"], ["J", "itse", "isco"])
+
+    def _chain(self, block: ca.Function, g, r, trajectories: bool = False):
+        # An explicit chain of block calls rather than Function.fold: fold's nested
+        # tower makes reverse mode recompute the forward pass at every level, which
+        # roughly doubled the gradient's cost; the flat chain stores each block's
+        # state and recomputes nothing.
+        s = self.initial_state(r)
+        hist = ca.MX(ca.DM.zeros(self.n_hist))
+        W, L, hl = self.weights, self.L, self.hist_layout
+        ys, us = [], []
+        for b in range(self.n_blocks):
+            out = block(s, hist, g, r, ca.DM(W[:, b]))
+            s, new = out[0], out[1]
+            if trajectories:
+                ys.append(out[2])
+                us.append(out[3])
+            segs = []
+            for m, ((j, sign), sl) in enumerate(hl.items()):
+                H = sl.stop - sl.start
+                fresh = new[m * L:(m + 1) * L]
+                segs.append(fresh[L - H:] if L >= H else ca.vertcat(hist[sl.start + L:sl.stop], fresh))
+            hist = ca.vertcat(*segs)
+        return (s, ca.horzcat(*ys), ca.horzcat(*us)) if trajectories else s
+
+    def gradient_function(self, name: str = "cost_grad") -> ca.Function:
+        """MX function ``(gains, r, wJ) -> (J, dJ/dgains)`` by reverse-mode AD."""
+        f = self.cost_function("cost_inner")
+        g = ca.MX.sym("gains", 3 * self.n)
+        r = ca.MX.sym("r", self.n)
+        wJ = ca.MX.sym("wJ", 2)
+        J = f(g, r, wJ)[0]
+        return ca.Function(name, [g, r, wJ], [J, ca.gradient(J, g)], ["gains", "r", "wJ"], ["J", "grad"])
+
+    def trajectory_function(self) -> ca.Function:
+        """MX function ``(gains, r) -> (y, u, itse, isco)``, ``y, u`` of shape ``(n, N+1)``."""
+        g = ca.MX.sym("gains", 3 * self.n)
+        r = ca.MX.sym("r", self.n)
+        sN, Y, U = self._chain(self.block_function(trajectories=True), g, r, trajectories=True)
+        lay = self.state_layout
+        return ca.Function("trajectory", [g, r],
+                           [Y[:, :self.N + 1], U[:, :self.N + 1], sN[lay["itse"]], sN[lay["isco"]]],
+                           ["gains", "r"], ["y", "u", "itse", "isco"])
+
+
+def _dot(row, xs):
+    acc = 0
+    for c, xv in zip(row, xs):
+        if c != 0.0:
+            acc = acc + float(c) * xv
+    return acc
+
+
+def _scale(c, v):
+    return float(c) * v if c != 0.0 else 0

@@ -1,0 +1,369 @@
+"""`Problem`: the multiloop PID tuning cost of one plant, compiled and ready to call."""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..plants.catalogue import load_plant
+from .graph import SampledLoop
+from .compile import compile_functions
+from ..plants.model import Plant
+
+__all__ = ["Problem", "Simulation", "default_step"]
+
+#: The paper's search box for every gain.
+GAIN_BOUNDS = (-6.0, 6.0)
+
+
+#: Cap on the default number of steps ``N = T/h`` (see :func:`default_step`).
+MAX_DEFAULT_STEPS = 20_000
+
+
+def _divides_all(c: float, delays) -> bool:
+    """Whether the step ``c`` divides every delay (to a relative 1e-9)."""
+    return all(abs(dl / c - round(dl / c)) < 1e-9 * max(1.0, dl / c) for dl in delays)
+
+
+def _capped_step(step: float, horizon: float, delays, max_steps: int) -> float:
+    """The cap of :func:`default_step`: the smallest 1-2-5 step with ``horizon/h <= max_steps``.
+
+    Among the 1-2-5 numbers in ``[horizon/max_steps, 10*horizon/max_steps)`` (one decade,
+    three candidates) the smallest that divides every delay; if none does, the smallest.
+    Returns ``step`` itself when it already keeps the count within the cap.
+    """
+    lo = horizon / max_steps
+    if step >= lo * (1 - 1e-12):
+        return step
+    e = math.floor(math.log10(lo))
+    cands = sorted(m * 10.0 ** k for k in (e, e + 1) for m in (1, 2, 5))
+    cands = [float(f"{c:.12g}") for c in cands if lo * (1 - 1e-12) <= c < 10 * lo * (1 - 1e-12)]
+    for c in cands:
+        if _divides_all(c, delays):
+            return c
+    return cands[0]
+
+
+def default_step(plant: Plant, horizon: float | None = None,
+                 max_steps: int | None = MAX_DEFAULT_STEPS) -> float:
+    """Default sample step for ``plant``, in its time unit.
+
+    Rule: the largest 1-2-5 number no larger than a twentieth of the shortest
+    significant delay or lag time constant that divides every significant
+    delay (so that the loop is second-order accurate, see
+    :mod:`toolkit.loop.sampling`); if none does down to a hundredth of that, the
+    1-2-5 number itself. A delay is *negligible* (it sets neither the step nor
+    the divisibility) when it is below 1 % of its own element's shortest lag.
+    On the paper's plants this puts J within 0.01 % of its step -> 0 limit;
+    ``python -m toolkit convergence`` prints J at h, h/2, h/4 and the
+    extrapolated limit for any plant.
+
+    Cap: if that step needs more than ``max_steps`` (default
+    :data:`MAX_DEFAULT_STEPS` = 20 000) steps over ``horizon``, the step is
+    instead the smallest 1-2-5 number ``h`` with ``horizon / h <= max_steps``
+    that divides every significant delay, searching one decade
+    (``[T/max_steps, 10 T/max_steps)``, three candidates); if none there
+    does, the smallest such number (the loop is then first order in ``h``).
+    Without the cap TY (T = 660 min) would get 0.01 min, 66 000 steps, whose
+    generated C takes more than 6 minutes to compile; with it TY gets 0.05 min
+    (13 200 steps; no 1-2-5 step from 0.05 to 0.2 divides its 0.71 min delay;
+    generated and compiled from an empty cache in 9.4 s on the 2-core
+    development machine) and A1 0.05 min (9 600 steps). The paper's plants
+    (at most 10 000 steps) are not affected: WB 0.05, VL 0.01, WW 0.2, OR 0.01.
+
+    Measured accuracy of the capped step (``python -m toolkit convergence
+    --plant TY --gains ...`` at the polished CA optimum of the n x n study,
+    J ~ 920.25; CasADi VM): J(0.05) = 920.08152 against the limit 920.25056
+    extrapolated from J(0.01), J(0.005), J(0.0025) (order 2.00, 0.01 divides
+    every delay), a relative error of -0.018 % (-0.068 % at 0.1, -0.0046 % at
+    0.025). The h, h/2, h/4 extrapolation that ``convergence --step 0.05``
+    itself prints (order 0.88, off-grid delays) overstates it at -0.030 %.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant (inputs in loop order or not: the rule only uses the set of
+        elements).
+    horizon : float, optional
+        The horizon ``T`` the step is for; default the plant's study horizon
+        ``plant.horizon``. With neither, the step is not capped.
+    max_steps : int or None
+        The cap on ``T/h``; ``None`` disables it.
+
+    Returns
+    -------
+    float
+        The step.
+    """
+    delays, scales = [], []
+    for row in plant.elements:
+        for el in row:
+            if el.is_zero:
+                continue
+            roots = np.roots(el.den) if len(el.den) > 1 else []
+            lags = [1.0 / abs(p) for p in roots if abs(p) > 0]
+            scales += lags
+            if el.delay > 0 and not (lags and el.delay < 0.01 * min(lags)):
+                delays.append(el.delay)
+    target = min(delays + scales or [20.0]) / 20
+    top = math.floor(math.log10(target))
+    cands = [m * 10.0 ** e for e in range(top, top - 3, -1) for m in (5, 2, 1)]
+    cands = [c for c in cands if c <= target * (1 + 1e-12)]
+    step = next((c for c in cands if _divides_all(c, delays)), cands[0])
+    step = float(f"{step:.12g}")
+    horizon = plant.horizon if horizon is None else horizon
+    if max_steps is not None and horizon is not None and horizon > 0:
+        step = _capped_step(step, float(horizon), delays, int(max_steps))
+    return step
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Closed-loop response to the set-point step.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N+1,)
+        Sample times, plant time unit.
+    y, u, e : ndarray, shape (n, N+1)
+        Process variables, manipulated variables (held from ``t[k]`` to
+        ``t[k+1]``) and errors ``r - y``, one row per loop.
+    r : ndarray, shape (n,)
+        Set-points.
+    itse, isco : ndarray, shape (n,)
+        Per-loop ``int t e^2 dt`` and ``int u^2 dt`` over the horizon.
+    J : float
+        ``w1 * sum(itse) + w2 * sum(isco)``.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    e: np.ndarray
+    r: np.ndarray
+    itse: np.ndarray
+    isco: np.ndarray
+    J: float
+
+
+class Problem:
+    """Cost ``J = sum_i int_0^T (w1 t e_i^2 + w2 u_i^2) dt`` of decentralized PID gains.
+
+    Parameters
+    ----------
+    plant : Plant or str
+        A plant, or a catalogue name/alias or TOML path for :func:`load_plant`.
+    step : float, optional
+        Sample step ``h`` (plant time unit); default :func:`default_step` for the horizon.
+    horizon : float, optional
+        ``T`` (plant time unit); default the plant's study horizon.
+    weights : (float, float)
+        ``(w1, w2)``.
+    setpoints : sequence of float, optional
+        Step sizes per loop at ``t = 0``; default all ones.
+    pairing : sequence of int, optional
+        ``pairing[i]`` is the input that loop ``i`` (output ``i``) drives;
+        default the diagonal.
+    derivative_filter : float
+        Derivative filter time constant ``Tf`` (plant time unit); 0 is none.
+    backend : {"auto", "compiled", "vm"}
+        ``"auto"`` compiles with the C compiler (cached on disk) and falls back
+        to CasADi's VM with a warning; ``"vm"`` never compiles.
+    workers : int, optional
+        Threads for :meth:`cost_batch`; default the number of CPUs.
+
+    Notes
+    -----
+    Gains are ``(Kp1, Ki1, Kd1, Kp2, Ki2, Kd2, ...)`` for the parallel PID
+    ``u = Kp e + Ki int e dt + Kd de/dt`` of each loop.
+    """
+
+    def __init__(self, plant, step: float | None = None, horizon: float | None = None,
+                 weights=(1.0, 1.0), setpoints=None, pairing=None, derivative_filter: float = 0.0,
+                 backend: str = "auto", workers: int | None = None):
+        self.plant = load_plant(plant)
+        self.pairing = None if pairing is None else tuple(int(p) for p in pairing)
+        paired = self.plant.paired(self.pairing)
+        horizon = self.plant.horizon if horizon is None else horizon
+        if horizon is None:
+            raise ValueError(f"plant {self.plant.name!r} has no study horizon; pass horizon=")
+        horizon = _positive(horizon, "horizon")
+        step = default_step(self.plant, horizon) if step is None else _positive(step, "step")
+        if step > horizon:
+            raise ValueError(f"step {step} is longer than the horizon {horizon}")
+        self.loop = SampledLoop(paired, step, horizon, float(derivative_filter))
+        self.n = self.loop.n
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (2,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"weights must be two non-negative numbers (w1, w2), got {weights!r}")
+        self.weights = w
+        r = np.ones(self.n) if setpoints is None else np.asarray(setpoints, dtype=float)
+        if r.shape != (self.n,) or not np.all(np.isfinite(r)):
+            raise ValueError(f"setpoints must be {self.n} finite numbers, got {setpoints!r}")
+        self.setpoints = r
+        if backend not in ("auto", "compiled", "vm"):
+            raise ValueError(f"backend must be 'auto', 'compiled' or 'vm', got {backend!r}")
+        self.backend = backend
+        self.workers = int(workers) if workers else (os.cpu_count() or 1)
+        self._lock = threading.Lock()
+        self._reset()
+
+    def _reset(self):
+        self._fns = {}
+        self._maps = {}
+        self._traj = None
+        self.how = None
+
+    # pickling (process pools): drop the compiled handles, reload from the disk cache
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        for k in ("_fns", "_maps", "_traj", "_lock"):
+            d.pop(k, None)
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._lock = threading.Lock()
+        self._reset()
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def step(self) -> float:
+        return self.loop.h
+
+    @property
+    def horizon(self) -> float:
+        return self.loop.horizon
+
+    @property
+    def n_gains(self) -> int:
+        return 3 * self.n
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` per gain: the paper's ``[-6, 6]``."""
+        return np.full(self.n_gains, GAIN_BOUNDS[0]), np.full(self.n_gains, GAIN_BOUNDS[1])
+
+    def __repr__(self):
+        return (f"Problem({self.plant.key or self.plant.name!r}, step={self.step:g}, "
+                f"horizon={self.horizon:g}, weights={tuple(self.weights)}, n={self.n})")
+
+    def check_gains(self, gains) -> np.ndarray:
+        """Gains as a float vector of length ``3n``, or a ValueError naming the problem."""
+        try:
+            g = np.asarray(gains, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"gains must be numbers, got {gains!r}") from None
+        if g.ndim != 1 or g.size != self.n_gains:
+            raise ValueError(f"expected {self.n_gains} gains (Kp, Ki, Kd for each of {self.n} loops), "
+                             f"got {g.size}")
+        if not np.all(np.isfinite(g)):
+            raise ValueError(f"gains must be finite, got {g.tolist()}")
+        return g
+
+    # ------------------------------------------------------------------ functions
+    def _function(self, which: str) -> ca.Function:
+        # Cost and gradient compile to separate libraries, each on first use:
+        # the EAs need only the cost, and gcc's time grows faster than the code.
+        with self._lock:
+            if which not in self._fns:
+                loop = self.loop
+                f = loop.cost_function("cost") if which == "cost" else loop.gradient_function("cost_grad")
+                how = "vm"
+                if self.backend != "vm":
+                    (f,), how = compile_functions([f])
+                    if self.backend == "compiled" and how == "vm":
+                        raise RuntimeError("backend='compiled' but no C compiler could be used")
+                self._fns[which] = f
+                self.how = how if self.how in (None, how) else f"{self.how}+{how}"
+            return self._fns[which]
+
+    def _args(self):
+        return [ca.DM(self.setpoints), ca.DM(self.weights)]
+
+    def cost(self, gains) -> float:
+        """J for one gain vector; ``inf`` when the response blows up."""
+        g = self.check_gains(gains)
+        J = float(self._function('cost')(g, *self._args())[0])
+        return J if math.isfinite(J) else math.inf
+
+    def terms(self, gains) -> tuple[np.ndarray, np.ndarray]:
+        """Per-loop ``(itse, isco)``, each of shape ``(n,)``."""
+        g = self.check_gains(gains)
+        _, itse, isco = self._function('cost')(g, *self._args())
+        return _finite(np.array(itse).ravel()), _finite(np.array(isco).ravel())
+
+    def cost_batch(self, G, workers: int | None = None) -> np.ndarray:
+        """J for each row of ``G`` (shape ``(m, 3n)``), evaluated on ``workers`` threads.
+
+        Non-finite values (unstable gains) come back as ``inf``.
+        """
+        G = np.asarray(G, dtype=float)
+        if G.ndim != 2 or G.shape[1] != self.n_gains:
+            raise ValueError(f"expected an (m, {self.n_gains}) array of gains, got shape {G.shape}")
+        m = G.shape[0]
+        if m == 0:
+            return np.zeros(0)
+        bad = ~np.all(np.isfinite(G), axis=1)
+        Gs = np.where(bad[:, None], 0.0, G)
+        nt = max(1, min(workers or self.workers, m))
+        key = (m, nt)
+        f = self._function('cost')
+        with self._lock:
+            fm = self._maps.get(key)
+            if fm is None:
+                fm = f.map(m, "thread", nt) if nt > 1 else f.map(m)
+                self._maps[key] = fm
+        J = np.array(fm(Gs.T, *self._args())[0]).ravel()
+        J = np.where(np.isfinite(J) & ~bad, J, np.inf)
+        return J
+
+    def __call__(self, G) -> np.ndarray:
+        """Vectorized cost for optimizers: ``(m, 3n) -> (m,)``."""
+        return self.cost_batch(np.atleast_2d(G))
+
+    def gradient(self, gains) -> tuple[float, np.ndarray]:
+        """``(J, dJ/dgains)`` by reverse-mode AD on the same graph.
+
+        Where J is not finite, returns ``(inf, zeros)``.
+        """
+        g = self.check_gains(gains)
+        J, dJ = self._function('grad')(g, *self._args())
+        J = float(J)
+        dJ = np.array(dJ).ravel()
+        if not (math.isfinite(J) and np.all(np.isfinite(dJ))):
+            return math.inf, np.zeros_like(dJ)
+        return J, dJ
+
+    def simulate(self, gains) -> Simulation:
+        """Closed-loop trajectories on the sample grid (CasADi VM; not compiled)."""
+        g = self.check_gains(gains)
+        with self._lock:
+            if self._traj is None:
+                self._traj = self.loop.trajectory_function()
+        y, u, itse, isco = self._traj(g, ca.DM(self.setpoints))
+        y, u = np.array(y), np.array(u)
+        itse, isco = np.array(itse).ravel(), np.array(isco).ravel()
+        J = float(self.weights[0] * itse.sum() + self.weights[1] * isco.sum())
+        t = np.arange(self.loop.N + 1) * self.step
+        return Simulation(t=t, y=y, u=u, e=self.setpoints[:, None] - y, r=self.setpoints.copy(),
+                          itse=itse, isco=isco, J=J if math.isfinite(J) else math.inf)
+
+
+def _positive(v, what: str) -> float:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a number, got {v!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{what} must be positive, got {v}")
+    return v
+
+
+def _finite(a: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(a), a, np.inf)

@@ -1,0 +1,559 @@
+"""Ipopt polish: a local, derivative-based refinement of EA-found gains.
+
+The evolutionary optimizers (:func:`toolkit.ga`, :func:`toolkit.es`,
+:func:`toolkit.ca`) stop somewhere *near* a minimum. :func:`polish` takes
+such a point to the nearby KKT point with Ipopt (interior point, bounds only)
+on the *same* closed-loop CasADi graph as the cost the EAs use
+(:meth:`SampledLoop.cost_function`), with exact AD derivatives: the gradient
+by reverse mode and, by default, the exact Hessian (CasADi's
+forward-over-reverse on the MX graph). The NLP is evaluated on CasADi's
+virtual machine, which needs no C compiler and no compilation time; the final
+``J`` is then re-evaluated with the compiled :meth:`Problem.cost`, so the
+polished cost is directly comparable with the EA costs.
+
+Layers
+------
+:func:`minimize_bounded`
+    The generic builder/solver: any CasADi ``Function`` ``f(x) -> J`` (one
+    dense column input, scalar output) plus box bounds. This is where the
+    scaling and the Ipopt options live; it is tested on a quadratic.
+:func:`polish`
+    A thin wrapper binding ``problem``'s set-points and weights into the
+    closed-loop graph, guarding against unstable starts, and never returning
+    a point worse than the start.
+:func:`polish_many`
+    :func:`polish` over several starts, optionally on a process pool.
+
+Scaling
+-------
+Integral gains are typically ~100x smaller than proportional ones, which
+makes the Hessian badly conditioned in the raw gains. Ipopt works in ``z =
+x / s`` with, per variable, the rule ::
+
+    s_k = max(|x0_k|, 1e-3 * (ub_k - lb_k))
+
+(i.e. the start magnitude, floored at a thousandth of the bound width so that
+a gain starting at 0 still gets a sensible unit; on the paper's ``[-6, 6]``
+box the floor is 0.012; for an infinite box the floor is 1e-3). The objective
+is divided by ``|J(x0)|`` (when positive and finite) so that Ipopt sees 1 at
+the start whatever the plant's cost level (Wood-Berry ~15, Wardle-Wood
+~2e4). Ipopt's own gradient-based scaling is switched off
+(``nlp_scaling_method = none``) since both scalings are done here.
+
+Hessian choice (measured)
+-------------------------
+Is the exact Hessian affordable? On Wood-Berry (``Problem("WB")``, default
+step 0.05, 2000 steps, 21 blocks) the VM evaluates J in ~0.5 ms, J and its
+gradient in ~2 ms and the 6x6 exact Hessian of the Lagrangian (six
+forward-over-reverse sweeps) in ~15 ms; building the Hessian graph once costs
+~0.2 s (cached per problem, see below). Measured with
+``python -m toolkit.optimize.polish`` and a perturbed-start script (``tol=1e-10``,
+solver already built, best of 3, 2-CPU machine shared with other jobs)::
+
+    WB, paper gains       status           iterations  f-evals   solve time
+    exact                 Solve_Succeeded       7         15      0.12 s
+    limited-memory        Solve_Succeeded      28         76      0.09 s
+    (both J 14.6462367839 -> 14.6404533222)
+
+    WB, 8 starts (paper gains x lognormal(0.2)), median (range)
+    exact                 iterations 7 (5-18)      time 0.14 s   (total 1.84 s)
+    limited-memory        iterations 33.5 (27-58)  time 0.20 s   (total 1.65 s)
+
+    10 000-step plants, paper gains: iterations / solve time
+    OR    exact 6 / 0.5 s    limited-memory 90 / 1.6 s
+    VL    exact 5 / 0.5 s    limited-memory 50 / 1.0 s (Solved_To_Acceptable_Level)
+    WW    exact 14 / 0.3 s   limited-memory 59 / 0.3 s
+
+So on Wood-Berry the two are a tie in wall time (L-BFGS a little faster from
+the paper's point, the exact Hessian a little faster in the median over
+perturbed starts) while the exact Hessian converges in 3-5x fewer
+iterations, and on the longer plants it is 2-3x faster as well. Both reach
+the same J. The exact Hessian is affordable, and the default is
+``hessian="exact"``; ``"limited-memory"`` skips the ~0.2-1 s Hessian build,
+which may pay off for a single polish of a short-horizon problem.
+
+Parallelism
+-----------
+Ipopt (through CasADi's ``nlpsol``) is **not** safe to run on several
+threads of one process: calling an Ipopt solver inside a CasADi ``"thread"``
+map (or from several Python threads at once) is known to crash. Parallelize
+polishes across **processes**: :func:`polish_many` accepts a
+:class:`concurrent.futures.ProcessPoolExecutor` (a :class:`Problem` pickles
+and reloads its compiled code from the disk cache in the worker). Within a
+process, Ipopt solves are serialized by a lock.
+
+Safeguards
+----------
+* Never worse than the start (judged by the compiled :meth:`Problem.cost`).
+* Unstable start with ``J(x0) = inf`` or non-finite ``x0``: no Ipopt call.
+* Unstable start with a finite but astronomical J (1e40..1e300): Ipopt's
+  ``tol`` applies to ``J / J0``, so a pass ending orders of magnitude lower
+  is restarted there, rescaled (:data:`RESTART_DROP`, :data:`MAX_RESTARTS`).
+* After the solve, variables within :data:`SNAP` of a bound their multiplier
+  pushes against are put exactly on it if that does not raise J (an
+  interior-point iterate stays ~mu/lambda inside an active bound).
+* CasADi/Ipopt exceptions end up in ``message``, never raised.
+* ``require_stable=True`` (what the study and ``tune`` use): the finite-horizon
+  cost can be lower at slowly unstable gains than at any stabilizing ones
+  (see :mod:`toolkit.optimize.stable_cost`), and Ipopt, which sees only J, may walk
+  across the stability boundary. If the start is stable and Ipopt's end is
+  not, the segment between them is bisected for the boundary
+  (:data:`BISECTIONS` halvings) and the best stable point of
+  :data:`SEGMENT_POINTS` on the stable part is kept if it beats the start;
+  ``stable`` in the result is the verdict of the returned point.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+import weakref
+
+import casadi as ca
+import numpy as np
+
+from .result import OptimizeResult
+
+__all__ = ["polish", "polish_many", "minimize_bounded", "build_solver", "variable_scale"]
+
+#: Serializes Ipopt solves within a process (Ipopt is not thread-safe): a
+#: polish called from several threads waits instead of crashing.
+_IPOPT_LOCK = threading.RLock()
+
+#: :func:`polish` restarts Ipopt, rescaled, after a pass that ends below
+#: ``RESTART_DROP`` times the objective scale it started with (at most
+#: ``MAX_RESTARTS`` times).
+RESTART_DROP = 1e-3
+MAX_RESTARTS = 20
+
+#: Built solvers per Problem (weakly keyed), so that repeated polishes of one
+#: problem build the NLP, and its Hessian graph, once.
+_SOLVERS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_CACHE_LOCK = threading.Lock()
+
+#: Ipopt return statuses counted as converged.
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+#: With ``require_stable``: halvings of the start-end segment that locate the
+#: stability boundary (2**-30 of the segment), and points tried on its stable part.
+BISECTIONS = 30
+SEGMENT_POINTS = 16
+
+
+def variable_scale(x0, lb, ub) -> np.ndarray:
+    """Per-variable scale ``s_k = max(|x0_k|, 1e-3 (ub_k - lb_k))`` (floor 1e-3 for an infinite box)."""
+    x0 = np.asarray(x0, dtype=float).ravel()
+    width = np.asarray(ub, dtype=float) - np.asarray(lb, dtype=float)
+    floor = np.where(np.isfinite(width) & (width > 0), 1e-3 * width, 1e-3)
+    return np.maximum(np.abs(x0), floor)
+
+
+def _check_scale(scale, x0, lb, ub) -> np.ndarray:
+    if scale is None:
+        return variable_scale(x0, lb, ub)
+    s = np.broadcast_to(np.asarray(scale, dtype=float), x0.shape).astype(float)
+    if not np.all(np.isfinite(s) & (s > 0)):
+        raise ValueError(f"scale must be positive and finite, got {np.asarray(scale).tolist()}")
+    return s
+
+
+def _ipopt_options(*, max_iter, tol, hessian, print_level) -> dict:
+    if hessian not in ("exact", "limited-memory"):
+        raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
+    ipopt = {
+        "print_level": int(print_level),
+        "sb": "yes",
+        "tol": float(tol),
+        # acceptable_* left near Ipopt's defaults, but tighter than 1e-6 so an
+        # "acceptable" stop is still a well-polished point
+        "acceptable_tol": max(float(tol), 1e-8),
+        "acceptable_iter": 10,
+        "max_iter": int(max_iter),
+        "nlp_scaling_method": "none",       # we scale x and f ourselves
+        "bound_relax_factor": 0.0,          # bounds are respected exactly
+        "honor_original_bounds": "yes",
+        "mu_strategy": "adaptive",
+        "hessian_approximation": hessian,
+    }
+    return {"ipopt": ipopt, "print_time": False, "error_on_fail": False,
+            "verbose_init": False}
+
+
+def _check_function(f: ca.Function, d: int | None = None) -> None:
+    if f.n_in() != 1 or not f.sparsity_in(0).is_dense() or f.size2_in(0) != 1:
+        raise ValueError("f must take one dense column vector")
+    if d is not None and f.size1_in(0) != d:
+        raise ValueError(f"f takes {f.size1_in(0)} variables, x0 has {d}")
+    if f.n_out() < 1 or f.numel_out(0) != 1:
+        raise ValueError("f's first output must be a scalar")
+
+
+#: A variable this close to a bound (fraction of the bound width) whose
+#: multiplier pushes it outward is tried exactly on the bound after the solve.
+SNAP = 1e-4
+
+
+def _snap_to_bounds(f, x, lam, lb, ub, J):
+    """Put nearly-active variables exactly on their bounds if that does not raise ``f``.
+
+    An interior-point method approaches an active bound only as fast as its
+    barrier parameter falls (``x - ub ~ mu / lam``), leaving the variable a
+    hair inside; here that is worth a few 1e-12 of J.
+    """
+    width = np.where(np.isfinite(ub - lb), ub - lb, np.inf)
+    up = (lam > 0) & np.isfinite(ub) & (ub - x <= SNAP * width) & (x != ub)
+    lo = (lam < 0) & np.isfinite(lb) & (x - lb <= SNAP * width) & (x != lb)
+    if not (up.any() or lo.any()):
+        return x, J
+    xs = np.where(up, ub, np.where(lo, lb, x))
+    try:
+        Js = float(f.call([ca.DM(xs)])[0])
+    except Exception:
+        return x, J
+    return (xs, Js) if math.isfinite(Js) and Js <= J else (x, J)
+
+
+def build_solver(f: ca.Function, *, max_iter: int = 200, tol: float = 1e-10,
+                 hessian: str = "exact", print_level: int = 0, name: str = "polish") -> ca.Function:
+    """The Ipopt NLP ``min_z f(s * z) / fscale`` for a CasADi function ``f(x) -> J``.
+
+    ``f`` has one input, a dense column of length ``d``, and the scalar
+    objective as its first output. The returned ``nlpsol`` takes the
+    parameter ``p = [s (d values), fscale]``, so one solver serves every start
+    and scaling (building it, with the exact Hessian's forward-over-reverse
+    graph, is the expensive part on the closed loop: 0.2-1 s).
+    """
+    _check_function(f)
+    d = f.size1_in(0)
+    z = ca.MX.sym("z", d)
+    par = ca.MX.sym("p", d + 1)
+    J = f.call([par[:d] * z])[0]
+    opts = _ipopt_options(max_iter=max_iter, tol=tol, hessian=hessian, print_level=print_level)
+    return ca.nlpsol(name, "ipopt", {"x": z, "p": par, "f": J / par[d]}, opts)
+
+
+def minimize_bounded(f: ca.Function, x0, lb, ub, *, max_iter: int = 200, tol: float = 1e-10,
+                     scale=None, fscale: float | None = None, hessian: str = "exact",
+                     print_level: int = 0, solver: ca.Function | None = None) -> OptimizeResult:
+    """Minimize a CasADi function ``f(x) -> J`` over the box ``lb <= x <= ub`` with Ipopt.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        One input (a dense column of length ``d``), first output the scalar
+        objective. MX or SX; derivatives come from CasADi's AD.
+    x0, lb, ub : array_like, shape (d,)
+        Start and bounds (``+-inf`` allowed). A start outside the box is
+        clipped into it.
+    scale : array_like or float, optional
+        Variable scale ``s``; Ipopt optimizes ``z = x / s``. Default
+        :func:`variable_scale`.
+    fscale : float, optional
+        Ipopt minimizes ``J / fscale``; default ``|J(x0)|`` when positive and
+        finite, else 1.
+    hessian : {"exact", "limited-memory"}
+        Exact Hessian of the Lagrangian by AD, or Ipopt's L-BFGS.
+    max_iter, tol, print_level
+        Ipopt's options of the same names.
+    solver : casadi.Function, optional
+        A :func:`build_solver` result for ``f`` to reuse (then ``max_iter``,
+        ``tol``, ``hessian``, ``print_level`` are the ones it was built with).
+
+    Returns
+    -------
+    OptimizeResult
+        ``x`` (Ipopt's final point, clipped into the bounds; variables
+        within :data:`SNAP` of a bound their multiplier pushes against are
+        put exactly on it when that does not raise ``f``), ``fun`` (``f``
+        there), ``nit``, ``nfev`` (objective
+        evaluations), ``njev`` (gradient evaluations), ``nhev`` (Hessian
+        evaluations, 0 for L-BFGS), ``status`` (Ipopt's return status),
+        ``success`` (status in :data:`CONVERGED`), ``message``, ``wall_time``
+        (seconds, including building the solver), ``scale``, ``fscale``,
+        ``lam_x`` (bound multipliers in the original variables and units of
+        J: ``grad J + lam_x = 0`` at a KKT point; positive on an active upper
+        bound, negative on an active lower bound, 0 on a free variable).
+        Exceptions from CasADi/Ipopt are caught: then ``x = x0``,
+        ``status = "exception"`` and the error is in ``message``.
+    """
+    t0 = time.perf_counter()
+    x0 = np.asarray(x0, dtype=float).ravel()
+    d = x0.size
+    lb = np.broadcast_to(np.asarray(lb, dtype=float), (d,)).copy()
+    ub = np.broadcast_to(np.asarray(ub, dtype=float), (d,)).copy()
+    if np.any(lb > ub):
+        raise ValueError("lower bound above upper bound")
+    s = _check_scale(scale, x0, lb, ub)
+    xstart = np.clip(x0, lb, ub)
+    try:
+        _check_function(f, d)
+        if fscale is None:
+            J0 = float(f.call([ca.DM(xstart)])[0])
+            fscale = abs(J0) if math.isfinite(J0) and J0 != 0 else 1.0
+        fscale = float(fscale)
+        if not (math.isfinite(fscale) and fscale > 0):
+            raise ValueError(f"fscale must be positive and finite, got {fscale}")
+        if solver is None:
+            solver = build_solver(f, max_iter=max_iter, tol=tol, hessian=hessian,
+                                  print_level=print_level)
+        with _IPOPT_LOCK:
+            sol = solver(x0=xstart / s, p=np.append(s, fscale), lbx=lb / s, ubx=ub / s)
+            stats = solver.stats()
+    except Exception as e:  # CasADi raises RuntimeError; be broad: never crash a study
+        return OptimizeResult(x=x0.copy(), fun=math.nan, nit=0, nfev=0, njev=0, nhev=0,
+                              status="exception", success=False,
+                              message=f"Ipopt/CasADi failed: {type(e).__name__}: {e}",
+                              wall_time=time.perf_counter() - t0, scale=s, fscale=fscale,
+                              lam_x=np.zeros(d))
+    x = np.clip(np.array(sol["x"]).ravel() * s, lb, ub)
+    # lam_x multiplies the z-bounds of J/fscale; back to x and J
+    lam = np.array(sol["lam_x"]).ravel() * fscale / s
+    x, J = _snap_to_bounds(f, x, lam, lb, ub, float(sol["f"]) * fscale)
+    status = str(stats.get("return_status", "unknown"))
+    return OptimizeResult(
+        x=x, fun=J,
+        nit=int(stats.get("iter_count", 0)),
+        nfev=int(stats.get("n_call_nlp_f", 0)),
+        njev=int(stats.get("n_call_nlp_grad_f", 0)),
+        nhev=int(stats.get("n_call_nlp_hess_l", 0)),
+        status=status, success=status in CONVERGED,
+        message=f"Ipopt: {status}.",
+        wall_time=time.perf_counter() - t0, scale=s, fscale=fscale, lam_x=lam,
+    )
+
+
+def _objective(problem) -> ca.Function:
+    """``problem``'s closed-loop cost as ``f(gains) -> J`` (the MX graph, VM-evaluated)."""
+    F = problem.loop.cost_function("polish_cost")
+    g = ca.MX.sym("gains", problem.n_gains)
+    J = F(g, ca.DM(problem.setpoints), ca.DM(problem.weights))[0]
+    return ca.Function("polish_J", [g], [J], ["gains"], ["J"])
+
+
+def _problem_solver(problem, **opts) -> tuple[ca.Function, ca.Function]:
+    """``(f, solver)`` for ``problem``, built on first use and cached per problem and options."""
+    key = (id(problem.loop), np.asarray(problem.setpoints, float).tobytes(),
+           np.asarray(problem.weights, float).tobytes(), tuple(sorted(opts.items())))
+    with _CACHE_LOCK:
+        try:
+            cache = _SOLVERS.setdefault(problem, {})
+        except TypeError:  # not weak-referenceable / hashable: no caching
+            cache = {}
+        hit = cache.get(key)
+    if hit is None:
+        f = _objective(problem)
+        hit = (f, build_solver(f, **opts))
+        with _CACHE_LOCK:
+            cache[key] = hit
+    return hit
+
+
+def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
+           hessian: str = "exact", print_level: int = 0, require_stable: bool = False,
+           decay: float = 0.0) -> OptimizeResult:
+    """Refine gains ``x0`` to the nearby KKT point of ``problem``'s cost with Ipopt.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its closed-loop graph (``problem.loop.cost_function()``, with
+        ``problem.setpoints`` and ``problem.weights``) is the objective and
+        ``problem.bounds`` the box.
+    x0 : array_like, shape (3n,)
+        Start, e.g. an EA's best gains. A start outside the box is clipped
+        for Ipopt (J0 is still reported at the given ``x0``).
+    max_iter, tol : int, float
+        Ipopt's iteration limit and tolerance.
+    scale : array_like or float, optional
+        Variable scale; default ``max(|x0_k|, 1e-3 (ub_k - lb_k))`` (see the
+        module docstring).
+    hessian : {"exact", "limited-memory"}
+        Default exact (measured faster to converge; module docstring).
+    print_level : int
+        Ipopt's print level (0 silent).
+    require_stable : bool
+        Never return an unstable point from a stable start (module notes,
+        "Safeguards"); ``stable`` in the result is then the verdict of ``x``
+        (:func:`toolkit.loop.stability.is_stable`), else None.
+    decay : float
+        With ``require_stable``: the decay rate every mode must reach (see
+        :func:`toolkit.loop.stability.is_stable`); 0 is plain stability.
+
+    Returns
+    -------
+    OptimizeResult
+        ``x``, ``fun`` (J at ``x`` by the compiled :meth:`Problem.cost`),
+        ``fun0`` (J at ``x0``, same), ``nit``, ``nfev``, ``njev``, ``nhev``,
+        ``status`` (Ipopt's return status, or ``"unstable start"``,
+        ``"invalid start"``, ``"exception"``), ``success``, ``message``,
+        ``wall_time``, ``lam_x``, ``hessian``, ``restarts``, ``stable``, ``algorithm =
+        "ipopt"``. ``nit``/``nfev``/... add up over the passes.
+
+        Never worse than the start: if Ipopt ends at a higher or non-finite J
+        the result is ``x0`` itself (``fun = fun0``, ``success = False``) and
+        ``message`` says so. ``success`` is True when Ipopt converged and its
+        point was kept.
+
+    Notes
+    -----
+    Ipopt minimizes ``J / J0`` in ``z = x / s``. If a pass ends with J below
+    ``RESTART_DROP * J0`` (from an unstable start, where J0 may be 1e140),
+    Ipopt's tolerance was loose relative to the new J: it is restarted there
+    with ``J0`` and ``s`` reset to the new point, at most ``MAX_RESTARTS``
+    times (``restarts`` in the result; each pass has its own ``max_iter``).
+    A start with ``J0 = inf`` (the response overflows) is not attempted.
+
+    Ipopt solves in one process are serialized by a lock; polish in
+    parallel with processes (:func:`polish_many`), not threads.
+    """
+    t0 = time.perf_counter()
+    if hessian not in ("exact", "limited-memory"):
+        raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
+    x0 = np.asarray(x0, dtype=float).ravel()
+
+    def early(status, message, fun0=math.nan):
+        return OptimizeResult(x=x0.copy(), fun=fun0, fun0=fun0, nit=0, nfev=0, njev=0, nhev=0,
+                              status=status, success=False, message=message,
+                              wall_time=time.perf_counter() - t0, lam_x=np.zeros(x0.size),
+                              hessian=hessian, restarts=0, algorithm="ipopt", stable=None)
+
+    if x0.size != problem.n_gains:
+        return early("invalid start", f"expected {problem.n_gains} gains, got {x0.size}; "
+                                      "Ipopt not called.")
+    if not np.all(np.isfinite(x0)):
+        return early("invalid start", "Start has non-finite gains; Ipopt not called.")
+    J0 = problem.cost(x0)
+    if not math.isfinite(J0):
+        return early("unstable start", "J(x0) is not finite (unstable closed loop at the start); "
+                                       "Ipopt not called.", math.inf)
+    lb, ub = (np.asarray(b, dtype=float) for b in problem.bounds)
+    clipped = bool(np.any((x0 < lb) | (x0 > ub)))
+    try:
+        f, solver = _problem_solver(problem, max_iter=int(max_iter), tol=float(tol),
+                                    hessian=hessian, print_level=int(print_level))
+    except Exception as e:
+        return early("exception", f"could not build the NLP: {type(e).__name__}: {e}; "
+                                  "returning x0.", J0)
+    res = minimize_bounded(f, x0, lb, ub, scale=scale, fscale=abs(J0) if J0 > 0 else 1.0,
+                           solver=solver)
+    # Ipopt's tol applies to J / fscale. A pass that lowers J by orders of
+    # magnitude (only seen from unstable starts, J ~ 1e40..1e300) "converges"
+    # long before the point is stationary relative to the new J: restart
+    # there with the objective and variables rescaled.
+    restarts = 0
+    while (res.status in CONVERGED and 0 < res.fun < RESTART_DROP * res.fscale
+           and restarts < MAX_RESTARTS):
+        nxt = minimize_bounded(f, res.x, lb, ub, scale=scale, fscale=res.fun, solver=solver)
+        if nxt.status == "exception" or not nxt.fun <= res.fun:
+            break
+        for k in ("nit", "nfev", "njev", "nhev"):
+            nxt[k] += res[k]
+        res, restarts = nxt, restarts + 1
+    res["restarts"] = restarts
+    res["fun0"] = J0
+    res["hessian"] = hessian
+    res["algorithm"] = "ipopt"
+    note = " Start was outside the bounds; Ipopt started from it clipped." if clipped else ""
+    J = math.inf
+    if res.status != "exception":
+        try:
+            J = problem.cost(res.x) if np.all(np.isfinite(res.x)) else math.inf
+        except Exception:
+            J = math.inf
+    if res.status == "exception":
+        res.update(x=x0.copy(), fun=J0, success=False, message=res.message + " Returning x0." + note)
+    elif not math.isfinite(J) or J > J0:
+        why = "a non-finite J" if not math.isfinite(J) else f"J = {J:.12g} > J0 = {J0:.12g}"
+        res.update(x=x0.copy(), fun=J0, success=False,
+                   message=f"Ipopt: {res.status}, ended at {why}; returning x0 (never worse than "
+                           f"the start).{note}")
+    else:
+        res["fun"] = J
+        again = f", {restarts} rescaled restart(s)" if restarts else ""
+        res["message"] = (f"Ipopt: {res.status}; J {J0:.12g} -> {J:.12g} "
+                          f"({res.nit} iterations{again}).{note}")
+    res["stable"] = _keep_stable(problem, x0, J0, res, float(decay)) if require_stable else None
+    res["wall_time"] = time.perf_counter() - t0
+    return res
+
+
+def _keep_stable(problem, x0, J0, res, decay: float = 0.0) -> bool:
+    """Make ``res`` stable when ``x0`` is (see "Safeguards"); return the verdict of ``res.x``."""
+    from ..loop.stability import is_stable
+    x1 = np.asarray(res.x, dtype=float)
+    if is_stable(problem, x1, decay):
+        return True
+    if np.array_equal(x1, x0) or not is_stable(problem, x0, decay):
+        res["message"] += " The start is closed-loop unstable."
+        return False
+    lo, hi = 0.0, 1.0
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if is_stable(problem, x0 + mid * (x1 - x0), decay):
+            lo = mid
+        else:
+            hi = mid
+    ts = lo * np.linspace(0.0, 1.0, SEGMENT_POINTS + 1)[1:]
+    X = x0 + ts[:, None] * (x1 - x0)
+    J = problem.cost_batch(X)
+    for k in np.argsort(J, kind="stable"):
+        if not J[k] < J0:
+            break
+        if is_stable(problem, X[k], decay):
+            res.update(x=X[k].copy(), fun=float(J[k]), success=False,
+                       message=f"{res.message} Ipopt's end is closed-loop unstable; kept the best "
+                               f"stable point on the way to it (t = {ts[k]:.6g} of the step, "
+                               f"boundary at {lo:.6g}), J = {float(J[k]):.12g}.")
+            return True
+    res.update(x=x0.copy(), fun=J0, success=False,
+               message=f"{res.message} Ipopt's end is closed-loop unstable and no stable point on "
+                       "the way beats the start; returning x0.")
+    return True
+
+
+def _polish_chunk(problem, starts, kwargs) -> list[OptimizeResult]:
+    return [polish(problem, x, **kwargs) for x in starts]
+
+
+def polish_many(problem, starts, executor=None, **kwargs) -> list[OptimizeResult]:
+    """:func:`polish` each row of ``starts``; results in order.
+
+    Parameters
+    ----------
+    problem : Problem
+    starts : array_like, shape (m, 3n)
+    executor : concurrent.futures.Executor, optional
+        Should be a :class:`~concurrent.futures.ProcessPoolExecutor`: Ipopt
+        is not safe on several threads of one process (inside a CasADi
+        ``"thread"`` map it crashes; this module's lock would serialize
+        Python threads anyway). The starts are split into one chunk per
+        worker, so each worker unpickles ``problem`` and builds its Ipopt
+        solver once per chunk. None: serially in this process.
+    **kwargs
+        Passed to :func:`polish`.
+    """
+    starts = np.atleast_2d(np.asarray(starts, dtype=float))
+    if executor is None:
+        return _polish_chunk(problem, starts, kwargs)
+    workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
+    chunks = [c for c in np.array_split(starts, min(len(starts), int(workers))) if len(c)]
+    futures = [executor.submit(_polish_chunk, problem, c, kwargs) for c in chunks]
+    return [r for fut in futures for r in fut.result()]
+
+
+def _measure(key: str = "WB", gains=(0.273853, 0.001801, 0.25349, -0.25855, -0.01177, -0.5521)):
+    """Time both Hessian options on ``Problem(key)`` (the docstring's measurement)."""
+    from ..loop.problem import Problem
+    p = Problem(key)
+    p.cost(gains)  # compile/load outside the timing
+    for h in ("exact", "limited-memory"):
+        r = polish(p, gains, hessian=h)
+        print(f"{h:15s} {r.status:28s} nit={r.nit:4d} nfev={r.nfev:4d} "
+              f"t={r.wall_time:7.3f}s  J0={r.fun0:.12g} J={r.fun:.12g}")
+
+
+if __name__ == "__main__":
+    import sys
+    _measure(*(sys.argv[1:2] or ["WB"]))

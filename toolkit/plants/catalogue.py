@@ -1,0 +1,111 @@
+"""Benchmark plants: the four 2x2 columns of Saha et al. (equations (2)-(5)).
+
+Each entry records its study horizon (the convention established by evaluating
+the paper's Table I/II gains against its Table III) and its literature source.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Callable
+
+from .model import Element, Plant, PlantError
+
+__all__ = ["catalogue", "load_plant", "plant_names"]
+
+_HUANG = ("Huang, Jeng, Chiang and Pan, 'A direct method for multi-loop PI/PID controller "
+          "design', J. Process Control 13 (2003) 769-786 (the paper's ref. [6])")
+
+
+def _fo(gain, lag, delay, lags=None):
+    return Element.from_lags(gain, lags if lags is not None else [lag], [], delay)
+
+
+def _wood_berry() -> Plant:
+    return Plant(((_fo(12.8, 16.7, 1.0), _fo(-18.9, 21.0, 3.0)),
+                  (_fo(6.6, 10.9, 7.0), _fo(-19.4, 14.4, 3.0))),
+                 name="Wood-Berry", key="WB", horizon=100.0, time_unit="min",
+                 inputs=("reflux", "steam"), outputs=("x_D", "x_B"),
+                 reference="Wood and Berry, 'Terminal composition control of a binary distillation "
+                           "column', Chem. Eng. Sci. 28 (1973) 1707-1717; " + _HUANG)
+
+
+def _vinante_luyben() -> Plant:
+    return Plant(((_fo(-2.2, 7.0, 1.0), _fo(1.3, 7.0, 0.3)),
+                  (_fo(-2.8, 9.5, 1.8), _fo(4.3, 9.2, 0.35))),
+                 name="Vinante-Luyben", key="VL", horizon=100.0, time_unit="min",
+                 reference="Vinante and Luyben, 'Experimental studies of distillation decoupling', "
+                           "Kem. Teollisuus 29 (1972) 499-514; " + _HUANG)
+
+
+def _wardle_wood() -> Plant:
+    return Plant(((_fo(0.126, 60.0, 6.0), _fo(-0.101, None, 12.0, lags=[48.0, 45.0])),
+                  (_fo(0.094, 38.0, 8.0), _fo(-0.12, 35.0, 8.0))),
+                 name="Wardle-Wood", key="WW", horizon=500.0, time_unit="min",
+                 reference="Wardle and Wood, 'Problems of application of theoretical feedback control "
+                           "analysis to industrial processes', IChemE Symp. Ser. 32 (1969); " + _HUANG)
+
+
+def _ogunnaike_ray() -> Plant:
+    return Plant(((_fo(22.89, 4.572, 0.2), _fo(-11.64, 1.807, 0.4)),
+                  (_fo(4.689, 2.174, 0.2), _fo(5.8, 1.801, 0.4))),
+                 name="Ogunnaike-Ray", key="OR", horizon=100.0, time_unit="min",
+                 reference="Ogunnaike and Ray, 'Multivariable controller design for linear systems "
+                           "having multiple time delays', AIChE J. 25 (1979) 1043-1057; " + _HUANG)
+
+
+_FACTORIES: dict[str, tuple[Callable[[], Plant], tuple[str, ...]]] = {
+    "WB": (_wood_berry, ("wood-berry", "woodberry", "wood_berry")),
+    "VL": (_vinante_luyben, ("vinante-luyben", "vinanteluyben", "vinante_luyben")),
+    "WW": (_wardle_wood, ("wardle-wood", "wardlewood", "wardle_wood")),
+    "OR": (_ogunnaike_ray, ("ogunnaike-ray", "ogunnaikeray", "ogunnaike_ray")),
+}
+
+#: The paper's four plants, in the paper's order.
+PAPER_PLANTS = ("WB", "VL", "WW", "OR")
+
+
+def register(key: str, factory: Callable[[], Plant], aliases=()) -> None:
+    """Add a plant factory to the catalogue under ``key`` and ``aliases``."""
+    _FACTORIES[key] = (factory, tuple(aliases))
+
+
+def _resolve(name: str) -> str | None:
+    low = name.strip().lower()
+    for key, (_, aliases) in _FACTORIES.items():
+        if low == key.lower() or low in (a.lower() for a in aliases):
+            return key
+    return None
+
+
+def plant_names() -> list[str]:
+    """Catalogue keys, in registration order."""
+    return list(_FACTORIES)
+
+
+def catalogue() -> dict[str, Plant]:
+    """All catalogue plants by key."""
+    return {k: f() for k, (f, _) in _FACTORIES.items()}
+
+
+def load_plant(spec) -> Plant:
+    """A plant from a catalogue name or alias, a TOML file path, or a :class:`Plant`.
+
+    Raises
+    ------
+    PlantError
+        Unknown name, or a malformed plant file (the message names the problem).
+    """
+    if isinstance(spec, Plant):
+        return spec
+    spec = os.fspath(spec)
+    key = _resolve(spec)
+    if key is not None:
+        factory, aliases = _FACTORIES[key]
+        plant = factory()
+        return plant
+    if spec.lower().endswith(".toml") or os.path.exists(spec):
+        from .files import read_plant_file
+        return read_plant_file(spec)
+    known = ", ".join(f"{k} ({a[0]})" if a else k for k, (_, a) in _FACTORIES.items())
+    raise PlantError(f"unknown plant {spec!r}; known plants: {known}, or a .toml plant file")
