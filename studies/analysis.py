@@ -7,7 +7,7 @@ checks both, in two resumable parts, and writes the report section
 ``<report-dir>/analysis/analysis.tex`` (``toolkit.report.analysis``).
 
 (a) Statistics. For every plant, GA, ES, CA (the package's EAs), DE
-    (``toolkit.analysis.classical.de_baseline``) and CMA-ES (``cmaes_baseline``) are
+    (``toolkit.de``) and CMA-ES (``toolkit.cmaes``) are
     run ``--runs`` times (default 30) at the same budget of cost evaluations
     (``DEFAULT_BUDGET``). One unit = (plant, algorithm, run): the optimizer's
     final J (no polish), its gains, its convergence history and the Nyquist
@@ -20,7 +20,7 @@ checks both, in two resumable parts, and writes the report section
     when present, else best of part (a)), the polished optimum (best polished
     J of the paper study; without it, Ipopt from the best point of part (a)),
     Ziegler-Nichols PI, BLT, DE and CMA-ES (best of part (a)) and the paper's
-    own CA gains -- ``toolkit.cli.commands.analyze`` gives J, the stability verdict
+    own CA gains -- ``toolkit.analyze`` gives J, the stability verdict
     (sampled spectral radius and Nyquist, with their agreement), Luyben's L_cm,
     the per-loop gain and phase margins and the worst J when every plant gain
     and delay is off by +-20 %. The worst case uses a random sample of
@@ -130,11 +130,8 @@ def stat_unit(spec: dict) -> dict:
 
 
 def _optimize(name: str, problem, budget: int, seed: int):
-    if name in ("de", "cmaes"):
-        from toolkit.analysis.classical import cmaes_baseline, de_baseline
-        return (de_baseline if name == "de" else cmaes_baseline)(problem, budget, seed)
-    from toolkit.study.runner import _optimizer
-    return _optimizer(name)(lambda X: problem.cost_batch(X), problem.bounds, budget=budget, seed=seed)
+    from toolkit.optimize import OPTIMIZERS
+    return OPTIMIZERS[name](problem.cost_batch, problem.bounds, budget=budget, seed=seed)
 
 
 def _compute_stat_unit(spec: dict) -> dict:
@@ -174,13 +171,13 @@ def robustness_unit(spec: dict) -> dict:
 
 
 def _compute_robustness_unit(spec: dict) -> dict:
-    from toolkit.cli.commands import analyze
+    from toolkit.analysis.controller import analyze
     from toolkit.study.runner import versions
     t0 = time.perf_counter()
     problem = _problem(spec["plant"], spec["threads"])
     polish_info = None
     if spec["gains"] is None:
-        from toolkit.optimize.polish import polish
+        from toolkit.optimize.ipopt_polish import polish
         x0 = np.asarray(spec["polish_start"], dtype=float)
         pol = polish(problem, x0, **(spec.get("polish_options") or {}))
         J0 = float(problem.cost(x0))
@@ -334,7 +331,7 @@ def method_specs(out_dir, plants, stat_records, paper_results, corners, corner_s
     """Part (b)'s units: the gains of every method on every plant, and where they come from."""
     from toolkit import Problem
     from toolkit.plants import paper
-    from toolkit.analysis.classical import blt, ziegler_nichols_pi
+    from toolkit.analysis.classical import blt, ziegler_nichols
     from toolkit.report.analysis import LABEL
     threads = _threads(jobs)
     specs = []
@@ -368,7 +365,7 @@ def method_specs(out_dir, plants, stat_records, paper_results, corners, corner_s
                                             f"({LABEL.get(b['algorithm'], b['algorithm'])} run {b['run']})")
         pairing = getattr(problem, "pairing", None)
         try:
-            zn = ziegler_nichols_pi(problem.plant, pairing)
+            zn = ziegler_nichols(problem.plant, pairing)
             chosen["zn"] = (np.asarray(zn["gains"], dtype=float).tolist(),
                             "Ziegler-Nichols PI (Kc = Ku/2.2, tauI = Pu/1.2)")
             bl = blt(problem.plant, pairing)

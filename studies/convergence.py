@@ -73,9 +73,9 @@ def _problem(plant: str):
 
 
 def _optimizer(name: str):
-    from toolkit.optimize.ca import ca
-    from toolkit.optimize.es import es
-    from toolkit.optimize.ga import ga
+    from toolkit.optimize.cultural import ca
+    from toolkit.optimize.evolution_strategy import es
+    from toolkit.optimize.genetic import ga
     return {"ga": ga, "es": es, "ca": ca}[name]
 
 

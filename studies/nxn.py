@@ -191,7 +191,7 @@ def resolve_plants(items) -> list[PlantSpec]:
     """Catalogue keys and plant files -> :class:`PlantSpec` (raises PlantError / ValueError)."""
     from toolkit import PlantError, load_plant, plant_names
     from toolkit.plants.nxn import study_horizon
-    from toolkit.plants.catalogue import _resolve
+    from toolkit.plants.registry import _resolve
 
     taken = {k.lower() for k in plant_names()}
     for key in plant_names():

@@ -1,20 +1,46 @@
 """Multiloop (decentralized) PID tuning for delayed multivariable plants.
 
-The public namespace::
+The pipeline, one subpackage per stage, each importing only the stages before it:
 
-    plant = toolkit.load_plant("WB")        # catalogue name/alias, TOML path, or Plant
-    p = toolkit.Problem(plant)              # compiled J = sum_i int (w1 t e_i^2 + w2 u_i^2) dt
-    p.cost(g); p.cost_batch(G); p.gradient(g); p.simulate(g)
+========================  ==============================================================
+:mod:`toolkit.plants`     plant model, catalogue, TOML files, pairing, the paper's numbers
+:mod:`toolkit.loop`       sampled closed loop, compiled cost (:class:`Problem`), stability
+:mod:`toolkit.optimize`   GA, ES, CA, DE, CMA-ES, :class:`StableCost`, :func:`polish`, :func:`tune`
+:mod:`toolkit.analysis`   robustness, statistics, classical tuning rules (ZN, BLT)
+:mod:`toolkit.study`      the study runner and its result store
+:mod:`toolkit.report`     the report's tables, macros and figures, from study stores
+========================  ==============================================================
+
+Everything a user needs is re-exported here::
+
+    plant = toolkit.load_plant("WB")            # catalogue name/alias, TOML path, or Plant
+    p = toolkit.Problem(plant)                  # J = sum_i int (w1 t e_i^2 + w2 u_i^2) dt, compiled
+    res = toolkit.tune(p, "ca", budget=8000, seed=0)       # optimizer, Ipopt polish, verdicts
+    toolkit.analyze(p, res.x)                   # stability, L_cm, margins, worst J
 """
 
-from .plants.model import Element, Plant, PlantError
-from .plants.catalogue import PAPER_PLANTS, catalogue, load_plant, plant_names
-from .loop.problem import GAIN_BOUNDS, Problem, Simulation, default_step
-from .plants import nxn as _benchmarks  # noqa: F401  (registers the n x n catalogue plants)
-from .plants.files import plant_to_toml, read_plant_file
-from .plants.pairing import niederlinski, pairing_advice
+from .plants import (PAPER_PLANTS, Element, PairingAdvice, Plant, PlantError, catalogue, load_plant,
+                     niederlinski, pairing_advice, plant_names, plant_to_toml, read_plant_file)
+from .loop import (GAIN_BOUNDS, Problem, Simulation, default_step, is_stable, nyquist_stable,
+                   sampled_spectral_radius)
+from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
+                       ca, cmaes, de, es, ga, polish, tune)
+from .analysis import Analysis, analyze, blt, loop_margins, luyben_lcm, worst_case_cost, ziegler_nichols
+from .study import load_results, run_study
 
-__all__ = ["Element", "Plant", "PlantError", "PAPER_PLANTS", "catalogue", "load_plant",
-           "plant_names", "GAIN_BOUNDS", "Problem", "Simulation", "default_step",
-           "plant_to_toml", "read_plant_file", "niederlinski", "pairing_advice"]
+__all__ = [
+    # plants
+    "Element", "Plant", "PlantError", "PAPER_PLANTS", "catalogue", "load_plant", "plant_names",
+    "read_plant_file", "plant_to_toml", "pairing_advice", "PairingAdvice", "niederlinski",
+    # the cost
+    "GAIN_BOUNDS", "Problem", "Simulation", "default_step", "is_stable", "nyquist_stable",
+    "sampled_spectral_radius",
+    # optimizers
+    "ga", "es", "ca", "de", "cmaes", "OPTIMIZERS", "PAPER_ALGORITHMS", "DEFAULT_BUDGET", "StableCost",
+    "STABILITY_MODES", "polish", "tune", "TuneResult",
+    # analysis
+    "analyze", "Analysis", "loop_margins", "luyben_lcm", "worst_case_cost", "ziegler_nichols", "blt",
+    # studies
+    "run_study", "load_results",
+]
 __version__ = "0.1.0"

@@ -6,13 +6,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from toolkit.optimize.ca import ca
+from toolkit.optimize.cultural import ca
 from toolkit.optimize.common import (COST_CEILING, DEFAULT_BUDGET, Run, check_bounds, clean_costs,
                                 convex_crossover, initial_population, make_rng, rank_order,
                                 rank_scaling, reflect, spread_shape, sus)
-from toolkit.optimize.es import es
-from toolkit.optimize.ga import ga
-from toolkit.optimize.result import OptimizeResult
+from toolkit.optimize.evolution_strategy import es
+from toolkit.optimize.genetic import ga
 
 ALGORITHMS = [ga, es, ca]
 D = 6
@@ -24,21 +23,6 @@ def sphere(X):
 
 
 finite_floats = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
-
-
-# ------------------------------------------------------------- OptimizeResult
-def test_result_attribute_access_and_repr():
-    r = OptimizeResult(x=np.arange(3.0), fun=1.5, message="done")
-    assert r.fun == 1.5 and r["fun"] == 1.5
-    r.nfev = 7
-    assert r["nfev"] == 7 and "nfev" in dir(r)
-    del r.nfev
-    assert "nfev" not in r
-    with pytest.raises(AttributeError):
-        r.missing
-    text = repr(r)
-    assert "fun: 1.5" in text and "message: 'done'" in text
-    assert repr(OptimizeResult()) == "OptimizeResult()"
 
 
 # ---------------------------------------------------------------- arguments

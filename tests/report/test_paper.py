@@ -289,7 +289,7 @@ def test_unstable_runs_marked_and_not_best(generated, tmp_path):
 
 
 def test_robustness_cache_reused(generated, tmp_path, monkeypatch):
-    import toolkit.cli.commands
+    import toolkit.analysis.controller
     calls = []
 
     def fake(problem, gains, worst_case="sample", n=32, seed=0):
@@ -298,7 +298,7 @@ def test_robustness_cache_reused(generated, tmp_path, monkeypatch):
                 "margins": [{"gain_margin_db": float("inf"), "phase_margin_deg": 60.0}] * 2,
                 "J_worst_20pct": float("inf"), "worst_case_corners": n, "worst_case_unstable": 1}
 
-    monkeypatch.setattr(toolkit.cli.commands, "analyze", fake)
+    monkeypatch.setattr(toolkit.analysis.controller, "analyze", fake)
     # the fixture's cache: nothing to compute
     res = _copy_results(generated, tmp_path / "res")
     generate(res, tmp_path / "g0", meta={"quick": True}, figures=False, jobs=1)

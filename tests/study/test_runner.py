@@ -277,7 +277,7 @@ def test_pool_workers_of_a_killed_study_leave(tmp_path):
 
 def test_interrupt_swallowed_inside_polish_writes_nothing(tmp_path, monkeypatch):
     """CasADi turns a Ctrl-C during Ipopt into a failed solve; the unit must not be recorded."""
-    import toolkit.optimize.polish as polish_module
+    import toolkit.optimize.ipopt_polish as polish_module
     real = polish_module.polish
 
     def interrupted_polish(problem, x0, **kw):

@@ -3,3 +3,9 @@ cost), the statistics of repeated runs and the classical tuning rules (Ziegler-N
 
 Imports only upstream stages (plants, loop, optimize).
 """
+
+from .controller import Analysis, analyze
+from .classical import blt, ziegler_nichols
+from .robustness import loop_margins, luyben_lcm, worst_case_cost
+
+__all__ = ["Analysis", "analyze", "blt", "ziegler_nichols", "loop_margins", "luyben_lcm", "worst_case_cost"]

@@ -79,7 +79,7 @@ def run_scaling(quick: bool = False, steps: int = 4000) -> dict:
     run at 1/4, 1/2, 1 and 2 times ``steps``.
     """
     from ..loop.problem import Problem, default_step
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     size_rows = []
     for key in ("WB", "OLMR", "A1"):
         plant = load_plant(key)
@@ -105,7 +105,7 @@ def run_scaling(quick: bool = False, steps: int = 4000) -> dict:
 
 
 def run_bench(plants=None, quick: bool = False, scaling: bool = True) -> dict:
-    from ..plants.catalogue import PAPER_PLANTS
+    from ..plants.registry import PAPER_PLANTS
     import os
     cases = [(k, None) for k in (plants or PAPER_PLANTS)]
     if plants is None:

@@ -78,7 +78,7 @@ def convergence_rows(plant, gains, step=None, horizon=None):
 
 
 def cmd_convergence(args):
-    from ..plants.catalogue import PAPER_PLANTS
+    from ..plants.registry import PAPER_PLANTS
     from ..plants.paper import GAINS
     plants = [args.plant] if args.plant else list(PAPER_PLANTS)
     rows = []
@@ -131,44 +131,60 @@ def cmd_bench(args):
 
 
 def cmd_tune(args):
+    from ..optimize.tuning import tune
     from .args import stability_mode
-    from ..optimize.tune import tune
-    res = tune(args.plant, args.algorithm, seed=args.seed, budget=args.budget, polish=args.polish,
-               step=args.step, horizon=args.horizon,
+    p = _problem(args)
+    res = tune(p, args.algorithm, seed=args.seed, budget=args.budget, polish=args.polish,
                stability=stability_mode(args))
-    from ..optimize.tune import format_tune
-    _emit(args, res, format_tune(res))
+    payload = tune_payload(p, res)
+    _emit(args, payload, format_tune(payload))
 
 
-def analyze(problem, gains, worst_case: str = "sample", n: int = 32, seed: int = 0) -> dict:
-    """Stability verdict and robustness figures of decentralized PID ``gains`` on ``problem``."""
-    from ..analysis.robustness import loop_margins, luyben_lcm, worst_case_cost
-    from ..loop.stability import closed_loop_stable
-    g = problem.check_gains(gains)
-    st = closed_loop_stable(problem, g)
-    Tf = problem.loop.derivative_filter
-    plant = problem.loop.plant
-    Lcm, w_peak = luyben_lcm(plant, g, Tf)
-    margins = loop_margins(plant, g, Tf)
-    wc = worst_case_cost(problem, g, rel=0.2, mode=worst_case, n=n, seed=seed)
-    keep = ("gain_margin", "gain_margin_db", "phase_margin_deg", "w_phase_crossover", "w_gain_crossover")
-    return {"plant": problem.plant.key or problem.plant.name, "gains": g.tolist(), "J": problem.cost(g),
-            "stable": bool(st["stable"]), "spectral_radius": float(st["spectral_radius"]),
-            "nyquist_stable": bool(st["nyquist"]["stable"]), "agree": bool(st["agree"]),
-            "Lcm_db": float(Lcm), "Lcm_w": float(w_peak),
-            "margins": [{k: _plainf(m.get(k)) for k in keep if k in m} for m in margins],
-            "J_worst_20pct": float(wc["worst_J"]), "worst_case_mode": worst_case,
-            "worst_case_corners": int(np.size(wc["J"])), "worst_case_unstable": int(wc["n_unstable"])}
+def tune_payload(problem, res) -> dict:
+    """The JSON of ``tune``: a :class:`TuneResult` in the command's flat keys."""
+    from ..plants.paper import TABLE3
+    pol = res.polish
+    out = {"plant": problem.plant.key or problem.plant.name, "algorithm": res.method, "seed": res.seed,
+           "budget": res.budget, "gains": res.x_ea.tolist(), "J": res.fun_ea, "nfev": res.nfev,
+           "message": res.message, "step": problem.step, "horizon": problem.horizon,
+           "ea_time": res.wall_time["ea"], "stability": res.stability,
+           "polished_gains": res.x.tolist(), "J_polished": res.fun,
+           "status": "not polished" if pol is None else pol.status,
+           "iterations": 0 if pol is None else int(pol.nit),
+           "stable": res.stable, "settled": res.settled, "wall_time": res.wall_time["total"]}
+    if pol is not None:
+        out["polish_message"] = pol.message
+    if out["plant"] in TABLE3:
+        out["paper_mean"] = TABLE3[out["plant"]][res.method][0]
+        out["paper_ca_mean"] = TABLE3[out["plant"]]["ca"][0]
+    return out
 
 
-def _plainf(v):
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return v
+def format_tune(r: dict) -> str:
+    def fmt(g):
+        return ", ".join(f"{v:.6g}" for v in g)
+
+    lines = [f"{r['plant']} {r['algorithm'].upper()} (seed {r['seed']}, budget {r['budget']}): "
+             f"J = {r['J']:.8g} after {r['nfev']} evaluations",
+             f"  gains:          {fmt(r['gains'])}"]
+    if r["status"] != "not polished":
+        lines += [f"  polished gains: {fmt(r['polished_gains'])}",
+                  f"  polished J = {r['J_polished']:.8g}  (Ipopt: {r['status']}, {r['iterations']} iterations)"]
+    if "paper_mean" in r:
+        other = f", CA {r['paper_ca_mean']:.8g}" if r["algorithm"] != "ca" else ""
+        lines.append(f"  paper Table III mean: {r['algorithm'].upper()} {r['paper_mean']:.8g}{other}; ours {100 * (r['J'] / r['paper_mean'] - 1):+.3f}% (EA), "
+                     f"{100 * (r['J_polished'] / r['paper_ca_mean'] - 1):+.3f}% (final vs CA mean)")
+    if "stable" in r:
+        settle = "" if not r["stable"] else (", settles within the horizon" if r.get("settled")
+                                              else ", slowest mode slower than the horizon")
+        lines.append(f"  closed loop: {'stable' if r['stable'] else 'UNSTABLE'}{settle}"
+                     + (" (stability not required: plain cost)" if r.get("stability") == "ignore" else ""))
+    lines.append(f"  wall time {r['wall_time']:.2f} s")
+    return "\n".join(lines)
 
 
 def cmd_analyze(args):
+    from ..analysis.controller import analyze
     p = _problem(args)
     r = analyze(p, _floats(args.gains, "gains"), "corners" if args.all_corners else "sample", args.samples)
     lines = [f"{p.plant.name}: J = {r['J']:.8g}; closed loop {'STABLE' if r['stable'] else 'UNSTABLE'} "
@@ -185,10 +201,10 @@ def cmd_analyze(args):
 
 
 def cmd_baseline(args):
-    from ..analysis.classical import blt, ziegler_nichols_pi
-    from ..plants.catalogue import load_plant
+    from ..analysis.classical import blt, ziegler_nichols
+    from ..plants.registry import load_plant
     plant = load_plant(args.plant)
-    r = ziegler_nichols_pi(plant) if args.method == "zn" else blt(plant)
+    r = ziegler_nichols(plant) if args.method == "zn" else blt(plant)
     out = {"plant": plant.key or plant.name, "method": args.method,
            "Kc": np.asarray(r["Kc"]).tolist(), "tauI": np.asarray(r["tauI"]).tolist(),
            "gains": np.asarray(r["gains"]).tolist()}
@@ -259,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tune", help="tune with an EA, optionally polish with Ipopt")
     common(p, gains=False)
-    p.add_argument("--algorithm", required=True, choices=["ga", "es", "ca"])
+    p.add_argument("--algorithm", required=True, choices=["ga", "es", "ca", "de", "cmaes"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--budget", type=int, help="cost evaluations (default: the shared EA budget)")
     p.add_argument("--polish", action="store_true", help="polish the EA's best with Ipopt")

@@ -3,3 +3,9 @@ the compile cache, :class:`Problem` (the cost J and its gradient) and closed-loo
 
 Imports only :mod:`toolkit.plants`.
 """
+
+from .problem import GAIN_BOUNDS, Problem, Simulation, default_step
+from .stability import is_stable, nyquist_stable, sampled_spectral_radius
+
+__all__ = ["GAIN_BOUNDS", "Problem", "Simulation", "default_step", "is_stable", "nyquist_stable",
+           "sampled_spectral_radius"]

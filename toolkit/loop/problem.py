@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..plants.catalogue import load_plant
+from ..plants.registry import load_plant
 from .graph import SampledLoop
 from .compile import compile_functions
 from ..plants.model import Plant

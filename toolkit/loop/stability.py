@@ -658,7 +658,7 @@ def _contour(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
 
 
 def _as_plant(p):
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     return load_plant(p)
 
 

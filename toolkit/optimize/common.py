@@ -29,7 +29,7 @@ import re
 
 import numpy as np
 
-from .result import OptimizeResult
+from scipy.optimize import OptimizeResult
 
 __all__ = ["DEFAULT_BUDGET", "COST_CEILING", "make_rng", "check_bounds", "reflect",
            "clean_costs", "rank_order", "rank_scaling", "sus", "convex_crossover", "spread_shape",
@@ -288,7 +288,7 @@ target : float, optional
 COMMON_RETURNS = """\
 OptimizeResult
     ``x, fun, nfev, nit, message, success, seed, history, algorithm,
-    options`` (see :class:`toolkit.optimize.result.OptimizeResult`), plus
+    options`` (a :class:`scipy.optimize.OptimizeResult`), plus
     ``population`` and ``population_fun`` (last population and its costs)."""
 
 
@@ -325,6 +325,8 @@ class Run:
         Algorithm settings actually used, recorded in ``result.options``
         (``budget`` and ``target`` are added).
     """
+
+    CALLBACK_STOP = "Stopped by the callback."
 
     def __init__(self, algorithm: str, fun, bounds, budget, seed, callback, target, options):
         self.algorithm = algorithm
@@ -373,7 +375,7 @@ class Run:
         self.rows.append((float(self.nfev), self.f))
         self.extra.update(extra)
         if self.callback is not None and self.callback(self.result()) is True:
-            self.stop, self.success = "Stopped by the callback.", False
+            self.stop, self.success = self.CALLBACK_STOP, False
         elif self.target is not None and self.f <= self.target:
             self.stop = f"Target cost {self.target:g} reached."
         elif self.remaining <= 0:
@@ -391,3 +393,33 @@ class Run:
             seed=self.seed, history=np.array(self.rows, dtype=float).reshape(-1, 2),
             algorithm=self.algorithm, options=dict(self.options),
             **copy.deepcopy(self.extra))
+
+
+class BudgetedCost:
+    """``fun`` of a :class:`Run` for a library optimizer (scipy's DE, cma) that calls the cost
+    with whole generations: each call evaluates the rows the budget allows (the rest cost
+    ``inf`` and are not counted) and ends one generation of the run.
+
+    Parameters
+    ----------
+    run : Run
+        The run whose budget, best-so-far, history and callback are kept.
+    """
+
+    def __init__(self, run: Run):
+        self.run = run
+
+    def __call__(self, X) -> np.ndarray:
+        """Costs of the rows of ``X`` (shape ``(m, d)``): ``(m,)``, ``inf`` beyond the budget."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        f = np.full(X.shape[0], np.inf)
+        _, fe = self.run.evaluate(X)
+        if fe.size:
+            f[: fe.size] = fe
+            self.run.end_generation()
+        return f
+
+    @property
+    def stopped(self) -> bool:
+        """True once the run's callback asked to stop."""
+        return self.run.stop == Run.CALLBACK_STOP

@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import signal
 
-from . import catalogue as _catalogue
+from .registry import register
 from .model import Element, Plant
 
 __all__ = ["study_horizon", "settling_time", "HORIZON_MULTIPLE"]
@@ -237,6 +237,6 @@ def _alatiqi_a1() -> Plant:
                   "762-767; " + _LUYBEN)
 
 
-_catalogue.register("OLMR", _olmr, ("ogunnaike-lemaire-morari-ray",))
-_catalogue.register("TY", _tyreus, ("tyreus",))
-_catalogue.register("A1", _alatiqi_a1, ("alatiqi",))
+register("OLMR", _olmr, ("ogunnaike-lemaire-morari-ray",))
+register("TY", _tyreus, ("tyreus",))
+register("A1", _alatiqi_a1, ("alatiqi",))

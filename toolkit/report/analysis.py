@@ -172,7 +172,7 @@ def _best_stable_paper_study(p, recs) -> float:
 
 def _corner_parameters(plant_key) -> int:
     """Number of perturbed parameters (nonzero gains, nonzero delays), as in ``worst_case_cost``."""
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     pl = load_plant(plant_key)
     return sum(1 + (el.delay > 0) for row in pl.elements for el in row if not el.is_zero)
 
@@ -187,7 +187,7 @@ def _det_flip_corners(plant_key, rel: float) -> tuple[int, int]:
     """
     import itertools
 
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     pl = load_plant(plant_key)
     n_par = _corner_parameters(plant_key)
     idx = [(i, j) for i, row in enumerate(pl.elements) for j, el in enumerate(row) if not el.is_zero]

@@ -406,7 +406,7 @@ def _select(records, meta) -> list[dict]:
 
 
 def _load_plant(key, recs, meta):
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     src = next((r["plant_source"] for r in recs if r.get("plant_source")), None)
     src = src or (meta.get("sources") or {}).get(key)
     plant = load_plant(src if src else key)

@@ -23,7 +23,7 @@ and is shown only where no run of that algorithm or plant ended stable.
     run, the polished optimum, the paper's gain sets): verdict, spectral radius and
     slowest time constant, ``L_cm``, per-loop margins and the +-20 % worst-case J
     over :data:`ROB_CORNERS` sampled corners (:data:`ROB_CORNERS_QUICK` for a quick
-    study), seed :data:`ROB_SEED` (:func:`toolkit.cli.commands.analyze`). The figures are
+    study), seed :data:`ROB_SEED` (:func:`toolkit.analyze`). The figures are
     cached in ``<results_dir>/report-robustness.json`` (keyed by plant digest,
     step, horizon, gains and those settings; written atomically), so a re-run
     recomputes nothing.
@@ -267,7 +267,7 @@ def _fidelity(plants, steps) -> dict:
 
 
 def _rga(plants) -> dict:
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     return {p: np.asarray(load_plant(p).rga(), dtype=float).tolist() for p in plants}
 
 
@@ -455,7 +455,7 @@ def _element_tex(el) -> str:
 
 
 def _plants_table(plants) -> str:
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     body = []
     for p in plants:
         pl = load_plant(p)
@@ -481,7 +481,7 @@ def _settings_table(records) -> str:
         body.append(rf"{ALG_LABEL[a]} & \parbox[t]{{0.78\linewidth}}{{\raggedright {', '.join(items)}}} \\")
         body.append(r"\addlinespace")
     import inspect
-    from ..optimize.polish import polish
+    from ..optimize.ipopt_polish import polish
     pol = {k: v.default for k, v in inspect.signature(polish).parameters.items()
            if v.kind is inspect.Parameter.KEYWORD_ONLY and k != "print_level" and v.default is not None}
     pol.update(next((r.get("polish_options") for r in records if r.get("polish_options")), None) or {})
@@ -585,11 +585,11 @@ def _run_pool(todo, fn, jobs: int, done) -> None:
 
 
 def _robustness_task(task: dict) -> dict:
-    """:func:`toolkit.cli.commands.analyze` of one controller (module level, so that a pool can pickle it)."""
-    from ..cli import commands as _cli
+    """:func:`toolkit.analyze` of one controller (module level, so that a pool can pickle it)."""
+    from ..analysis.controller import analyze
     from .analysis import encode
     t0 = time.perf_counter()
-    r = _cli.analyze(_problem(task["plant"], task["step"]), np.asarray(task["gains"], dtype=float),
+    r = analyze(_problem(task["plant"], task["step"]), np.asarray(task["gains"], dtype=float),
                      worst_case="sample", n=task["n"], seed=task["seed"])
     r = dict(r, seconds=time.perf_counter() - t0)
     return encode(r)  # inf margins and worst J survive the JSON cache
@@ -616,7 +616,7 @@ def _controllers(summary) -> dict:
 
 def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEED, jobs: int = 1,
                 log=None) -> tuple[dict, dict]:
-    """Stability and robustness figures (:func:`toolkit.cli.commands.analyze`) of every controller of
+    """Stability and robustness figures (:func:`toolkit.analyze`) of every controller of
     :func:`_controllers`, from the cache ``results_dir/ROB_FILE`` where present (keyed by plant
     digest, step, horizon, gains and the worst-case settings), else computed and cached.
 
@@ -1177,7 +1177,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         Also draw the PDF figures.
     robustness : bool
         Also write ``robustness.tex``: stability and robustness figures of the tabulated
-        controllers (:func:`toolkit.cli.commands.analyze`, :data:`ROB_CORNERS` sampled corners,
+        controllers (:func:`toolkit.analyze`, :data:`ROB_CORNERS` sampled corners,
         :data:`ROB_CORNERS_QUICK` when ``meta["quick"]``), cached in ``results_dir/ROB_FILE``.
     jobs : int, optional
         Processes for the robustness figures not yet cached; default the CPU count.

@@ -3,3 +3,7 @@ the study definitions.
 
 Imports only upstream stages.
 """
+
+from .runner import load_results, run_study
+
+__all__ = ["load_results", "run_study"]

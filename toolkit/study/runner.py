@@ -2,7 +2,7 @@
 
 One *unit* is ``(plant, algorithm, run index)``. It runs the evolutionary
 algorithm on ``problem.cost_batch`` with its own seed, then polishes the EA's
-best point with Ipopt (:func:`toolkit.optimize.polish.polish`), and writes
+best point with Ipopt (:func:`toolkit.optimize.ipopt_polish.polish`), and writes
 ``<out_dir>/<plant>/<algorithm>-<run>.json`` **atomically** (temporary
 file in the same folder, ``fsync``, :func:`os.replace`) the moment it
 finishes. A unit's file therefore either does not exist or is complete:
@@ -113,7 +113,7 @@ def plant_digest(plant) -> str:
     """Hash (sha256, 16 hex digits) of a plant's canonical TOML text: equal plants, equal digests."""
     import hashlib
 
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     from ..plants.files import plant_to_toml
     return hashlib.sha256(plant_to_toml(load_plant(plant)).encode()).hexdigest()[:16]
 
@@ -276,15 +276,10 @@ def _problem(plant: str, step, source=None):
 
 
 def _optimizer(name: str):
-    if name == "ga":
-        from ..optimize.ga import ga as f
-    elif name == "es":
-        from ..optimize.es import es as f
-    elif name == "ca":
-        from ..optimize.ca import ca as f
-    else:
-        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(ALGORITHMS)}")
-    return f
+    from ..optimize import OPTIMIZERS
+    if name not in OPTIMIZERS:
+        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(OPTIMIZERS)}")
+    return OPTIMIZERS[name]
 
 
 _IN_POOL = False
@@ -374,7 +369,7 @@ def run_unit(spec: dict) -> dict:
 
 
 def _compute_unit(spec: dict) -> dict:
-    from ..optimize.polish import polish
+    from ..optimize.ipopt_polish import polish
 
     t_start = time.perf_counter()
     problem = _problem(spec["plant"], spec["step"], spec.get("source"))
@@ -538,7 +533,7 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
         it, or mapped to None, get their default step); default each plant's
         default step.
     polish_options : dict, optional
-        Keyword arguments of :func:`toolkit.optimize.polish.polish` (e.g. ``max_iter``);
+        Keyword arguments of :func:`toolkit.optimize.ipopt_polish.polish` (e.g. ``max_iter``);
         recorded, and part of what a finished unit must match.
     sources : dict, optional
         ``plant -> plant file`` (anything :func:`toolkit.load_plant` reads) for
@@ -550,7 +545,7 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
         mode has a time constant of at most T; ``"ignore"``: the paper's plain
         cost. Recorded, and part of what a finished unit must match.
     """
-    from ..plants.catalogue import load_plant
+    from ..plants.registry import load_plant
     from ..optimize.common import DEFAULT_BUDGET, check_budget
 
     plants = list(dict.fromkeys(plants))

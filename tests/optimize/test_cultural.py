@@ -1,4 +1,4 @@
-"""GA-based cultural algorithm (toolkit.optimize.ca): convergence and belief-space invariants."""
+"""GA-based cultural algorithm (toolkit.optimize.cultural): convergence and belief-space invariants."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy.optimize import rosen
 
-from toolkit.optimize.ca import (accept, ca, directed_mutation, force_back, force_back_region,
+from toolkit.optimize.cultural import (accept, ca, directed_mutation, force_back, force_back_region,
                          normative_bounds, situational_mutation, update_situational)
 from toolkit.optimize.common import DEFAULT_BUDGET
 

@@ -78,7 +78,7 @@ import numpy as np
 
 from .common import (DEFAULT_BUDGET, Run, convex_crossover, fill_doc, initial_population,
                          rank_order, reflect, spread_shape)
-from .result import OptimizeResult
+from scipy.optimize import OptimizeResult
 
 __all__ = ["es", "one_fifth_rule", "SIGMA_REFERENCE_WIDTH", "SCALINGS"]
 

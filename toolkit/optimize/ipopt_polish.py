@@ -47,7 +47,7 @@ step 0.05, 2000 steps, 21 blocks) the VM evaluates J in ~0.5 ms, J and its
 gradient in ~2 ms and the 6x6 exact Hessian of the Lagrangian (six
 forward-over-reverse sweeps) in ~15 ms; building the Hessian graph once costs
 ~0.2 s (cached per problem, see below). Measured with
-``python -m toolkit.optimize.polish`` and a perturbed-start script (``tol=1e-10``,
+``python -m toolkit.optimize.ipopt_polish`` and a perturbed-start script (``tol=1e-10``,
 solver already built, best of 3, 2-CPU machine shared with other jobs)::
 
     WB, paper gains       status           iterations  f-evals   solve time
@@ -114,7 +114,7 @@ import weakref
 import casadi as ca
 import numpy as np
 
-from .result import OptimizeResult
+from scipy.optimize import OptimizeResult
 
 __all__ = ["polish", "polish_many", "minimize_bounded", "build_solver", "variable_scale"]
 

@@ -1,4 +1,4 @@
-"""Ipopt polish (toolkit.optimize.polish)."""
+"""Ipopt polish (toolkit.optimize.ipopt_polish)."""
 
 import concurrent.futures as cf
 import math
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import toolkit
-from toolkit.optimize.polish import build_solver, minimize_bounded, polish, polish_many, variable_scale
+from toolkit.optimize.ipopt_polish import build_solver, minimize_bounded, polish, polish_many, variable_scale
 
 # The paper's Table I/II gains (Kp1, Ki1, Kd1, Kp2, Ki2, Kd2).
 PAPER_GAINS = {

@@ -65,7 +65,7 @@ MATLAB's defaults. The operators were chosen on the paper's plants
 
 The generation loop (:func:`evolve`) takes the mutation, its adaptation and
 the repair of the children as functions so that the cultural algorithm
-(:mod:`toolkit.optimize.ca`) reuses it with belief-space influence.
+(:mod:`toolkit.optimize.cultural`) reuses it with belief-space influence.
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ import numpy as np
 
 from .common import (DEFAULT_BUDGET, Run, convex_crossover, fill_doc, initial_population,
                          rank_order, rank_scaling, reflect, spread_shape, sus)
-from .result import OptimizeResult
+from scipy.optimize import OptimizeResult
 
 __all__ = ["ga", "evolve", "blend_crossover", "BLEND_ALPHA", "select_parents", "make_children",
            "crossover_children", "mutation_successes", "generation_count", "AdaptiveStep",

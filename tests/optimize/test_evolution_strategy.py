@@ -1,11 +1,11 @@
-"""(mu/rho + lambda) evolution strategy with the 1/5th success rule (toolkit.optimize.es)."""
+"""(mu/rho + lambda) evolution strategy with the 1/5th success rule (toolkit.optimize.evolution_strategy)."""
 
 import numpy as np
 import pytest
 from scipy.optimize import rosen
 
 from toolkit.optimize.common import DEFAULT_BUDGET
-from toolkit.optimize.es import es, one_fifth_rule
+from toolkit.optimize.evolution_strategy import es, one_fifth_rule
 
 D = 6
 BOX = (np.full(D, -6.0), np.full(D, 6.0))

@@ -1,11 +1,11 @@
-"""Real-coded MATLAB-like genetic algorithm (toolkit.optimize.ga)."""
+"""Real-coded MATLAB-like genetic algorithm (toolkit.optimize.genetic)."""
 
 import numpy as np
 import pytest
 from scipy.optimize import rosen
 
 from toolkit.optimize.common import DEFAULT_BUDGET
-from toolkit.optimize.ga import (AdaptiveStep, blend_crossover, crossover_children, generation_count, ga,
+from toolkit.optimize.genetic import (AdaptiveStep, blend_crossover, crossover_children, generation_count, ga,
                          mutation_successes)
 
 D = 6

@@ -1,8 +1,8 @@
 """Genetic-algorithm-based cultural algorithm, GACA (paper section III-C).
 
 The **population space** is evolved by the genetic algorithm of
-:mod:`toolkit.optimize.ga` (same elitism, rank scaling, stochastic uniform selection,
-crossover and crossover fraction, through :func:`toolkit.optimize.ga.evolve`), with
+:mod:`toolkit.optimize.genetic` (same elitism, rank scaling, stochastic uniform selection,
+crossover and crossover fraction, through :func:`toolkit.optimize.genetic.evolve`), with
 its mutation and bound handling replaced by the influence of the
 **belief space**, which holds
 
@@ -37,7 +37,7 @@ Each generation (the initial population included), after evaluation:
      the best, ``x_j + step * mutation_scale * w_j * |N(0, 1)| * sign(b_j - x_j)``
      (random sign where ``x_j = b_j``). ``step`` in ``(0, 1]`` is adapted
      after every generation exactly as the GA's
-     (:class:`toolkit.optimize.ga.AdaptiveStep`, ``adapt_factor = 0.85``: more than
+     (:class:`toolkit.optimize.genetic.AdaptiveStep`, ``adapt_factor = 0.85``: more than
      1/5 of the mutation children better than the parent whose place they
      take, larger; fewer, smaller);
    * every child, from crossover or mutation, is **forced back**
@@ -83,8 +83,8 @@ from __future__ import annotations
 import numpy as np
 
 from .common import DEFAULT_BUDGET, Run, fill_doc, rank_order, sus
-from .ga import AdaptiveStep, check_ga_options, evolve, mutation_successes
-from .result import OptimizeResult
+from .genetic import AdaptiveStep, check_ga_options, evolve, mutation_successes
+from scipy.optimize import OptimizeResult
 
 __all__ = ["ca", "accept", "normative_bounds", "update_situational", "directed_mutation",
            "situational_mutation", "force_back", "force_back_region", "INFLUENCES"]
@@ -207,7 +207,7 @@ def ca(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, pop_size: int = 
     ----------
     {common_parameters}
     pop_size, elite_count, crossover_fraction, crossover
-        GA settings, as in :func:`toolkit.optimize.ga.ga` (defaults 50, 2, 0.8,
+        GA settings, as in :func:`toolkit.optimize.genetic.ga` (defaults 50, 2, 0.8,
         "blend").
     accept_fraction : float, default 0.25
         Fraction of the population accepted into the belief space.
@@ -225,7 +225,7 @@ def ca(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, pop_size: int = 
     adapt_factor : float, default 0.85
         The step is ``step * mutation_scale * width`` with ``step`` in
         ``(0, 1]`` adapted once per generation by the success of the mutation
-        children, as in the GA (:class:`toolkit.optimize.ga.AdaptiveStep`).
+        children, as in the GA (:class:`toolkit.optimize.genetic.AdaptiveStep`).
     margin : float, default 0.5
         Children are forced back into the normative interval widened by
         ``margin`` times its width on each side (and intersected with the

@@ -1,0 +1,72 @@
+"""Differential evolution (scipy's) with the package's optimizer signature and bookkeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import OptimizeResult, differential_evolution
+
+from .common import DEFAULT_BUDGET, BudgetedCost, Run
+
+__all__ = ["de"]
+
+
+def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, popsize: int = 15,
+       strategy: str = "best1bin", mutation=(0.5, 1.0), recombination: float = 0.7) -> OptimizeResult:
+    """Differential evolution (:func:`scipy.optimize.differential_evolution`) on a box.
+
+    Vectorized: each generation is one ``fun`` call with the population
+    (scipy passes it as ``(d, S)``; it is transposed). ``polish=False``,
+    ``tol=atol=0`` (no early convergence stop), Latin hypercube
+    initialization, ``updating="deferred"`` (required by ``vectorized``),
+    scipy's default strategy and constants.
+
+    The population has ``S = max(5, m d)`` members with the multiplier
+    ``m = clip(budget // (20 d), 1, popsize)`` (scipy's default 15 when the
+    budget allows 20 generations, fewer members for small budgets), and
+    ``maxiter = budget // S - 1`` generations follow the initial one, so
+    ``nfev = S (maxiter + 1) <= budget`` (within ``S`` of it).
+
+    Parameters
+    ----------
+    fun : callable
+        Vectorized cost ``fun(X) -> (m,)`` for ``X`` of shape ``(m, d)``.
+    bounds : (lower, upper) or sequence of (lo, hi) pairs
+        The search box.
+    budget : int
+        Cost evaluations.
+    seed : int, None or numpy.random.Generator
+        Seeds ``numpy.random.default_rng``, passed to scipy as ``rng``; None
+        draws fresh entropy, recorded in ``result.seed``.
+    callback : callable, optional
+        ``callback(result_so_far)`` after every generation; True stops the run.
+    popsize, strategy, mutation, recombination
+        As for :func:`scipy.optimize.differential_evolution` (``popsize`` is
+        the largest multiplier ``m``).
+
+    Returns
+    -------
+    OptimizeResult
+        ``x, fun, nfev, nit, message, success, seed, history, algorithm="de",
+        options``.
+    """
+    run = Run("de", fun, bounds, budget, seed, callback, None, {})
+    d = run.d
+    m = int(np.clip(run.budget // (20 * d), 1, popsize))
+    S = max(5, m * d)
+    if run.budget < 2 * S:
+        raise ValueError(f"budget {run.budget} is less than two generations of {S} for differential evolution")
+    maxiter = run.budget // S - 1
+    cost = BudgetedCost(run)
+    res = differential_evolution(lambda X: cost(np.asarray(X).T), list(zip(run.lo, run.hi)), strategy=strategy,
+                                 maxiter=maxiter, popsize=m, tol=0.0, atol=0.0, mutation=mutation,
+                                 recombination=recombination, rng=run.rng, polish=False,
+                                 init="latinhypercube", updating="deferred", vectorized=True,
+                                 callback=None if callback is None else (lambda *_: cost.stopped))
+    run.options = {"budget": run.budget, "popsize": m, "population": S, "maxiter": maxiter,
+                   "strategy": strategy, "mutation": mutation, "recombination": recombination,
+                   "polish": False, "tol": 0.0, "init": "latinhypercube", "updating": "deferred"}
+    if not cost.stopped:
+        run.stop = f"{res.message} ({run.nfev} of {run.budget} evaluations)"
+    out = run.result()
+    out.nit = int(res.nit)
+    return out

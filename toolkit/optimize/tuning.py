@@ -1,0 +1,130 @@
+"""One call from a problem to a tuned controller: an optimizer on the (guarded) cost, then the
+Ipopt polish, then the stability verdicts of both points."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from scipy.optimize import OptimizeResult
+
+__all__ = ["TuneResult", "tune"]
+
+
+class TuneResult(OptimizeResult):
+    """Result of :func:`tune`: the final controller, the optimizer's and the polish's.
+
+    Attributes
+    ----------
+    x : ndarray, shape (3n,)
+        Final gains: the polished point when the polish improved on the
+        optimizer's, else the optimizer's.
+    fun : float
+        J at ``x`` (the plain cost).
+    x_ea, fun_ea : ndarray, float
+        The optimizer's best gains and their plain J.
+    nfev, nit : int
+        The optimizer's cost evaluations and generations.
+    history : ndarray, shape (nit + 1, 2)
+        The optimizer's ``(evaluations so far, best cost so far)``.
+    stable, stable_ea : bool
+        Closed-loop verdicts (Nyquist with exact delays) of ``x`` and ``x_ea``.
+    settled : bool
+        ``x`` is stable and every closed-loop mode decays with a time constant
+        of at most the horizon.
+    message : str
+        The optimizer's message.
+    success : bool
+        The optimizer's ``success``.
+    method, seed, budget, stability : str, int, int, str
+        What was asked.
+    ea : OptimizeResult
+        The optimizer's full result (``options`` and its own fields).
+    polish : OptimizeResult or None
+        :func:`toolkit.polish`'s result (None without a polish).
+    improved : bool
+        The polish's point was kept (finite and no worse than ``fun_ea``).
+    guard : dict or None
+        The stability guard's counters (:meth:`StableCost.stats`).
+    wall_time : dict
+        Seconds: ``ea``, ``polish``, ``total``.
+    """
+
+
+def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, polish: bool = True,
+         stability: str = "require", polish_options: dict | None = None,
+         workers: int | None = None) -> TuneResult:
+    """Tune a decentralized PID controller for ``problem``: optimizer, polish, verdicts.
+
+    Parameters
+    ----------
+    problem : Problem
+        The plant, horizon, step and weights; its ``bounds`` are the box.
+    method : str
+        A key of :data:`toolkit.OPTIMIZERS`: ``"ga"``, ``"es"``, ``"ca"``
+        (the paper's), ``"de"`` or ``"cmaes"``.
+    budget : int, optional
+        Cost evaluations of the optimizer (default :data:`DEFAULT_BUDGET`).
+    seed : int, None or numpy.random.Generator
+        The optimizer's seed; the same int gives the same result bit for bit.
+    polish : bool
+        Refine the optimizer's best with Ipopt (:func:`toolkit.polish`).
+    stability : {"require", "settle", "ignore"}
+        ``"require"``: the optimizer runs on :class:`StableCost` (unstable
+        gains are infeasible) and the polish never crosses the stability
+        boundary; ``"settle"``: the same with every closed-loop mode's time
+        constant at most the horizon; ``"ignore"``: the paper's plain cost.
+    polish_options : dict, optional
+        Keyword arguments of :func:`toolkit.polish` (e.g. ``max_iter``).
+    workers : int, optional
+        CasADi threads of each population evaluation (default all CPUs).
+
+    Returns
+    -------
+    TuneResult
+        See :class:`TuneResult`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method or stability mode or a bad budget.
+    """
+    from ..loop.stability import is_stable
+    from . import OPTIMIZERS
+    from .common import DEFAULT_BUDGET, check_budget
+    from .ipopt_polish import polish as _polish
+    from .stable_cost import guarded_cost
+
+    if method not in OPTIMIZERS:
+        raise ValueError(f"unknown algorithm {method!r}; choose one of {', '.join(OPTIMIZERS)}")
+    budget = check_budget(DEFAULT_BUDGET if budget is None else budget)
+    guard = guarded_cost(problem, stability, workers=workers)  # raises on an unknown mode
+    decay = 0.0 if guard is None else guard.decay
+
+    def fun(X):
+        return problem.cost_batch(X, workers=workers) if guard is None else guard(X)
+
+    t_start = time.perf_counter()
+    res = OPTIMIZERS[method](fun, problem.bounds, budget=budget, seed=seed)
+    t_ea = time.perf_counter() - t_start
+    x_ea = np.asarray(res.x, dtype=float)
+    J_ea = float(problem.cost(x_ea))  # the plain cost (res.fun is the guard's penalty if nothing was stable)
+    pol, improved, x_fin, t_pol = None, False, x_ea, 0.0
+    if polish:
+        t0 = time.perf_counter()
+        pol = _polish(problem, x_ea, require_stable=guard is not None, decay=decay, **(polish_options or {}))
+        t_pol = time.perf_counter() - t0
+        improved = bool(math.isfinite(pol.fun) and pol.fun <= J_ea)
+        if improved:
+            x_fin = np.asarray(pol.x, dtype=float)
+    stable_ea = bool(is_stable(problem, x_ea))
+    stable = bool(is_stable(problem, x_fin)) if improved else stable_ea
+    settled = bool(is_stable(problem, x_fin, 1.0 / problem.horizon)) if stable else False
+    return TuneResult(
+        x=x_fin, fun=float(pol.fun) if improved else J_ea, x_ea=x_ea, fun_ea=J_ea,
+        nfev=int(res.nfev), nit=int(res.nit), history=np.asarray(res.history, dtype=float),
+        stable=stable, stable_ea=stable_ea, settled=settled, message=str(res.message),
+        success=bool(res.success), method=method, seed=res.seed, budget=budget, stability=stability,
+        ea=res, polish=pol, improved=improved, guard=None if guard is None else guard.stats(),
+        wall_time={"ea": t_ea, "polish": t_pol, "total": time.perf_counter() - t_start})
