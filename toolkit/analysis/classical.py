@@ -80,6 +80,13 @@ def ziegler_nichols(plant: Plant, pairing=None) -> dict:
     (the classical ZN PI rule, the starting point of Luyben's BLT), as
     parallel gains ``Kp = Kc``, ``Ki = Kc / tauI``, ``Kd = 0``.
 
+    Parameters
+    ----------
+    plant : Plant
+        The plant.
+    pairing : sequence of int, optional
+        Input of each output's loop (default the diagonal).
+
     Returns
     -------
     dict
@@ -114,6 +121,19 @@ def blt(plant: Plant, pairing=None, target_db: float | None = None, F_max: float
     target and refined with ``brentq``. If ZN already meets the target,
     ``F = 1``. ``w_max`` caps the frequency grid of ``L_cm`` and of the
     stability verdict (default :func:`~toolkit.loop.stability.default_w_max`).
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant.
+    pairing : sequence of int, optional
+        Input of each output's loop (default the diagonal).
+    target_db : float, optional
+        The ``L_cm`` to reach, dB (default ``2n``).
+    F_max : float
+        Largest detuning factor tried.
+    w_max : float, optional
+        Highest frequency of the grid (rad per plant time unit).
 
     Returns
     -------

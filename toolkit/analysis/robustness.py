@@ -136,6 +136,17 @@ def loop_margins(plant: Plant, gains, derivative_filter: float = 0.0, w=None) ->
     loop with ``i`` open is stable). With an ideal derivative ``|l_i|`` does
     not roll off and phase crossovers recur up to the end of the grid.
 
+    Parameters
+    ----------
+    plant : Plant
+        The (paired) plant.
+    gains : array_like, shape (3n,)
+        Decentralized PID gains.
+    derivative_filter : float
+        Time constant of the derivative filter (plant time unit; 0: ideal).
+    w : array_like, optional
+        Frequency grid (rad per plant time unit).
+
     Returns
     -------
     list of dict

@@ -149,6 +149,21 @@ def sampled_closed_loop_matrix(problem_or_loop, gains):
 def sampled_spectral_radius(problem_or_loop, gains) -> float:
     """Spectral radius of the sampled closed loop's one-step map.
 
+    Parameters
+    ----------
+    problem_or_loop : Problem or SampledLoop
+        The plant, step ``h`` and derivative filter.
+    gains : array_like, shape (3n,)
+        Decentralized PID gains.
+
+    Returns
+    -------
+    float
+        The largest eigenvalue magnitude; ``< 1 - STABILITY_TOL`` means stable;
+        ``inf`` for non-finite gains.
+
+    Notes
+    -----
     The loop (same plant, step ``h`` and derivative filter as the problem) is
     linear in ``z = [element states, I, eprev, (xi), input history u+-]``; its
     one-step Jacobian (CasADi, exact) is the transition matrix. Its size is a
@@ -682,14 +697,29 @@ def closed_loop_stable(problem, gains) -> dict:
 def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
     """Fast verdict: is the closed loop stable at ``gains``?
 
+    Parameters
+    ----------
+    problem_or_loop : Problem or SampledLoop
+        The plant, step and derivative filter.
+    gains : array_like, shape (3n,)
+        Decentralized PID gains ``(Kp1, Ki1, Kd1, ...)``.
+    decay : float
+        0: plain asymptotic stability. ``> 0`` (1 / plant time unit): every mode
+        must decay at least as fast as ``exp(-decay t)``.
+
+    Returns
+    -------
+    bool
+
+    Notes
+    -----
     With ``decay > 0`` (1 / plant time unit): do all its modes decay at least as fast
     as ``exp(-decay t)`` (:func:`nyquist_decay`; the fallback is the sampled spectral
     radius against ``exp(-decay h)``)?
 
-    The Nyquist test (:func:`nyquist_stable`, exact delays; 15-30 ms on the
-    paper's plants), falling back to the sampled spectral radius
-    (:func:`sampled_spectral_radius`, 0.1-0.4 s) when the Nyquist phase could not be
-    resolved on some frequency interval. The two agree on the paper's gain sets
+    The Nyquist test (:func:`nyquist_stable`, exact delays), falling back to the
+    sampled spectral radius (:func:`sampled_spectral_radius`, much slower) when the
+    Nyquist phase could not be resolved on some frequency interval. The two agree on the paper's gain sets
     and on the Kp-scaling stability boundary to about 1e-4 (``tests/loop/test_stability.py``).
     Non-finite gains are unstable.
     """

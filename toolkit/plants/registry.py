@@ -79,17 +79,39 @@ def _resolve(name: str) -> str | None:
 
 
 def plant_names() -> list[str]:
-    """Catalogue keys, in registration order."""
+    """Catalogue keys, in registration order.
+
+    Returns
+    -------
+    list of str
+        ``["WB", "VL", "WW", "OR", "OLMR", "TY", "A1"]``: the paper's plants, then the larger ones.
+    """
     return list(_FACTORIES)
 
 
 def catalogue() -> dict[str, Plant]:
-    """All catalogue plants by key."""
+    """All catalogue plants by key.
+
+    Returns
+    -------
+    dict of str to Plant
+        A fresh :class:`Plant` per key, in :func:`plant_names` order.
+    """
     return {k: f() for k, (f, _) in _FACTORIES.items()}
 
 
 def load_plant(spec) -> Plant:
     """A plant from a catalogue name or alias, a TOML file path, or a :class:`Plant`.
+
+    Parameters
+    ----------
+    spec : str, os.PathLike or Plant
+        A catalogue key (``"WB"``) or alias (``"wood-berry"``), case-insensitive; a path to a
+        TOML plant file (:func:`read_plant_file`); or a :class:`Plant`, returned as it is.
+
+    Returns
+    -------
+    Plant
 
     Raises
     ------
