@@ -33,6 +33,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ..plants.paper import ALGORITHMS as PAPER_ALGORITHMS
+
 __all__ = ["ALPHA", "SUCCESS_TOL", "PAPER_EAS", "distribution", "holm", "mann_whitney", "pairwise_tests",
            "success_rate", "best_known", "most_effective", "best_by_median", "plant_statistics",
            "study_statistics", "CORRECTION"]
@@ -42,7 +44,7 @@ ALPHA = 0.05
 #: A run is a success when ``J <= J_best + SUCCESS_TOL |J_best|`` (0.1 %).
 SUCCESS_TOL = 1e-3
 #: The paper's evolutionary algorithms, the rivals in its claim "CA was the most effective".
-PAPER_EAS = ("ga", "es", "ca")
+PAPER_EAS = PAPER_ALGORITHMS
 #: How the p-values of one plant's family of pairwise tests are corrected.
 CORRECTION = "Holm-Bonferroni"
 
