@@ -2,16 +2,15 @@
 
 The paper's cost is a finite-horizon integral, so gains whose closed loop is
 slowly unstable (a mode that grows, but only past the horizon ``T``) can have
-a *lower* J than every stabilizing controller: on Vinante-Luyben 9 of 30 EA
-runs on the plain cost ended at J = 33.7-34.0 with sampled spectral radius
-1.0003, below the stable optimum 34.884; on the 3 x 3 OLMR plant every
-polished controller was unstable. Such a controller is no answer to the
-design problem.
+a *lower* J than every stabilizing controller. This happens on the paper's
+plants (Vinante-Luyben) and on the larger benchmarks (the 3 x 3 OLMR plant),
+so an optimizer on the plain cost can return such gains; they are no answer
+to the design problem (README, "Performance and design measurements").
 
 :class:`StableCost` wraps :meth:`Problem.cost_batch <toolkit.Problem.cost_batch>`
-and makes unstable gains infeasible -- lazily, because a
-stability verdict (:func:`toolkit.loop.stability.is_stable`, 15-30 ms) costs about
-a hundred cost evaluations. Only a point that would become the best so far is
+and makes unstable gains infeasible -- lazily, because a stability verdict
+(:func:`toolkit.loop.stability.is_stable`) costs as much as many cost
+evaluations. Only a point that would become the best so far is
 checked: within each batch the candidates are visited in increasing J while
 ``J`` is below the lowest J seen at a stable point; unstable ones get the
 penalty below, and the first stable one becomes the new incumbent. An optimizer that
@@ -25,21 +24,25 @@ run is reproducible bit for bit.
 
 Penalty
 -------
-A rejected point gets ``UNSTABLE_COST * (1 + d + ln(1 + J) / LOG_SCALE)``:
-worse than any stabilizing gains (their J is far below
-:data:`UNSTABLE_COST`), and ordered among themselves by two signs of how far
-they are from stability. ``d`` is the RMS distance from the centre of the
-box in half-widths: with all-zero gains the loop is open (stable plant) and
-small gains of the right signs stabilize it. ``ln(1 + J)`` is the plain
-cost, which grows with the growth rate of the response: random gains on
-Wood-Berry give J = 1e30..1e130, so that term dominates for grossly unstable
-points, while for slowly unstable ones (J of the order of the stable
-optimum, ``ln J ~ 10``) the distance does. Both were needed, measured at
-the study's budgets: with rejected points at ``+inf`` a CA run of 8000
-evaluations on the 3 x 3 OLMR plant found no stable point (its
-finite-horizon optimum, J ~ 2.1e4, is slowly unstable); with the distance
-alone no run of budget 500 on WB and OR found one (the plain cost had led
-them out of the unstable region).
+A rejected point ``x`` whose plain cost is ``J`` gets (:meth:`StableCost.penalty`) ::
+
+    UNSTABLE_COST * (1 + (ln(1 + J) + DISTANCE_WEIGHT * d) / LOG_SCALE)
+
+with ``d = sqrt(mean_k ((x_k - c_k) / w_k)**2)``, the RMS distance of ``x``
+from the centre ``c`` of the box ``problem.bounds`` in half-widths ``w``
+(``J < 0`` counts as 0). It is worse than any stabilizing gains (their J is
+far below :data:`UNSTABLE_COST`), and orders rejected points among
+themselves by two signs of how far they are from stability. ``d``: with
+all-zero gains the loop is open (stable plant) and small gains of the right
+signs stabilize it. ``ln(1 + J)`` is the plain cost, which grows with the
+growth rate of the response: for grossly unstable points (J of many orders
+of magnitude) that term dominates, while for slowly unstable ones (J of the
+order of the stable optimum, ``ln J ~ 10``) the distance does. Both terms
+are needed at the study's budgets: with rejected points at ``+inf`` the
+optimizer has nothing to descend on a plant whose finite-horizon optimum is
+slowly unstable (OLMR), and with the distance alone it loses the plain
+cost's guidance out of the unstable region (WB, OR); the runs behind this
+choice are in the README's "Performance and design measurements".
 """
 
 from __future__ import annotations
@@ -62,7 +65,8 @@ UNSTABLE_COST = 1e250
 LOG_SCALE = 1000.0
 #: Points with a plain cost above this are penalized without a verdict: on the paper's plants
 #: the stable optima are J = 2..2.3e4 and J > 1e20 means a response grown by ~1e9 over the
-#: horizon. Saves most of the verdicts of a run's first generations (random gains on WB: J = 1e30..1e130).
+#: horizon. Saves most of the verdicts of a run's first generations, whose random gains are
+#: mostly grossly unstable.
 PRESUMED_UNSTABLE = 1e20
 #: Weight of the distance from the box centre against ``ln(1 + J)`` in the penalty.
 DISTANCE_WEIGHT = 2.0
@@ -114,7 +118,21 @@ class StableCost:
         self._centre, self._half = 0.5 * (lo + hi), 0.5 * (hi - lo)
 
     def penalty(self, x, J: float = 0.0) -> float:
-        """Cost given to a rejected point ``x`` whose plain cost is ``J`` (module notes, "Penalty")."""
+        """Cost given to a rejected point ``x`` whose plain cost is ``J`` (module notes, "Penalty").
+
+        Parameters
+        ----------
+        x : array_like, shape (3n,)
+            The rejected gains.
+        J : float
+            Their plain cost (negative values count as 0).
+
+        Returns
+        -------
+        float
+            ``UNSTABLE_COST * (1 + (ln(1 + J) + DISTANCE_WEIGHT * d) / LOG_SCALE)``, ``d`` the
+            RMS distance of ``x`` from the box centre in half-widths.
+        """
         d = np.sqrt(np.mean(((np.asarray(x, dtype=float) - self._centre) / self._half) ** 2))
         return float(UNSTABLE_COST * (1.0 + (math.log1p(max(float(J), 0.0)) + DISTANCE_WEIGHT * d) / LOG_SCALE))
 
