@@ -38,44 +38,24 @@ __all__ = ["DEFAULT_BUDGET", "COST_CEILING", "make_rng", "check_bounds", "reflec
 
 #: Default number of cost evaluations, the same for every algorithm: 8000.
 #:
-#: Chosen from the convergence curves of ``studies/convergence.py`` (10 runs of
-#: each EA on each of the paper's plants at 20000 evaluations, with the seeds
-#: ``studies/reproduce.py`` gives its units, so runs 0-4 are the paper study's)
-#: as the smallest round number at which, on every plant and for every
-#: algorithm, both the median and the mean over the runs of the best J are
-#: within 1 % of the paper's Table III mean for that algorithm. Evaluations
-#: after which the median / mean / worst of the 10 runs is within 1 %:
-#:
-#: ======  ==================  ==================  ==================
-#: plant   GA                  ES                  CA
-#: ======  ==================  ==================  ==================
-#: WB      5500 / 6250 / 7250  4000 / 4250 / 4500  4500 / 5000 / 5500
-#: VL      1250 / 1250 / 1750  1750 / 1750 / 2000  1000 / 1000 / 1250
-#: WW      1000 / 1000 / 1250  1250 / 1250 / 1750  1250 / 1250 / 1500
-#: OR      2500 / 2750 / 5250  2500 / 2750 / 3250  3000 / 7500 / 7750
-#: ======  ==================  ==================  ==================
-#:
-#: (the smallest round number for the medians alone is 6000). At 8000 every
-#: one of the 120 runs is within 1 %; the mean best J of runs 0-4 over the
-#: paper's mean is WB 0.976 / 0.984 / 0.994, VL 0.992 / 0.993 / 0.986,
-#: WW 0.999 / 0.9995 / 0.9998, OR 0.998 / 0.998 / 0.999 (GA / ES / CA); the
-#: same runs with ``budget=8000`` give the same J within 1.2e-4 (only their
-#: last, truncated generation differs). On VL 9 of the 30 runs end on gains
-#: that are closed-loop unstable (sampled spectral radius 1.0003) with
-#: J = 33.7-34.0, below the stable optimum 34.884 that all 21 others reach:
-#: the finite-horizon cost is lower there, so those runs pass for the wrong
-#: reason. Time: the EA runs cost 0.11 / 0.47 / 0.13 / 0.34 ms of CPU per
-#: evaluation (WB / VL / WW / OR, cost + EA, one thread), so 4 plants x 3
-#: EAs x 5 runs x 8000 evaluations are ~125 s of CPU, ~65 s on 2 idle cores
-#: (312 s wall measured on a 2-core machine loaded to 4-6 by other jobs).
+#: Chosen from the convergence curves of ``studies/convergence.py`` (runs of
+#: each EA on each of the paper's plants, with the seeds ``studies/reproduce.py``
+#: gives its units, so the first five runs are the paper study's) as the
+#: smallest round number at which, on every plant and for every algorithm, both
+#: the median and the mean over the runs of the best J are within 1 % of the
+#: paper's Table III mean for that algorithm. On VL some runs meet the criterion
+#: on slowly unstable gains, whose finite-horizon cost is lower than the stable
+#: optimum (see :mod:`toolkit.optimize.stable_cost`). The per-plant budgets
+#: behind the choice and the CPU time per evaluation are in the README,
+#: "Performance and design measurements".
 DEFAULT_BUDGET = 8000
 
 #: Costs with ``|J| > COST_CEILING`` (and NaN, +-inf) are treated as ``+inf``.
 #: Kept close to the float limit on purpose: all selection is rank based, so a
 #: huge finite cost cannot distort it, and the ordering among huge costs is
-#: what leads the search out of the unstable region (random gains on the Wood
-#: and Berry plant give J from 1e32 to 1e131; with a ceiling of 1e20 the ES
-#: never reached a finite cost in 3000 evaluations).
+#: what leads the search out of the unstable region (random gains on the paper's
+#: plants give J of many orders of magnitude above any stable optimum; a low
+#: ceiling would make them all equal, +inf, and leave the search blind there).
 COST_CEILING = 1e300
 
 
@@ -232,9 +212,10 @@ def spread_shape(X, lo, hi, floor: float = 1e-12) -> np.ndarray:
     The ES and the GA's adaptive mutation use it to
     cope with badly scaled costs: on the PID-tuning costs the optimal gains
     differ by two orders of magnitude (integral gains ~0.002, proportional and
-    derivative gains ~0.3) and so do the widths of the valley along them (the
-    Hessian at the Wood and Berry optimum has condition number 1.4e4, 5.5
-    after scaling the coordinates by their curvature).
+    derivative gains ~0.3 on Wood and Berry) and so do the widths of the
+    valley along them (the Hessian at the optimum is badly conditioned in the
+    raw gains and well conditioned after scaling the coordinates by their
+    curvature).
     """
     X = np.atleast_2d(np.asarray(X, dtype=float))
     r = np.maximum(X.std(axis=0) / (hi - lo), floor)

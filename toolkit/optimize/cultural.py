@@ -53,29 +53,27 @@ settings default to those of :func:`toolkit.ga` (blend crossover included).
 and Rastrigin benchmarks; the margin is the one choice that goes beyond the
 literal text: with ``margin = 0`` every child lies inside the hull of the
 last accepted individuals, the next hull lies inside it, and the region can
-only contract; it then collapses in ~10 generations, usually away from the
-optimum. ``margin = 0.5`` lets the region follow the population;
+only contract; it then collapses within a few generations, usually away
+from the optimum. ``margin = 0.5`` lets the region follow the population;
 ``margin = 0`` remains available.
 
 Three choices were made on the paper's plants (``studies/convergence.py``;
-runs counted "above" when more than 1 % above the paper's mean):
+a run counts "above" when more than 1 % above the paper's mean; the runs
+behind each choice are in the README, "Performance and design
+measurements"):
 
-* **Acceptance of non-finite individuals.** On Ogunnaike and Ray 99.7 % of
-  the box has an infinite cost; when the first finite individuals appear,
+* **Acceptance of non-finite individuals.** On Ogunnaike and Ray almost all
+  of the box has an infinite cost; when the first finite individuals appear,
   drawing the accepted quarter among them alone gives a normative interval
-  of one point, and the force-back region then holds the population there:
-  5 of 10 runs above after 8000 evaluations (mean J 6e105). Ranking
-  non-finite costs last, with weight, keeps the interval wide until a
-  quarter of the population is finite (0 of 10).
-* **Situational influence.** With the directed mutation 5 of 20 Ogunnaike
-  and Ray runs stalled in the unstable region after 8000 evaluations (one at
-  J = 5e98, Ki2 = -5.6, with normative widths down to 1e-5): the mutants
-  only move towards the best, so nothing explores beyond it and the
-  normative interval shrinks around a kink of the cost. Sampling around the
-  best: 0 of 20 (and 0 of 20 on Wood and Berry at 6000 evaluations).
-* **Adaptive step**, shared with the GA: on Wood and Berry at 5000
-  evaluations 4 of 10 runs above with a fixed step, 2 of 10 with the
-  adaptive one (none of 10 either way at 8000).
+  of one point, and the force-back region then holds the population there,
+  so many runs end above. Ranking non-finite costs last, with weight, keeps
+  the interval wide until a quarter of the population is finite.
+* **Situational influence.** With the directed mutation, Ogunnaike and Ray
+  runs can stall in the unstable region: the mutants only move towards the
+  best, so nothing explores beyond it and the normative interval shrinks
+  around a kink of the cost. Sampling around the best avoided those stalls.
+* **Adaptive step**, shared with the GA: fewer runs end above at a given
+  budget than with a fixed step.
 """
 
 from __future__ import annotations

@@ -43,33 +43,31 @@ One generation, from ``mu`` evaluated parents:
 Defaults: ``mu = lam = 30``, ``rho = 2``, ``sigma0 = 0.5``, ``n_trials = 9``,
 ``c = 0.817``, as in the paper.
 
-Why the three departures from the literal text (measured on the paper's
-plants, ``studies/convergence.py``):
+Why the three departures from the literal text (chosen on the paper's plants
+with ``studies/convergence.py``; the runs behind each are in the README,
+"Performance and design measurements"):
 
 * **Shape.** The PID costs are extremely badly scaled: the optimal integral
   gains are ~0.002 on Wood and Berry and the proportional and derivative
-  gains ~0.3, the Hessian at the optimum has condition number 1.4e4, and the
+  gains ~0.3, the Hessian at the optimum is badly conditioned, and the
   search crawls along a long curved valley towards it. With one isotropic
-  ``sigma`` the 1/5th rule shrinks ``sigma`` to the narrowest direction
-  (0.02-0.1 after 1000 evaluations, 1.5e-4 to 5e-4 after 3000) and the
-  population then hardly moves along the others: 5 of 5 runs stopped
-  between J = 21.8 and 28.5 after 3000 evaluations (optimum 14.64). Scaling
-  the step by the parents' spread (the Hessian scaled by its diagonal has
-  condition number 5.5) brings every run to the optimum within 5000.
-* **Non-finite trials.** On Ogunnaike and Ray 99.7 % of the box gives an
+  ``sigma`` the 1/5th rule shrinks ``sigma`` to the narrowest direction and
+  the population then hardly moves along the others, so runs stop well
+  above the optimum. Scaling the step by the parents' spread (the Hessian
+  scaled by its diagonal is well conditioned) brings the runs to the
+  optimum.
+* **Non-finite trials.** On Ogunnaike and Ray almost all of the box gives an
   infinite cost; counted as failures, the inf offspring of inf parents
-  shrank ``sigma`` from 0.5 to 1e-5 in the 16 generations before the first
-  finite cost appeared (and to ``sigma_min`` by generation 24).
+  would shrink ``sigma`` towards ``sigma_min`` before the first finite cost
+  appears.
 * **Success against the worse parent.** Counted against the better parent,
-  1 of 20 Ogunnaike and Ray runs stalled at J = 2e19 (unstable gains) for
-  good: at a kink of the cost no step size reaches a 1/5 success rate, so
-  ``sigma`` fell to 3e-5 while the population sat still (a Nelder-Mead
-  simplex of size 0.3 started there reaches the optimum). An offspring of
+  a run can stall for good at a kink of the cost (seen on Ogunnaike and Ray,
+  at unstable gains): no step size reaches a 1/5 success rate there, so
+  ``sigma`` collapses while the population sits still, although a local
+  search of moderate size started there reaches the optimum. An offspring of
   two parents beats the worse one far more often, which keeps ``sigma`` at
-  the scale of the parents' spread: at 5000 evaluations none of 20 runs was
-  more than 1 % above the paper's mean on any of the four plants. The price
-  is a slower final contraction on smooth costs (6-D sphere: 1e-4 instead
-  of 5e-8 after 3000 evaluations).
+  the scale of the parents' spread. The price is a slower final contraction
+  on smooth costs (e.g. the sphere).
 """
 
 from __future__ import annotations

@@ -35,31 +35,28 @@ One generation, from a population of ``pop_size`` evaluated individuals:
 The paper does not give its GA settings. Population 50, elite count 2,
 crossover fraction 0.8, rank scaling and stochastic uniform selection are
 MATLAB's defaults. The operators were chosen on the paper's plants
-(``studies/convergence.py``):
+(``studies/convergence.py``; the runs behind each choice are in the README,
+"Performance and design measurements"):
 
 * **Adaptive mutation.** For a problem with constraints MATLAB's ``ga``
   itself does not default to ``mutationgaussian`` but to an adaptive
   mutation (``mutationadaptfeasible``, "directions that are adaptive with
   respect to the last successful or unsuccessful generation"); the rule here
-  is in that spirit, not a port of it. With
-  the Gaussian shrink schedule the mutants are far too large for most of
-  the run: on Wood and Berry, whose optimum has integral gains of ~0.002 in a
-  valley ~0.001 wide along them, no mutation child ever improved the best and
-  fewer than 3 % were better than the population median in generations 10-45
-  of 62 (3000 evaluations); 5 runs ended at J = 14.7, 23.0, 24.3, 34.3 and
-  48.8 (optimum 14.64) after 3000 evaluations and at 15.3-19.2 after 20000.
-  The shape ``s`` gives the integral gains the small steps they
-  need while the others keep large ones (the Hessian at the optimum has
-  condition number 1.4e4, 5.5 after scaling the coordinates by their
-  curvature); the success rule keeps the mutants useful as the population
-  closes in.
+  is in that spirit, not a port of it. With the Gaussian shrink schedule the
+  mutants are far too large for most of the run: on Wood and Berry, whose
+  optimum has integral gains of ~0.002 in a valley ~0.001 wide along them,
+  mutation children almost never improve on the population, and runs stop
+  well above the optimum. The shape ``s`` gives the integral gains the small
+  steps they need while the others keep large ones (the Hessian at the
+  optimum is badly conditioned in the raw gains, well conditioned after
+  scaling the coordinates by their curvature); the success rule keeps the
+  mutants useful as the population closes in.
 * **Blend crossover.** The convex combination shrinks a randomly mated
   population's variance to 2/3 at every generation, so the population
   collapses onto a point of the long curved valley of the PID costs and then
-  crawls along it (4 of 10 Wood and Berry runs more than 1 % above the
-  paper's mean after 8000 evaluations, with the adaptive mutation); BLX-0.5
-  keeps the spread along the valley (0 of 10; at 6000 evaluations 2 of 20
-  runs above with alpha = 0.5, 5 of 20 with 0.4, 10 of 20 with 0.3).
+  crawls along it, and runs end above the paper's mean even with the
+  adaptive mutation; BLX-0.5 keeps the spread along the valley (smaller
+  ``alpha`` leaves more runs above).
 * ``mutation_scale = 0.1`` instead of MATLAB's 1: one full bound width makes
   every mutant a near-uniform random point in the box.
 

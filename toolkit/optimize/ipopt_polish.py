@@ -40,37 +40,19 @@ the start whatever the plant's cost level (Wood-Berry ~15, Wardle-Wood
 ~2e4). Ipopt's own gradient-based scaling is switched off
 (``nlp_scaling_method = none``) since both scalings are done here.
 
-Hessian choice (measured)
--------------------------
-Is the exact Hessian affordable? On Wood-Berry (``Problem("WB")``, default
-step 0.05, 2000 steps, 21 blocks) the VM evaluates J in ~0.5 ms, J and its
-gradient in ~2 ms and the 6x6 exact Hessian of the Lagrangian (six
-forward-over-reverse sweeps) in ~15 ms; building the Hessian graph once costs
-~0.2 s (cached per problem, see below). Measured with
-``python -m toolkit.optimize.ipopt_polish`` and a perturbed-start script (``tol=1e-10``,
-solver already built, best of 3, 2-CPU machine shared with other jobs)::
-
-    WB, paper gains       status           iterations  f-evals   solve time
-    exact                 Solve_Succeeded       7         15      0.12 s
-    limited-memory        Solve_Succeeded      28         76      0.09 s
-    (both J 14.6462367839 -> 14.6404533222)
-
-    WB, 8 starts (paper gains x lognormal(0.2)), median (range)
-    exact                 iterations 7 (5-18)      time 0.14 s   (total 1.84 s)
-    limited-memory        iterations 33.5 (27-58)  time 0.20 s   (total 1.65 s)
-
-    10 000-step plants, paper gains: iterations / solve time
-    OR    exact 6 / 0.5 s    limited-memory 90 / 1.6 s
-    VL    exact 5 / 0.5 s    limited-memory 50 / 1.0 s (Solved_To_Acceptable_Level)
-    WW    exact 14 / 0.3 s   limited-memory 59 / 0.3 s
-
-So on Wood-Berry the two are a tie in wall time (L-BFGS a little faster from
-the paper's point, the exact Hessian a little faster in the median over
-perturbed starts) while the exact Hessian converges in 3-5x fewer
-iterations, and on the longer plants it is 2-3x faster as well. Both reach
-the same J. The exact Hessian is affordable, and the default is
-``hessian="exact"``; ``"limited-memory"`` skips the ~0.2-1 s Hessian build,
-which may pay off for a single polish of a short-horizon problem.
+Hessian choice
+--------------
+The default is ``hessian="exact"``: on the paper's plants it converges in
+several times fewer Ipopt iterations than the limited-memory (L-BFGS)
+approximation and is not slower in wall time (on the 10 000-step plants it
+is faster), both reaching the same J. One exact Hessian of the Lagrangian
+costs ``d`` forward-over-reverse sweeps (``d = 3n`` gains), several
+gradients' worth, and its graph is built once per problem and options
+(the built solver is cached per problem). ``"limited-memory"`` skips that build,
+which may pay off for a single polish of a short-horizon problem. The
+timings behind this choice are in the README, "Performance and design
+measurements"; ``python -m toolkit.optimize.ipopt_polish [PLANT]`` prints
+both options side by side.
 
 Parallelism
 -----------
@@ -223,7 +205,7 @@ def build_solver(f: ca.Function, *, max_iter: int = 200, tol: float = 1e-10,
     objective as its first output. The returned ``nlpsol`` takes the
     parameter ``p = [s (d values), fscale]``, so one solver serves every start
     and scaling (building it, with the exact Hessian's forward-over-reverse
-    graph, is the expensive part on the closed loop: 0.2-1 s).
+    graph, is the expensive part on the closed loop).
     """
     _check_function(f)
     d = f.size1_in(0)
@@ -370,7 +352,8 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
         Variable scale; default ``max(|x0_k|, 1e-3 (ub_k - lb_k))`` (see the
         module docstring).
     hessian : {"exact", "limited-memory"}
-        Default exact (measured faster to converge; module docstring).
+        Default exact: fewer iterations, not slower (module docstring,
+        "Hessian choice").
     print_level : int
         Ipopt's print level (0 silent).
     require_stable : bool
@@ -544,7 +527,8 @@ def polish_many(problem, starts, executor=None, **kwargs) -> list[OptimizeResult
 
 
 def _measure(key: str = "WB", gains=(0.273853, 0.001801, 0.25349, -0.25855, -0.01177, -0.5521)):
-    """Time both Hessian options on ``Problem(key)`` (the docstring's measurement)."""
+    """Polish ``gains`` (default: the paper's Wood-Berry CA gains) on ``Problem(key)`` with both
+    Hessian options and print status, iterations, evaluations, wall time (s) and J of each."""
     from ..loop.problem import Problem
     p = Problem(key)
     p.cost(gains)  # compile/load outside the timing
