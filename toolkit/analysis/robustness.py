@@ -205,15 +205,15 @@ def sampled_cost(loop: SampledLoop, gains, setpoints=None, weights=(1.0, 1.0)) -
 
     Same arithmetic as :meth:`SampledLoop.cost_function` (the block length
     does not change ``J``; tests check it against :meth:`Problem.cost`), but
-    the SX graph is one step long, so building it takes milliseconds instead
-    of the ~0.5 s of a full :class:`~toolkit.Problem`: what makes hundreds of
-    perturbed plants affordable.
+    the SX graph is one step long, so building it is orders of magnitude
+    cheaper than building a full :class:`~toolkit.Problem`: what makes
+    hundreds of perturbed plants affordable.
     """
     l1 = SampledLoop(loop.plant, loop.h, loop.horizon, loop.derivative_filter, block=1)
     F = one_step_function(l1)
     N1 = l1.n_blocks
-    # Two-level mapaccum (chunks of up to 100 steps): CasADi builds a one-level
-    # mapaccum/fold of 10^4 steps in seconds, this in milliseconds.
+    # Two-level mapaccum (chunks of up to _CHUNK steps): CasADi builds a long one-level
+    # mapaccum/fold orders of magnitude more slowly than two short levels.
     Lc = min(_CHUNK, N1)
     nc = -(-N1 // Lc)
     z = ca.MX.sym("z", F.size1_in(0))
@@ -261,13 +261,13 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
         Sample size for ``mode="sample"`` (default 64).
     evaluator : {"fold", "problem"}
         ``"fold"``: :func:`sampled_cost` (one-step map folded on the CasADi VM,
-        ~10-50 ms per plant); ``"problem"``: a fresh
-        ``Problem(..., backend="vm")`` per corner (~0.5 s each to build; the
-        same number).
+        cheap to build); ``"problem"``: a fresh ``Problem(..., backend="vm")``
+        per corner (much more expensive to build; the same number).
     check_stability : bool
         Also run :func:`~toolkit.loop.stability.nyquist_stable` on every corner
-        (~30 ms each): an unstable corner can still have a finite (huge) J
-        over the finite horizon.
+        (one verdict each, comparable in time to the ``"fold"`` cost): an
+        unstable corner can still have a finite (huge) J over the finite
+        horizon.
 
     Notes
     -----

@@ -25,7 +25,7 @@ import casadi as ca
 
 __all__ = ["cache_dir", "compile_functions", "find_compiler", "CompilerWarning"]
 
-#: -O1 keeps gcc at seconds on long straight-line SX code; -O2 buys little here.
+#: -O1 keeps gcc's compile time of long straight-line SX code short; -O2 buys little speed here.
 CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
 
 

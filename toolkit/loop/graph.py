@@ -11,7 +11,7 @@ plain symbolic reference, into that history or to an input computed earlier
 in the same block, so a step costs the same arithmetic whatever the delays;
 the history is copied once per block, ``2 H_j / L`` copies per step. ``L``
 near ``max H_j`` (capped, to keep gcc fast) makes that a few copies per step
-and keeps the generated C small enough to compile in seconds.
+and keeps the generated C small enough to compile quickly.
 
 Controller (per loop ``i``; one-sided values at node ``t = k h``, see
 :mod:`toolkit.loop.sampling`)::

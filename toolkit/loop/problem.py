@@ -69,20 +69,16 @@ def default_step(plant: Plant, horizon: float | None = None,
     that divides every significant delay, searching one decade
     (``[T/max_steps, 10 T/max_steps)``, three candidates); if none there
     does, the smallest such number (the loop is then first order in ``h``).
-    Without the cap TY (T = 660 min) would get 0.01 min, 66 000 steps, whose
-    generated C takes more than 6 minutes to compile; with it TY gets 0.05 min
-    (13 200 steps; no 1-2-5 step from 0.05 to 0.2 divides its 0.71 min delay;
-    generated and compiled from an empty cache in 9.4 s on the 2-core
-    development machine) and A1 0.05 min (9 600 steps). The paper's plants
-    (at most 10 000 steps) are not affected: WB 0.05, VL 0.01, WW 0.2, OR 0.01.
-
-    Measured accuracy of the capped step (``python -m toolkit convergence
-    --plant TY --gains ...`` at the polished CA optimum of the n x n study,
-    J ~ 920.25; CasADi VM): J(0.05) = 920.08152 against the limit 920.25056
-    extrapolated from J(0.01), J(0.005), J(0.0025) (order 2.00, 0.01 divides
-    every delay), a relative error of -0.018 % (-0.068 % at 0.1, -0.0046 % at
-    0.025). The h, h/2, h/4 extrapolation that ``convergence --step 0.05``
-    itself prints (order 0.88, off-grid delays) overstates it at -0.030 %.
+    The cap exists because the generated C grows with the number of steps
+    (the delay lines grow as ``1/h``) and its compile time faster still: the
+    larger benchmarks would otherwise get steps whose code takes minutes to
+    compile. With it TY (T = 660 min) gets 0.05 min, 13 200 steps, instead of
+    0.01 min, 66 000 steps (no 1-2-5 step from 0.05 to 0.2 divides its
+    0.71 min delay, so the loop is first order there), and A1 0.05 min
+    (9 600 steps). The paper's plants (at most 10 000 steps) are not
+    affected: WB 0.05, VL 0.01, WW 0.2, OR 0.01. The compile times and the
+    accuracy of the capped step are in the README, "Performance and design
+    measurements".
 
     Parameters
     ----------

@@ -234,9 +234,10 @@ def default_w_max(plant: Plant) -> float:
     Beyond a thousand times the fastest lag or lead corner every element is on its
     high-frequency asymptote (magnitudes within 1e-6 of it); what the delays do there is
     periodic and is counted by the contour's edges at ``|s| = R`` and by
-    :func:`neutral_check`. A short delay no longer sets ``R``: with ``1e3 / t_min`` over the
-    delays too, Alatiqi's 4 x 4 plant (a 0.01 min delay) needed a grid of 13 million
-    frequencies, 15 s per verdict; now 33 000.
+    :func:`neutral_check`. The delays do not set ``R``: ``1e3 / t_min`` over the delays too
+    would make the grid, and the time of a verdict, grow with the inverse of the shortest delay,
+    which on a plant with one very short delay (Alatiqi's 4 x 4 A1, a 0.01 min delay) is orders of
+    magnitude more frequencies.
     """
     return 1e3 / dynamic_time_scale(plant)
 
