@@ -305,6 +305,15 @@ class Run:
     options : dict
         Algorithm settings actually used, recorded in ``result.options``
         (``budget`` and ``target`` are added).
+
+    Attributes
+    ----------
+    stop : str or None
+        None while the run goes on; the result's message once it must stop.
+    nfev : int
+        Cost evaluations so far (never more than the budget).
+    x, f : ndarray, float
+        Best point so far and its cost (first best wins ties).
     """
 
     CALLBACK_STOP = "Stopped by the callback."

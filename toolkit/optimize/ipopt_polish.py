@@ -4,9 +4,9 @@ The evolutionary optimizers (:func:`toolkit.ga`, :func:`toolkit.es`,
 :func:`toolkit.ca`) stop somewhere *near* a minimum. :func:`polish` takes
 such a point to the nearby KKT point with Ipopt (interior point, bounds only)
 on the *same* closed-loop CasADi graph as the cost the EAs use
-(:meth:`SampledLoop.cost_function`), with exact AD derivatives: the gradient
-by reverse mode and, by default, the exact Hessian (CasADi's
-forward-over-reverse on the MX graph). The NLP is evaluated on CasADi's
+(:meth:`toolkit.loop.graph.SampledLoop.cost_function`), with exact AD
+derivatives: the gradient by reverse mode and, by default, the exact Hessian
+(CasADi's forward-over-reverse on the MX graph). The NLP is evaluated on CasADi's
 virtual machine, which needs no C compiler and no compilation time; the final
 ``J`` is then re-evaluated with the compiled :meth:`Problem.cost`, so the
 polished cost is directly comparable with the EA costs.
