@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from toolkit import PlantError, Problem, default_step, load_plant
-from toolkit.report.paper import fmt
+from toolkit.report.latex import fmt
 from toolkit.study.runner import _finished, load_results, plant_digest
 
 ROOT = Path(__file__).resolve().parents[2]

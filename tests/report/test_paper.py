@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from toolkit.plants import paper
-from toolkit.report.paper import DAGGER, ROB_CORNERS, ROB_CORNERS_QUICK, ROB_FILE, fmt, generate
+from toolkit.report.latex import DAGGER, fmt
+from toolkit.report.paper import ROB_CORNERS, ROB_CORNERS_QUICK, ROB_FILE, generate
 from toolkit.study.runner import atomic_write_json, load_results, read_unit, run_study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -39,15 +40,6 @@ def test_our_rga_matches_paper_equations():
     from toolkit import load_plant
     for p in paper.PLANTS:
         assert np.allclose(load_plant(p).rga(), paper.rga(p), atol=6e-5)
-
-
-def test_fmt():
-    assert fmt(-1.23456, 3) == "$-1.235$"
-    assert fmt(float("inf")) == r"$\infty$"
-    assert fmt(None) == r"\textemdash"
-    assert fmt(2.5e50, 3) == r"$2.50\times 10^{50}$"
-    assert fmt(-0.00001, 2) == "$0.00$"
-    assert fmt(1.5, 1, math_mode=False) == r"\ensuremath{1.5}"
 
 
 # ------------------------------------------------------------------ a generated report
@@ -209,6 +201,31 @@ def test_generated_files_compile(generated, tmp_path):
     assert (tmp_path / "t.pdf").read_bytes().startswith(b"%PDF")
 
 
+@pytest.mark.skipif(shutil.which("pdflatex") is None or shutil.which("pdftotext") is None,
+                    reason="pdflatex or pdftotext not installed")
+def test_report_tex_prose_from_macros_and_conditionals(generated, tmp_path):
+    """report.tex itself compiles on the generated files, and its prose takes the variant the
+    conditionals select (here: not every run ended stable, so the per-plant counts are listed)."""
+    base, gen, _ = generated
+    shutil.copy(ROOT / "report" / "report.tex", tmp_path / "report.tex")
+    shutil.copytree(gen, tmp_path / "generated")
+    m = _macros(gen)
+    for _ in range(2):
+        r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "report.tex"], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=180)
+        assert r.returncode == 0, r.stdout[-3000:]
+    text = subprocess.run(["pdftotext", "report.pdf", "-"], cwd=tmp_path, capture_output=True, text=True).stdout
+    text = " ".join(text.split())
+    assert f"{m['NumStable']} of the {m['NumUnits']} runs ended with a closed-loop stable polished controller" in text
+    if m["NumStable"] != m["NumUnits"]:
+        per = ", ".join(f"{p} {m['StableRuns' + p]} of {m['Units' + p]}" for p in PLANTS)
+        assert f"(stable polished controllers per plant: {per})" in text
+    else:
+        assert "no run ended unstable" in text
+    info = subprocess.run(["pdfinfo", "report.pdf"], cwd=tmp_path, capture_output=True, text=True).stdout
+    assert "reproduction of Saha" in info and "Author:" in info
+
+
 # ------------------------------------------------------------------ stability and robustness
 def test_robustness_table(generated):
     base, gen, summary = generated
@@ -237,7 +254,9 @@ def test_robustness_table(generated):
     assert m["NumUnstable"] == str(sum(r["stable"] is False for r in recs))
     assert m["RobCorners"] == str(ROB_CORNERS_QUICK) and m["NumRobControllers"] == "14"
     assert m["StabilityMode"] == "require"
-    assert "of the 12 runs ended with a closed-loop stable polished controller" in m["StabilitySentence"]
+    assert m["NumStableEA"] == str(sum(r["stable_ea"] is True for r in recs))
+    flag = r"\AllRunsStable" + ("true" if m["NumStable"] == m["NumUnits"] else "false")
+    assert flag in (gen / "numbers.tex").read_text()
 
 
 def _copy_results(generated, dst: Path, keep_cache: bool = True) -> Path:

@@ -35,8 +35,8 @@ and, for the best cost known of each plant, the paper study's results
 Non-finite floats are stored in the JSON files as the strings ``"inf"``,
 ``"-inf"`` and ``"nan"`` (:func:`encode` / :func:`decode`), so that an
 infinite gain margin or a diverging run's cost survives the round trip.
-Table helpers, number formatting and the figure style come from
-:mod:`toolkit.report.paper`.
+Table helpers and number formatting come from :mod:`toolkit.report.latex`, the figure style
+from :mod:`toolkit.report.figures`, the JSON codec from :mod:`toolkit.report.records`.
 """
 
 from __future__ import annotations
@@ -47,8 +47,10 @@ from pathlib import Path
 import numpy as np
 
 from ..plants import paper as paper
-from .paper import (ALG_LABEL, COLORS, DASH, _drawing, _figure_env, _finish, _j_decimals, _macro_defs,
-                      _macro_name, _sci, _style, _table, _write_text, fmt, tex_escape)
+from .figures import COLORS, drawing, figure_env, finish, style, write_text
+from .latex import (ALG_LABEL, DASH, Macros, fmt, fmt_g, fmt_p, fmt_sig, fmt_text, j_decimals, macro_name, sci,
+                    table, tex_escape)
+from .records import corner_parameters, decode, encode
 from ..analysis.statistics import ALPHA, PAPER_EAS, SUCCESS_TOL, best_known, study_statistics
 
 __all__ = ["generate", "encode", "decode", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
@@ -66,40 +68,6 @@ PALETTE = {**COLORS, "de": "#d62728", "cmaes": "#9467bd", "zn": "#8c564b", "blt"
 FLOOR = 1e-15
 CEIL = 1e6
 GRAPHICS_PREFIX = "generated/analysis/"
-
-
-# ====================================================================== JSON with inf
-def encode(v):
-    """``v`` with non-finite floats replaced by ``"inf"``, ``"-inf"``, ``"nan"`` (arrays to lists)."""
-    if isinstance(v, dict):
-        return {str(k): encode(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [encode(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return encode(v.tolist())
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return v
-    return v
-
-
-def decode(v):
-    """Inverse of :func:`encode`."""
-    if isinstance(v, dict):
-        return {k: decode(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [decode(x) for x in v]
-    if isinstance(v, str) and v in ("inf", "-inf", "nan"):
-        return float(v)
-    return v
 
 
 def _f(v) -> float:
@@ -171,10 +139,9 @@ def _best_stable_paper_study(p, recs) -> float:
 
 
 def _corner_parameters(plant_key) -> int:
-    """Number of perturbed parameters (nonzero gains, nonzero delays), as in ``worst_case_cost``."""
+    """:func:`toolkit.report.records.corner_parameters` of a catalogue plant."""
     from ..plants.registry import load_plant
-    pl = load_plant(plant_key)
-    return sum(1 + (el.delay > 0) for row in pl.elements for el in row if not el.is_zero)
+    return corner_parameters(load_plant(plant_key))
 
 
 def _det_flip_corners(plant_key, rel: float) -> tuple[int, int]:
@@ -218,49 +185,6 @@ def _paper_sets_stability(plants) -> dict:
 
 
 # ====================================================================== formatting
-def _m(x, decimals) -> str:
-    """A number for a macro (text mode)."""
-    return fmt(x, decimals, math_mode=False)
-
-
-def _p(p, math_mode=True) -> str:
-    """A p-value: three decimals, scientific below 0.001."""
-    if p is None or (isinstance(p, float) and math.isnan(p)):
-        return DASH
-    body = f"{p:.3f}" if p >= 1e-3 else _sci(p, 2)
-    return f"${body}$" if math_mode else rf"\ensuremath{{{body}}}"
-
-
-def _g(x, digits: int = 2, math_mode: bool = True) -> str:
-    """A small or spread-out quantity (IQR, std, relative excess): ``digits`` significant digits,
-    scientific notation outside [0.01, 1e5); exact zero as 0, infinity as such."""
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return DASH
-    x = float(x)
-    if math.isinf(x):
-        body = r"\infty" if x > 0 else r"-\infty"
-    elif x == 0:
-        body = "0"
-    elif 1e-2 <= abs(x) < 1e5:
-        body = f"{x:.{digits}g}"
-    else:
-        body = _sci(x, digits)
-    return f"${body}$" if math_mode else rf"\ensuremath{{{body}}}"
-
-
-def _sig(x, digits: int = 6) -> str:
-    """A cost of any size: ``digits`` significant digits in fixed notation, scientific from 1e6."""
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return DASH
-    x = float(x)
-    if math.isinf(x) or abs(x) >= 1e6:
-        return fmt(x, 0, sci_above=1e6)
-    if x == 0:
-        return "$0$"
-    dec = max(0, digits - 1 - int(math.floor(math.log10(abs(x)))))
-    return fmt(x, dec)
-
-
 def _rel_excess(J, best):
     """``(J - best) / |best|`` (None when either is missing; ``inf`` for an infinite J)."""
     if J is None or best is None or not math.isfinite(best) or best == 0:
@@ -293,7 +217,7 @@ def _comparison_table(p, rob, dec, corners_text) -> str:
         for k in range(2):
             mk = ms[k] if k < len(ms) else {}
             cells += [fmt(_f(mk.get("gain_margin_db")), 2), fmt(_f(mk.get("phase_margin_deg")), 1)]
-        cells += [_sig(r["worst_J"]), f"{r['worst_case_unstable']}/{r['worst_case_corners']}"]
+        cells += [fmt_sig(r["worst_J"], 6, sci_digits=3), f"{r['worst_case_unstable']}/{r['worst_case_corners']}"]
         body.append(" & ".join(cells) + r" \\")
         notes.append(rf"{LABEL.get(m, tex_escape(m))}: {tex_escape(r.get('source', ''))}")
     header = [r" & & & & & \multicolumn{2}{c}{loop 1} & \multicolumn{2}{c}{loop 2} & \multicolumn{2}{c}{$\pm20\,\%$ plant errors} \\",
@@ -307,7 +231,7 @@ def _comparison_table(p, rob, dec, corners_text) -> str:
            rf"({corners_text}; ``unst.'' counts the corners with an unstable loop).")
     note = ("Sources. " + "; ".join(notes) + r". $^\dagger$: the sampled and the Nyquist verdicts disagree."
             if notes else None)
-    return _table(cap, f"tab:analysis-{p}", "lrcrrrrrrrr", header, body, note=note, size=r"\footnotesize")
+    return table(cap, f"tab:analysis-{p}", "lrcrrrrrrrr", header, body, note=note, size=r"\footnotesize")
 
 
 def _gains_table(plants, rob_by_plant) -> str:
@@ -317,7 +241,7 @@ def _gains_table(plants, rob_by_plant) -> str:
         for j, r in enumerate(rs):
             cells = [tex_escape(p) if j == 0 else "", LABEL.get(r["method"], tex_escape(r["method"]))]
             cells += [fmt(v, 4) for v in r["gains"]]
-            cells += [_yesno(r["stable"]), fmt(r["Lcm_db"], 2), _sig(r["worst_J"])]
+            cells += [_yesno(r["stable"]), fmt(r["Lcm_db"], 2), fmt_sig(r["worst_J"], 6, sci_digits=3)]
             body.append(" & ".join(cells) + r" \\")
         if k < len(plants) - 1 and rs:
             body.append(r"\addlinespace")
@@ -325,7 +249,7 @@ def _gains_table(plants, rob_by_plant) -> str:
               r"& $L_{cm}$ (dB) & worst $J$ \\"]
     cap = (r"Gains of every controller of Tables~\ref{tab:analysis-" + plants[0] + r"}ff., with their "
            r"stability, $L_{cm}$ and worst $J$ under $\pm20\,\%$ plant errors (same corners as there).")
-    return _table(cap, "tab:analysis-gains", "llrrrrrrcrr", header, body, size=r"\scriptsize")
+    return table(cap, "tab:analysis-gains", "llrrrrrrcrr", header, body, size=r"\scriptsize")
 
 
 def _stats_table(plants, stats, unstable) -> str:
@@ -333,7 +257,7 @@ def _stats_table(plants, stats, unstable) -> str:
     for k, p in enumerate(plants):
         e = stats["plants"][p]
         algs = e["algorithms"]
-        dec = _j_decimals([algs[a]["median"] for a in algs] + [e["best_known"]])
+        dec = j_decimals([algs[a]["median"] for a in algs] + [e["best_known"]])
         best_alg = e["best_median"]["algorithm"]
         for j, a in enumerate(algs):
             s = algs[a]
@@ -341,8 +265,8 @@ def _stats_table(plants, stats, unstable) -> str:
             if a == best_alg:
                 lab = rf"\textbf{{{lab}}}"
             cells = [tex_escape(p) if j == 0 else "", lab, str(s["n"]), fmt(s["median"], dec),
-                     _g(_rel_excess(s["median"], e["best_known"])), _g(s["iqr"]), fmt(s["min"], dec),
-                     fmt(s["max"], dec), fmt(s["mean"], dec), _g(s["std"]),
+                     fmt_g(_rel_excess(s["median"], e["best_known"])), fmt_g(s["iqr"]), fmt(s["min"], dec),
+                     fmt(s["max"], dec), fmt(s["mean"], dec), fmt_g(s["std"]),
                      _pct(s["success_rate"]), f"{unstable[p][a]['unstable']}/{unstable[p][a]['runs']}"]
             body.append(" & ".join(cells) + r" \\")
         if k < len(plants) - 1:
@@ -354,7 +278,7 @@ def _stats_table(plants, stats, unstable) -> str:
            r"median), the success rate (runs with a stable loop and a $J$ within \AnSuccessTol\,\% of $J^*$, "
            r"\AnBestKnownWord) and the runs whose final gains give an unstable closed loop (Nyquist). The "
            r"medians of one plant often agree to all the digits shown: the relative excess tells them apart.")
-    return _table(cap, "tab:analysis-stats", "llrrrrrrrrrr", header, body,
+    return table(cap, "tab:analysis-stats", "llrrrrrrrrrr", header, body,
                   size=r"\scriptsize\setlength{\tabcolsep}{2.5pt}")
 
 
@@ -369,7 +293,7 @@ def _pairs_table(plants, stats) -> str:
             if t is None:
                 cells += [DASH, DASH]
                 continue
-            pv = _p(t["p_holm"])
+            pv = fmt_p(t["p_holm"])
             cells += [rf"\textbf{{{pv}}}" if t["significant"] else pv,
                       LABEL[t["better"]] if t["better"] else DASH]
         body.append(" & ".join(cells) + r" \\")
@@ -381,7 +305,7 @@ def _pairs_table(plants, stats) -> str:
            r"the \AnNumPairs{} pairs of each plant; bold: significant at $\alpha = \AnAlpha$, and ``better'' "
            r"names the optimizer whose runs rank lower (a dash: no significant difference). Uncorrected "
            r"$p$-values are in \texttt{analysis-summary.json}.")
-    return _table(cap, "tab:analysis-pairs", "l" + "rl" * len(plants), header, body, size=r"\footnotesize")
+    return table(cap, "tab:analysis-pairs", "l" + "rl" * len(plants), header, body, size=r"\footnotesize")
 
 
 # ====================================================================== figures
@@ -405,7 +329,7 @@ def _ylim(values) -> tuple[float, float]:
 def _box_figure(p, samples, best, out: Path, stable=None) -> Path:
     import matplotlib.pyplot as plt
     algs = list(samples)
-    with _style():
+    with style():
         fig, ax = plt.subplots(figsize=(3.1, 2.7))
         data, labels = [], []
         rng = np.random.default_rng(0)   # jitter of the points only
@@ -433,7 +357,7 @@ def _box_figure(p, samples, best, out: Path, stable=None) -> Path:
         ax.set_ylim(*_ylim(np.concatenate(data) if data else np.array([])))
         ax.set_ylabel(r"$(J - J^*)/J^*$")
         ax.set_title(f"{paper.PLANT_NAMES.get(p, p)} ({p}), final $J$")
-        return _finish(fig, out / f"{p}-box.pdf")
+        return finish(fig, out / f"{p}-box.pdf")
 
 
 def _curve(hist, grid) -> np.ndarray:
@@ -452,7 +376,7 @@ def _convergence_figure(p, stat_recs, best, budget, out: Path) -> Path:
     import warnings
 
     import matplotlib.pyplot as plt
-    with _style():
+    with style():
         fig, ax = plt.subplots(figsize=(3.1, 2.9))
         shown = []
         for a in ALGORITHM_ORDER:
@@ -480,7 +404,7 @@ def _convergence_figure(p, stat_recs, best, budget, out: Path) -> Path:
         ax.set_ylabel(r"best $(J - J^*)/J^*$ so far")
         ax.set_title(f"{paper.PLANT_NAMES.get(p, p)} ({p})")
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=3, fontsize=6)
-        return _finish(fig, out / f"{p}-convergence.pdf")
+        return finish(fig, out / f"{p}-convergence.pdf")
 
 
 # ====================================================================== entry point
@@ -543,14 +467,12 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     paper_sets = _paper_sets_stability(plants)
 
     # ------------------------------------------------------------------ macros
-    defs: list[tuple[str, str]] = []
-
-    def d(name, value):
-        defs.append(("An" + name, str(value)))
+    macros = Macros("An")
+    d = macros.define
 
     # plant keys inside macro names: letters only (distinct keys that differ only in other
     # characters would collide; the paper's plants are letters)
-    PK = {p: _macro_name(p) for p in plants}
+    PK = {p: macro_name(p) for p in plants}
 
     runs = sorted({len(v) for s in samples.values() for v in s.values()})
     budgets = sorted({int(r["budget"]) for r in stat_recs})
@@ -584,20 +506,20 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     else:
         corners_text = r"\AnCorners{} corners (all or a seeded random sample, see the results)"
     wall = meta.get("wall_time")
-    d("WallTime", _m(wall, 0) if wall is not None else DASH)
-    d("WallTimeMin", _m(wall / 60, 1) if wall is not None else DASH)
-    d("WallStat", _m(meta.get("wall_time_statistics"), 0) if meta.get("wall_time_statistics") is not None else DASH)
-    d("WallRob", _m(meta.get("wall_time_robustness"), 0) if meta.get("wall_time_robustness") is not None else DASH)
+    d("WallTime", fmt_text(wall, 0) if wall is not None else DASH)
+    d("WallTimeMin", fmt_text(wall / 60, 1) if wall is not None else DASH)
+    d("WallStat", fmt_text(meta.get("wall_time_statistics"), 0) if meta.get("wall_time_statistics") is not None else DASH)
+    d("WallRob", fmt_text(meta.get("wall_time_robustness"), 0) if meta.get("wall_time_robustness") is not None else DASH)
     d("Jobs", meta.get("jobs", DASH))
     d("StatComputed", meta.get("statistics_computed", DASH))
     d("RobComputed", meta.get("robustness_computed", DASH))
     d("JobsText", f"{meta.get('jobs')} worker process" + ("" if meta.get("jobs") == 1 else "es")
       if meta.get("jobs") is not None else "worker processes")
-    d("UnitTime", _m(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in stat_recs)
+    d("UnitTime", fmt_text(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in stat_recs)
                     + sum(_f(r.get("wall_time", {}).get("total", 0)) for r in rob_recs), 0))
     d("NumControllers", len(rob_recs))
-    d("StatUnitTime", _m(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in stat_recs), 0))
-    d("RobUnitTime", _m(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in rob_recs), 0))
+    d("StatUnitTime", fmt_text(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in stat_recs), 0))
+    d("RobUnitTime", fmt_text(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in rob_recs), 0))
     d("BestKnownWord", "the lowest $J$ of a closed-loop stable controller over this study's runs, the paper "
                        "study's runs, polished ones included, and the controllers of the comparison tables")
     cma_opts = next((r.get("options") for r in stat_recs if r["algorithm"] == "cmaes"), {}) or {}
@@ -630,14 +552,14 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     for p in plants:
         e = stats["plants"][p]
         algs = e["algorithms"]
-        dec = _j_decimals([algs[a]["median"] for a in algs] + [best[p]])
-        d("BestKnown" + PK[p], _m(best[p], dec))
+        dec = j_decimals([algs[a]["median"] for a in algs] + [best[p]])
+        d("BestKnown" + PK[p], fmt_text(best[p], dec))
         d("BestKnownSource" + PK[p], best_src[p])
         for a, s in algs.items():
             A = MACRO[a]
-            d("Median" + A + PK[p], _m(s["median"], dec))
-            d("MedExcess" + A + PK[p], _g(_rel_excess(s["median"], best[p]), math_mode=False))
-            d("IQR" + A + PK[p], _m(s["iqr"], dec))
+            d("Median" + A + PK[p], fmt_text(s["median"], dec))
+            d("MedExcess" + A + PK[p], fmt_g(_rel_excess(s["median"], best[p]), math_mode=False))
+            d("IQR" + A + PK[p], fmt_text(s["iqr"], dec))
             d("Success" + A + PK[p], _pct(s["success_rate"]))
             d("UnstableRuns" + A + PK[p], unstable[p][a]["unstable"])
         bm = e["best_median"]
@@ -655,14 +577,14 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
         v = e["verdict"]
         d("CAHolds" + PK[p], "holds" if v["holds"] else "does not hold")
         for r in ("ga", "es"):
-            d("PCA" + MACRO[r] + PK[p], _p(v["p_holm"].get(r), math_mode=False))
+            d("PCA" + MACRO[r] + PK[p], fmt_p(v["p_holm"].get(r), math_mode=False))
         for r in rob_by_plant[p]:
             M = MACRO.get(r["method"], "")
-            d("J" + M + PK[p], _m(r["J"], dec))
+            d("J" + M + PK[p], fmt_text(r["J"], dec))
             d("Stable" + M + PK[p], "stable" if r["stable"] else "unstable")
-            d("Worst" + M + PK[p], _m(r["worst_J"], dec))
+            d("Worst" + M + PK[p], fmt_text(r["worst_J"], dec))
             d("WorstUnstable" + M + PK[p], r["worst_case_unstable"])
-            d("Lcm" + M + PK[p], _m(r["Lcm_db"], 2))
+            d("Lcm" + M + PK[p], fmt_text(r["Lcm_db"], 2))
 
     # ------------------------------------------------------------------ claim 1: stability
     ea_runs = [r for r in stat_recs if r["algorithm"] in PAPER_EAS]
@@ -766,7 +688,7 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
            if a in stats["plants"][p]["algorithms"]]
     exc = [x for x in exc if x is not None]
     max_exc = max(exc) if exc else None
-    d("MaxMedExcessPaperEAs", _g(max_exc, math_mode=False))
+    d("MaxMedExcessPaperEAs", fmt_g(max_exc, math_mode=False))
     if have_ca and max_exc is not None and max_exc < SUCCESS_TOL:
         s2 += (r" These are differences in the last digits: on every plant the median run of each of GA, ES "
                r"and CA is within a relative \AnMaxMedExcessPaperEAs{} of $J^*$, so the ranking separates "
@@ -781,7 +703,7 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     quick = bool(meta.get("quick"))
     lines = [r"% generated by toolkit.report.analysis from studies/analysis.py's results -- do not edit",
              r"% every number the text quotes; \providecommand so that a re-\input is harmless",
-             *_macro_defs(defs)]
+             *macros.lines()]
     lines += ["", r"\section{Analysis beyond the paper}\label{sec:analysis}"]
     if quick:
         lines += [r"\begin{center}\fbox{\parbox{0.9\linewidth}{\textbf{Quick analysis.} This section comes from "
@@ -826,7 +748,7 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
         rs = rob_by_plant[p]
         if not rs:
             continue
-        dec = _j_decimals([r["J"] for r in rs])
+        dec = j_decimals([r["J"] for r in rs])
         lines.append(_comparison_table(p, rs, dec, corners_text))
     if any(rob_by_plant[p] for p in plants):
         lines.append(_gains_table([p for p in plants if rob_by_plant[p]], rob_by_plant))
@@ -838,20 +760,20 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     written = []
     if figures:
         budget = max(budgets)
-        with _drawing():
+        with drawing():
             for p in plants:
                 written.append(_box_figure(p, samples[p], best[p], out, stable_runs[p]).name)
                 written.append(_convergence_figure(p, [r for r in stat_recs if r["plant"] == p], best[p], budget,
                                                    out).name)
-        lines += _figure_env([f"{GRAPHICS_PREFIX}{p}-box.pdf" for p in plants],
+        lines += figure_env([f"{GRAPHICS_PREFIX}{p}-box.pdf" for p in plants],
                              r"Final $J$ of the \AnRuns{} runs of each optimizer per plant, as the relative excess "
                              r"$(J - J^*)/J^*$ over the best known $J^*$ (log scale; boxes: quartiles and median, "
                              r"whiskers: 1.5 IQR; points: the runs, excesses below "
-                             rf"${_sci(FLOOR, 1)}$ drawn at ${_sci(FLOOR, 1)}$; black crosses: runs whose loop is "
+                             rf"${sci(FLOOR, 1)}$ drawn at ${sci(FLOOR, 1)}$; black crosses: runs whose loop is "
                              r"unstable (at the bottom when their $J$ is below $J^*$); triangles: off scale, $J$ "
-                             rf"infinite or more than ${_sci(CEIL, 1)}$ times $J^*$; dashed: the success threshold).",
+                             rf"infinite or more than ${sci(CEIL, 1)}$ times $J^*$; dashed: the success threshold).",
                              "fig:analysis-box", half=True)
-        lines += _figure_env([f"{GRAPHICS_PREFIX}{p}-convergence.pdf" for p in plants],
+        lines += figure_env([f"{GRAPHICS_PREFIX}{p}-convergence.pdf" for p in plants],
                              r"Convergence: best $J$ so far against cost evaluations as $(J - J^*)/J^*$, median "
                              r"(line) and interquartile band (shaded) over the runs of each optimizer, log scale; "
                              r"dashed: the success threshold.", "fig:analysis-convergence", half=True)
@@ -859,7 +781,7 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
               r"\paragraph{``All algorithms lead to stable controllers.''} " + s1, "",
               r"\paragraph{``CA was the most effective.''} " + s2, "", r"\clearpage", ""]
     tex = "\n".join(lines) + "\n"
-    _write_text(out / "analysis.tex", tex)
+    write_text(out / "analysis.tex", tex)
     written.append("analysis.tex")
 
     summary = {"plants": plants, "best_known": best, "best_known_source": best_src, "statistics": stats,

@@ -14,9 +14,9 @@ only the units of that study are shown), checks the results and writes into
 ``<plant>-response.pdf``, ``<plant>-convergence.pdf``
     ``y_i(t)`` with set-points and ``u_i(t)`` of each algorithm's best run and
     of the polished optimum (one row per loop); best J versus evaluations
-    (:func:`toolkit.report.paper._convergence_figure`).
+    (:func:`toolkit.report.figures.convergence_figure`).
 ``summary.json``
-    The statistics (:func:`toolkit.report.paper.summarize`) and every check.
+    The statistics (:func:`toolkit.report.records.run_statistics`) and every check.
 
 Checks
 ------
@@ -61,10 +61,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .paper import (ALG_LABEL, DASH, _convergence_figure, _drawing, _element_tex, _figure_env, _finish,
-                      _float, _j_decimals, _JsonCache, _macro_defs, _main, _plot_loop, _problem, _rel_pct,
-                      _response_curves, _run_pool, _sci, _style, _table, _write_text, fmt, summarize,
-                      tex_escape)
+from .command import section_main
+from .figures import convergence_figure, drawing, figure_env, finish, plot_loop, response_curves, style, write_text
+from .latex import (ALG_LABEL, DASH, Macros, element_tex, fmt, fmt_sig, fmt_text, j_decimals, macro_suffix,
+                    table, tex_escape)
+# the report's own checks share the paper section's compute helpers until the study stores them
+from .paper import _JsonCache, _problem, _run_pool
+from .records import as_float, rel_pct, run_statistics
 from ..study.runner import ALGORITHMS, _jsonable, atomic_write_json, load_results, plant_digest, read_unit
 
 __all__ = ["generate", "stability", "blt_reference", "nyquist_cap", "macro_suffix",
@@ -86,39 +89,17 @@ SAME_GAINS = 1e-6
 CHECKS_FILE = "checks.json"
 CHECKS_SCHEMA = "nxn-checks-1"
 _N_LOG = 3000  # log-spaced points of toolkit.loop.stability.frequency_grid
-_DIGITS = ("Zero", "One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight", "Nine")
+#: :func:`toolkit.report.latex.fmt_sig` settings of this section's macros.
+_SIG = {"math_mode": False, "sci_above": 1e7, "sci_below": 1e-4}
 
 
 # ================================================================== helpers
-def macro_suffix(key: str) -> str:
-    """A plant key as letters only, for macro names: ``A1 -> AOne``, ``my_3x3 -> myThreexThree``."""
-    return "".join(_DIGITS[int(c)] if c.isdigit() else c for c in str(key) if c.isascii() and c.isalnum())
-
-
 def _loopsym(i: int) -> str:
     return f"$y_{{{i + 1}}}$--$u_{{{i + 1}}}$"
 
 
 def _pairing_tex(pairing) -> str:
     return ", ".join(f"$y_{{{i + 1}}}$--$u_{{{j + 1}}}$" for i, j in enumerate(pairing))
-
-
-def _num(x, decimals=4) -> str:
-    """A number for a macro (text mode)."""
-    return fmt(x, decimals, math_mode=False)
-
-
-def _sig(x, digits=4) -> str:
-    """``x`` with ``digits`` significant digits, for a macro."""
-    if x is None or not math.isfinite(float(x)):
-        return fmt(None if x is None else float(x), 0, math_mode=False)
-    x = float(x)
-    if x == 0:
-        return r"\ensuremath{0}"
-    if abs(x) >= 1e7 or abs(x) < 1e-4:
-        return rf"\ensuremath{{{_sci(x, digits)}}}"
-    dec = max(0, digits - 1 - int(math.floor(math.log10(abs(x)))))
-    return rf"\ensuremath{{{x:.{dec}f}}}"
 
 
 def _inf(v):
@@ -282,11 +263,11 @@ def _plan(key, plant, entry, recs, cache: _Cache, blt=None, opt_unstable=False):
     ctrls = []
     for r in sorted(recs, key=lambda r: (ALGORITHMS.index(r["algorithm"]), r["run"])):
         ctrls.append({"kind": "polished", "algorithm": r["algorithm"], "run": int(r["run"]),
-                      "gains": list(r["polished_gains"]), "J": _float(r["J_polished"])})
+                      "gains": list(r["polished_gains"]), "J": as_float(r["J_polished"])})
     r_opt = next(r for r in recs if r["algorithm"] == opt["algorithm"] and int(r["run"]) == opt["run"])
     if opt_unstable:  # did the polish make it unstable? check the EA point it started from
         ctrls.append({"kind": "ea", "algorithm": opt["algorithm"], "run": opt["run"],
-                      "gains": list(r_opt["gains"]), "J": _float(r_opt["J"])})
+                      "gains": list(r_opt["gains"]), "J": as_float(r_opt["J"])})
     if blt is None:
         plan = [item("convergence", opt["gains"], "accuracy at the polished optimum"), item("blt", (), "BLT tuning")]
     else:
@@ -426,7 +407,7 @@ def _plants_tex(keys, plants, entries) -> str:
     for k, key in enumerate(keys):
         pl = plants[key]
         n, m = pl.shape
-        rows = [" & ".join(_element_tex(pl[i, j]).strip("$") for j in range(m)) for i in range(n)]
+        rows = [" & ".join(element_tex(pl[i, j]).strip("$") for j in range(m)) for i in range(n)]
         lines += [rf"\par\medskip{{\small {tex_escape(pl.name)} ({tex_escape(key)}), {n}$\times${m}}}\par\smallskip",
                   r"\resizebox{\ifdim\width>\linewidth\linewidth\else\width\fi}{!}{$\displaystyle G(s) = "
                   r"\begin{bmatrix}" + r" \\[8pt] ".join(rows) + r"\end{bmatrix}$}"]
@@ -451,7 +432,7 @@ def _facts_tex(keys, plants, entries, checks, sources) -> str:
     cap = ("Horizon $T$, the default step $h_0$ (\\texttt{toolkit.default\\_step}) and the study step $h$ "
            "with their numbers of steps $N = T/h$, and the CPU time of one compiled cost evaluation at the "
            "study step (one thread, best of three batches of 16, measured when the report was first generated).")
-    return _table(cap, "tab:nxn-steps", "lrrlrrrrrl", header, body)
+    return table(cap, "tab:nxn-steps", "lrrlrrrrrl", header, body)
 
 
 def _rga_tex(keys, plants) -> str:
@@ -470,7 +451,7 @@ def _rga_tex(keys, plants) -> str:
     header = [r"Plant & row & " + " & ".join(f"$u_{{{j + 1}}}$" for j in range(nmax)) + r" \\"]
     cap = ("Relative gain arrays $\\Lambda = G(0) \\otimes (G(0)^{-1})^T$ (\\texttt{Plant.rga}); the "
            "diagonal, which the study pairs, in bold.")
-    return _table(cap, "tab:nxn-rga", "ll" + "r" * nmax, header, body)
+    return table(cap, "tab:nxn-rga", "ll" + "r" * nmax, header, body)
 
 
 def _pairing_tex_table(keys, adv) -> str:
@@ -495,7 +476,7 @@ def _pairing_tex_table(keys, adv) -> str:
            "the diagonal pairing, and the pairing recommended by \\texttt{toolkit.pairing\\_advice} (all "
            "$n!$ pairings; acceptable (ok) when every $\\lambda_{ii} > 0$ and $\\mathrm{NI} > 0$; among "
            "those, least $\\sum_i|\\ln\\lambda_{ii}|$); ok/all counts the acceptable pairings.")
-    return _table(cap, "tab:nxn-pairing", "lrlrlllrr", header, body, size=r"\footnotesize")
+    return table(cap, "tab:nxn-pairing", "lrlrlllrr", header, body, size=r"\footnotesize")
 
 
 def _j_table(keys, entries, checks) -> str:
@@ -503,7 +484,7 @@ def _j_table(keys, entries, checks) -> str:
     for k, key in enumerate(keys):
         e, c = entries[key], checks[key]
         algs = e["algorithms"]
-        d = _j_decimals([s["mean"] for s in algs.values()] + [e["optimum"]["J"], c["blt_J"]])
+        d = j_decimals([s["mean"] for s in algs.values()] + [e["optimum"]["J"], c["blt_J"]])
         for j, (a, s) in enumerate(algs.items()):
             cells = [tex_escape(key) if j == 0 else "", ALG_LABEL[a], str(s["runs"]), fmt(s["mean"], d),
                      fmt(s["std"], d), fmt(s["min"], d), fmt(s["polished_min"], d)]
@@ -519,7 +500,7 @@ def _j_table(keys, entries, checks) -> str:
     cap = ("Cost $J$ on the larger plants at the study step: mean and sample standard deviation of the EA's "
            "best $J$ over the runs, the best run, and the best polished $J$ of that algorithm's runs; then the "
            "polished optimum and, for reference, the BLT PI tuning.")
-    return _table(cap, "tab:nxn-j", "llrrrrr", header, body)
+    return table(cap, "tab:nxn-j", "llrrrrr", header, body)
 
 
 def _gains_table(key, plant, entry, check, label) -> str:
@@ -541,7 +522,7 @@ def _gains_table(key, plant, entry, check, label) -> str:
     cap = (f"Tuned gains of {tex_escape(plant.name)} ({tex_escape(key)}), per loop: the EA gains of each "
            f"algorithm's best run, the polished optimum and the BLT PI reference "
            f"($u_i = K_p e_i + K_i\\int e_i\\,dt + K_d\\,de_i/dt$).")
-    return _table(cap, label, "llrrr", header, body, note=note, size=r"\footnotesize")
+    return table(cap, label, "llrrr", header, body, note=note, size=r"\footnotesize")
 
 
 def _accuracy_table(keys, entries, checks) -> str:
@@ -550,8 +531,8 @@ def _accuracy_table(keys, entries, checks) -> str:
         c = checks[key]["convergence"]
         J = [_inf(v) for v in c["J"]]
         lim = _inf(c["J_limit"])
-        d = _j_decimals(J + [lim])
-        err = [_rel_pct(v, lim) for v in J[:2]]
+        d = j_decimals(J + [lim])
+        err = [rel_pct(v, lim) for v in J[:2]]
         cells = [tex_escape(key), f"{c['step']:g}"] + [fmt(v, d) for v in J] + \
                 [fmt(c["order"], 2) if c["order"] is not None else DASH, fmt(lim, d)] + [fmt(v, 4) for v in err]
         body.append(" & ".join(cells) + r" \\")
@@ -561,7 +542,7 @@ def _accuracy_table(keys, entries, checks) -> str:
            "CasADi VM): $J$ at the study step $h$, $h/2$ and $h/4$, the observed order "
            "$\\log_2\\frac{J(h)-J(h/2)}{J(h/2)-J(h/4)}$ (a dash where the differences change sign), the "
            "Richardson limit (with that order, else 2) and the relative error of $J(h)$ and $J(h/2)$ from it.")
-    return _table(cap, "tab:nxn-accuracy", "lrrrrrrrr", header, body, size=r"\footnotesize")
+    return table(cap, "tab:nxn-accuracy", "lrrrrrrrr", header, body, size=r"\footnotesize")
 
 
 def _steady_state(plant, horizon):
@@ -576,7 +557,7 @@ def _steady_table(keys, plants, entries, checks) -> str:
         e, c = entries[key], checks[key]
         u, isco = _steady_state(plants[key], e["horizon"])
         r = c["response"]
-        d = _j_decimals([e["optimum"]["J"], isco])
+        d = j_decimals([e["optimum"]["J"], isco])
         cells = [tex_escape(key), ", ".join(fmt(x, 3) for x in u), fmt(isco, d), fmt(e["optimum"]["J"], d),
                  fmt(sum(r["itse"]), d), fmt(sum(r["isco"]), d), ", ".join(fmt(x, 3) for x in r["y_end"]),
                  fmt(r["max_err_end"], 3)]
@@ -588,14 +569,14 @@ def _steady_table(keys, plants, entries, checks) -> str:
     cap = ("What tracking costs: the steady-state inputs $u_{ss}$ that hold every output at its unit set-point, "
            "the ISCO $T\\,|u_{ss}|^2$ they alone would add over the horizon, and the polished optimum's $J$, its "
            "ITSE and ISCO parts (summed over the loops), its outputs at $t = T$ and its largest error there.")
-    return _table(cap, "tab:nxn-steady", "llrrrrlr", header, body, size=r"\footnotesize")
+    return table(cap, "tab:nxn-steady", "llrrrrlr", header, body, size=r"\footnotesize")
 
 
 def _stability_table(keys, entries, checks) -> str:
     body = []
     for k, key in enumerate(keys):
         c = checks[key]
-        d = _j_decimals([x["J"] for x in c["controllers"]])
+        d = j_decimals([x["J"] for x in c["controllers"]])
         first = True
         for x in c["controllers"]:
             s = x["stability"]
@@ -623,7 +604,7 @@ def _stability_table(keys, entries, checks) -> str:
            "in the right half plane from the Nyquist count with exact delays and the continuous-time verdict "
            "(which also requires a stable neutral part), and whether the two verdicts agree. A controller marked "
            "(= \\ldots) has the gains of the one named to a relative $10^{-6}$ and shares its check.")
-    return _table(cap, "tab:nxn-stability", "llrrrlrll", header, body, note=note, size=r"\footnotesize")
+    return table(cap, "tab:nxn-stability", "llrrrlrll", header, body, note=note, size=r"\footnotesize")
 
 
 # ================================================================== figures
@@ -634,15 +615,15 @@ def _response_figure(key, plant, entry, out: Path) -> Path:
 
     from ..loop.problem import Problem
     prob = Problem(plant, step=entry["step"])
-    sims = _response_curves(prob, entry)
+    sims = response_curves(prob, entry)
     n = prob.n
     unit = plant.time_unit
     clean = lambda s: str(s).replace("$", "")  # noqa: E731
-    with _style():
+    with style():
         fig, axes = plt.subplots(n, 2, figsize=(6.3, 1.35 * n + 0.9), sharex=True, squeeze=False)
         for i in range(n):
             ay, au = axes[i, 0], axes[i, 1]
-            _plot_loop(ay, au, prob, sims, i)
+            plot_loop(ay, au, prob, sims, i)
             ay.set_xlim(0, prob.horizon)
             yn, un = clean(plant.outputs[i]), clean(plant.inputs[i])
             ay.set_ylabel(f"$y_{{{i + 1}}}$" + ("" if yn == f"y{i + 1}" else f" ({yn})"))
@@ -656,19 +637,19 @@ def _response_figure(key, plant, entry, out: Path) -> Path:
         fig.legend(h, lab, loc="lower center", ncol=min(len(lab), 5 if max(len(x) for x in lab) < 20 else 3),
                    bbox_to_anchor=(0.5, -0.01))
         fig.suptitle(f"{clean(plant.name)} ({key}): unit set-point steps in every loop at $t = 0$", y=0.995)
-        return _finish(fig, out / f"{key}-response.pdf", rect=(0, 0.6 / (1.35 * n + 0.9), 1, 0.98))
+        return finish(fig, out / f"{key}-response.pdf", rect=(0, 0.6 / (1.35 * n + 0.9), 1, 0.98))
 
 
 def _figures_tex(keys, entries, macros) -> str:
     lines = []
     for key in keys:
         P = macros[key]
-        lines += _figure_env([f"generated/nxn/{key}-response.pdf"],
+        lines += figure_env([f"generated/nxn/{key}-response.pdf"],
                              rf"\NxnName{P} ({tex_escape(key)}): process variables $y_i(t)$ with their set-points "
                              rf"(left) and manipulated variables $u_i(t)$ (right), one row per loop, for the best run of "
                              rf"each algorithm and the polished optimum; time in \NxnTimeUnit{P}.",
                              f"fig:nxn-response-{key}")
-    lines += _figure_env([f"generated/nxn/{key}-convergence.pdf" for key in keys],
+    lines += figure_env([f"generated/nxn/{key}-convergence.pdf" for key in keys],
                          r"Convergence on the larger plants: best $J$ found versus cost evaluations, median "
                          r"(line) and min--max band (shaded) over the runs of each algorithm; dashed, the polished "
                          r"optimum. Log scale.", "fig:nxn-convergence", half=True, hfill_last=True)
@@ -714,10 +695,8 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
             P += "X"
         used.add(P)
         macros[key] = P
-    defs: list[tuple[str, str]] = []
-
-    def d(name, value):
-        defs.append(("Nxn" + name, value))
+    m = Macros("Nxn")
+    d = m.define
 
     runs = sorted({int(r["run"]) for r in records})
     budgets = sorted({int(r["budget"]) for r in records})
@@ -728,22 +707,22 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
     d("SeedZero", ", ".join(str(s) for s in sorted({r.get("seed0") for r in records if r.get("seed0") is not None})))
     d("Jobs", str(meta.get("jobs", DASH)))
     wall = meta.get("wall_time")
-    d("WallTime", _num(wall, 1) if wall is not None else DASH)
-    d("WallTimeMin", _num(wall / 60, 1) if wall is not None else DASH)
-    d("UnitTime", _num(sum(float(r.get("wall_time", {}).get("total", 0.0)) for r in records), 1))
-    d("GainLo", _num(records[0]["bounds"][0], 0))
-    d("GainHi", _num(records[0]["bounds"][1], 0))
-    d("ErrTarget", _num(ERR_TARGET, 1))
+    d("WallTime", fmt_text(wall, 1) if wall is not None else DASH)
+    d("WallTimeMin", fmt_text(wall / 60, 1) if wall is not None else DASH)
+    d("UnitTime", fmt_text(sum(float(r.get("wall_time", {}).get("total", 0.0)) for r in records), 1))
+    d("GainLo", fmt_text(records[0]["bounds"][0], 0))
+    d("GainHi", fmt_text(records[0]["bounds"][1], 0))
+    d("ErrTarget", fmt_text(ERR_TARGET, 1))
     d("MaxPoints", str(MAX_NYQUIST_POINTS))
     d("MaxDefaultSteps", f"{MAX_DEFAULT_STEPS:,}".replace(",", r"\,"))
-    d("TrackTol", _num(TRACK_TOL, 1))
+    d("TrackTol", fmt_text(TRACK_TOL, 1))
     d("StudyKind", "quick" if meta.get("quick") else "full")
     d("PolishConverged", str(sum(bool(r.get("polish", {}).get("success")) for r in records)))
     errs, n_pol, n_pol_st, n_chk, n_agree = [], 0, 0, 0, 0
     for key in keys:
         P, pl, e, c, a = macros[key], plants[key], entries[key], checks[key], adv[key]
         h0 = default_step(pl)
-        dec = _j_decimals([s["mean"] for s in e["algorithms"].values()] + [e["optimum"]["J"]])
+        dec = j_decimals([s["mean"] for s in e["algorithms"].values()] + [e["optimum"]["J"]])
         d("Name" + P, tex_escape(pl.name))
         d("Size" + P, rf"\ensuremath{{{pl.shape[0]}\times {pl.shape[1]}}}")
         d("Horizon" + P, f"{e['horizon']:g}")
@@ -753,8 +732,8 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
         d("DefaultStep" + P, f"{h0:g}")
         d("DefaultSteps" + P, str(round(e["horizon"] / h0)))
         d("StepRatio" + P, f"{e['step'] / h0:g}")
-        d("MsPerEval" + P, _num(c["timing"]["ms_per_eval"], 2))
-        d("Jpol" + P, _num(e["optimum"]["J"], dec))
+        d("MsPerEval" + P, fmt_text(c["timing"]["ms_per_eval"], 2))
+        d("Jpol" + P, fmt_text(e["optimum"]["J"], dec))
         d("JpolAlg" + P, ALG_LABEL[e["optimum"]["algorithm"]])
         d("JpolRun" + P, str(e["optimum"]["run"]))
         lo, hi = e["bounds"]
@@ -762,26 +741,26 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
         d("NumAtBound" + P, str(int(np.sum((np.abs(gopt_ - lo) <= 1e-9 * (hi - lo))
                                            | (np.abs(gopt_ - hi) <= 1e-9 * (hi - lo))))))
         d("NumGains" + P, str(gopt_.size))
-        d("JeaBest" + P, _num(e["ea_best"], dec))
-        d("PolishGain" + P, _num(_rel_pct(e["ea_best"], e["optimum"]["J"]), 4))
-        d("Jblt" + P, _num(c["blt_J"], dec))
-        d("BltRatio" + P, _sig(c["blt_J"] / e["optimum"]["J"], 3) if math.isfinite(c["blt_J"]) else DASH)
-        d("BltF" + P, _sig(c["blt"]["F"], 4))
-        d("BltWpeak" + P, _sig(c["blt"].get("w_peak"), 3))
-        d("BltCap" + P, _sig(c["blt"]["w_max"], 3) if c["blt"].get("w_max") else DASH)
+        d("JeaBest" + P, fmt_text(e["ea_best"], dec))
+        d("PolishGain" + P, fmt_text(rel_pct(e["ea_best"], e["optimum"]["J"]), 4))
+        d("Jblt" + P, fmt_text(c["blt_J"], dec))
+        d("BltRatio" + P, fmt_sig(c["blt_J"] / e["optimum"]["J"], 3, **_SIG) if math.isfinite(c["blt_J"]) else DASH)
+        d("BltF" + P, fmt_sig(c["blt"]["F"], 4, **_SIG))
+        d("BltWpeak" + P, fmt_sig(c["blt"].get("w_peak"), 3, **_SIG))
+        d("BltCap" + P, fmt_sig(c["blt"]["w_max"], 3, **_SIG) if c["blt"].get("w_max") else DASH)
         d("LowestMeanAlg" + P, ALG_LABEL[e["lowest_mean"]] if e.get("lowest_mean") else DASH)
         conv = c["convergence"]
         lim = _inf(conv["J_limit"])
-        err = _rel_pct(_inf(conv["J"][0]), lim)
+        err = rel_pct(_inf(conv["J"][0]), lim)
         errs.append((abs(err) if err is not None else math.inf, key))
-        d("Err" + P, _num(err, 4))
-        d("ErrHalf" + P, _num(_rel_pct(_inf(conv["J"][1]), lim), 4))
-        d("Jlimit" + P, _num(lim, dec))
-        d("Order" + P, _num(conv["order"], 2) if conv.get("order") is not None else DASH)
+        d("Err" + P, fmt_text(err, 4))
+        d("ErrHalf" + P, fmt_text(rel_pct(_inf(conv["J"][1]), lim), 4))
+        d("Jlimit" + P, fmt_text(lim, dec))
+        d("Order" + P, fmt_text(conv["order"], 2) if conv.get("order") is not None else DASH)
         dg, rec = a["diagonal"], a["recommended"]
-        d("NI" + P, _sig(dg["niederlinski"], 4))
-        d("DiagScore" + P, _sig(dg["score"], 3))
-        d("DiagLambda" + P, ", ".join(_sig(x, 3) for x in dg["rga"]))
+        d("NI" + P, fmt_sig(dg["niederlinski"], 4, **_SIG))
+        d("DiagScore" + P, fmt_sig(dg["score"], 3, **_SIG))
+        d("DiagLambda" + P, ", ".join(fmt_sig(x, 3, **_SIG) for x in dg["rga"]))
         d("DiagOK" + P, "acceptable" if dg["feasible"] else "not acceptable")
         d("NumPairings" + P, str(a["options"]))
         d("NumFeasible" + P, str(a["feasible"]))
@@ -791,8 +770,8 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
             d("RecNI" + P, DASH)
         else:
             d("RecPairing" + P, "the diagonal" if rec["pairing"] == dg["pairing"] else _pairing_tex(rec["pairing"]))
-            d("RecScore" + P, _sig(rec["score"], 3))
-            d("RecNI" + P, _sig(rec["niederlinski"], 4))
+            d("RecScore" + P, fmt_sig(rec["score"], 3, **_SIG))
+            d("RecNI" + P, fmt_sig(rec["niederlinski"], 4, **_SIG))
         pol = [x for x in c["controllers"] if x["kind"] == "polished"]
         st = [x["stability"] for x in c["controllers"]]
         n_pol += len(pol)
@@ -801,36 +780,36 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
         n_agree += sum(s["agree"] for s in st)
         d("NumPolished" + P, str(len(pol)))
         d("NumPolishedStable" + P, str(sum(x["stability"]["stable"] for x in pol)))
-        d("MaxRhoPolished" + P, _num(max(x["stability"]["spectral_radius"] for x in pol), 6))
+        d("MaxRhoPolished" + P, fmt_text(max(x["stability"]["spectral_radius"] for x in pol), 6))
         opt_ctrl = next((x for x in pol if x["algorithm"] == e["optimum"]["algorithm"]
                          and x["run"] == e["optimum"]["run"]), pol[0])
         d("OptStable" + P, "stable" if opt_ctrl["stability"]["stable"] else "unstable")
         d("NumPolishedUnstable" + P, str(sum(not x["stability"]["stable"] for x in pol)))
         rho = opt_ctrl["stability"]["spectral_radius"]
         tau = _tau(rho, e["step"])
-        d("RhoOpt" + P, _num(rho, 8))
-        d("TauOpt" + P, _sig(tau, 3) if tau is not None else DASH)
-        d("TauRatio" + P, _sig(tau / e["horizon"], 2) if tau is not None else DASH)
+        d("RhoOpt" + P, fmt_text(rho, 8))
+        d("TauOpt" + P, fmt_sig(tau, 3, **_SIG) if tau is not None else DASH)
+        d("TauRatio" + P, fmt_sig(tau / e["horizon"], 2, **_SIG) if tau is not None else DASH)
         K0 = np.diag(pl.dcgain())
         gopt = np.asarray(e["optimum"]["gains"], float).reshape(-1, 3)
         wrong = [i for i in range(pl.shape[0]) if gopt[i, 1] * K0[i] < 0]
         d("WrongSignLoops" + P, ", ".join(str(i + 1) for i in wrong) if wrong else "none")
         d("NumWrongSign" + P, str(len(wrong)))
         d("BltStable" + P, "stable" if c["controllers"][-1]["stability"]["stable"] else "unstable")
-        d("GridPoints" + P, _sig(c["grid_points"], 3))
-        d("GridWmax" + P, _sig(c["grid_w_max"], 3))
-        d("GridCap" + P, _sig(c["grid_cap"], 3) if c["grid_cap"] is not None else DASH)
+        d("GridPoints" + P, fmt_sig(c["grid_points"], 3, **_SIG))
+        d("GridWmax" + P, fmt_sig(c["grid_w_max"], 3, **_SIG))
+        d("GridCap" + P, fmt_sig(c["grid_cap"], 3, **_SIG) if c["grid_cap"] is not None else DASH)
         d("Tmin" + P, f"{dynamic_time_scale(pl):g}")
         uss, isco_ss = _steady_state(pl, e["horizon"])
-        d("IscoSS" + P, _num(isco_ss, dec))
-        d("IscoRatio" + P, _sig(isco_ss / e["optimum"]["J"], 3))
-        d("UssMax" + P, _sig(float(np.max(np.abs(uss))), 3))
-        d("EndErr" + P, _sig(c["response"]["max_err_end"], 3))
+        d("IscoSS" + P, fmt_text(isco_ss, dec))
+        d("IscoRatio" + P, fmt_sig(isco_ss / e["optimum"]["J"], 3, **_SIG))
+        d("UssMax" + P, fmt_sig(float(np.max(np.abs(uss))), 3, **_SIG))
+        d("EndErr" + P, fmt_sig(c["response"]["max_err_end"], 3, **_SIG))
         y_end = np.asarray(c["response"]["y_end"], float)
         d("Untracked" + P, ", ".join(f"$y_{{{i + 1}}}$" for i in range(y_end.size) if abs(1.0 - y_end[i]) > TRACK_TOL)
           or "none")
     worst = max(errs)
-    d("MaxErr", _num(worst[0], 4))
+    d("MaxErr", fmt_text(worst[0], 4))
     d("MaxErrPlant", tex_escape(worst[1]))
     d("ErrVerdict", "below" if worst[0] <= ERR_TARGET else "above")
     d("NumPolished", str(n_pol))
@@ -841,7 +820,7 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
     M = macros
     L = [r"% generated by toolkit.report.nxn -- do not edit",
          r"% the n x n study (studies/nxn.py); every number of the text is a macro defined here",
-         *_macro_defs(defs)]
+         *m.lines()]
     n_defs = len(L)
     plist = ", ".join(rf"\NxnName{M[k]} ({tex_escape(k)}, \NxnSize{M[k]})" for k in keys)
     L += ["", r"\section{Larger plants}\label{sec:nxn}"]
@@ -1010,7 +989,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     if not records:
         raise FileNotFoundError(f"no n x n result files for this study under {results_dir}")
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarize(records)
+    summary = run_statistics(records)
     keys = list(dict.fromkeys(r["plant"] for r in records))
     entries = summary["plants"]
     for k in keys:
@@ -1028,13 +1007,13 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     tex, macros = _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources)
     written = []
     if figures:
-        with _drawing():
+        with drawing():
             for k in keys:
                 written.append(_response_figure(k, plants[k], entries[k], out).name)
-                written.append(_convergence_figure(k, entries[k], records, out).name)
+                written.append(convergence_figure(k, entries[k], records, out).name)
         tex += "\n" + _figures_tex(keys, entries, macros)
     tex += "\n\\clearpage  % keep the section's floats in the section\n"
-    _write_text(out / "nxn.tex", tex)
+    write_text(out / "nxn.tex", tex)
     written.append("nxn.tex")
     result = {"order": keys, "plants": entries, "checks": checks, "pairing": adv, "macros": macros,
               "meta": meta, "files": sorted(written + ["summary.json"])}
@@ -1043,7 +1022,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
 
 
 def main(argv=None) -> int:
-    return _main(argv, "python -m toolkit.report.nxn", __doc__, generate, subdir="nxn", log=print)
+    return section_main(argv, "python -m toolkit.report.nxn", __doc__, generate, subdir="nxn", log=print)
 
 
 if __name__ == "__main__":

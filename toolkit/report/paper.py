@@ -1,4 +1,10 @@
-"""Tables, figures and numbers of the report, generated from a study's result files.
+"""The report's paper section: tables, figures and macros of the reproduction, from a study's
+result files.
+
+:func:`generate` is the composition: read the stores, :func:`summarize` (a pure function of
+the records and stores: plain data out) and :func:`render` (that data to LaTeX tables,
+``numbers.tex`` macros and figures, written to files). The prose is in ``report/report.tex``;
+it quotes the macros of ``numbers.tex`` and branches on its conditionals.
 
 :func:`generate` reads ``<results_dir>/<plant>/<algorithm>-<run>.json``
 (written by :func:`toolkit.study.runner.run_study`) and ``<results_dir>/study.json``
@@ -43,7 +49,8 @@ and is shown only where no run of that algorithm or plant ended stable.
     each algorithm and of the polished optimum; best J versus evaluations
     (median and min-max band over runs, log scale).
 ``numbers.tex``
-    ``\\newcommand`` macros for every number the report's text quotes.
+    ``\\newcommand`` macros for every number the report's text quotes, and the
+    ``\\newif`` conditionals its prose branches on.
 ``summary.json``, ``summary.csv``
     The statistics per plant and algorithm (JSON) and one row per unit (CSV).
 
@@ -55,14 +62,11 @@ needed. Run as ``python -m toolkit.report.paper RESULTS_DIR REPORT_DIR``.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
 import io
 import json
-import math
 import os
-import re
 import time
 from pathlib import Path
 
@@ -70,434 +74,23 @@ import numpy as np
 
 from ..plants import paper as paper
 from ..study.runner import ALGORITHMS, _jsonable, atomic_write_json, load_results, read_unit
+from .command import section_main
+from .figures import convergence_figure, drawing, figure_env, finish, plot_loop, response_curves, style, write_text
+from .latex import (ALG_LABEL, DASH, Macros, dagger, element_tex, fmt, fmt_exact, fmt_text, j_decimals, table,
+                    macro_name, sig_decimals, tex_escape)
+from .records import NEAR, as_float, corner_parameters, rel_pct, run_statistics, slowest_tau
 
-__all__ = ["generate", "summarize", "fmt", "tex_escape"]
+__all__ = ["generate", "summarize", "render", "ROB_CORNERS", "ROB_CORNERS_QUICK", "ROB_FILE", "ROB_SEED"]
 
-ALG_LABEL = {"ga": "GA", "es": "ES", "ca": "CA", "polished": "Polished"}
-#: One colour per curve, the same in every figure.
-COLORS = {"ga": "#1f77b4", "es": "#ff7f0e", "ca": "#2ca02c", "polished": "#000000"}
 #: The paper's figure numbers (process variables, manipulated variables).
 PAPER_FIGS = {"WB": (2, 3), "VL": (4, 5), "WW": (6, 7), "OR": (8, 9)}
-#: A run "reaches" the optimum when its J is within this relative distance.
-NEAR = 0.01
-#: Numbers this large are printed in scientific notation.
-SCI_ABOVE = 1e7
-#: In the response figures a best run with J above POOR times the optimum is not drawn.
-POOR = 10.0
-DASH = r"\textemdash"
-
-
-# ================================================================== formatting
-def tex_escape(s) -> str:
-    """Text with LaTeX's special characters escaped."""
-    rep = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-           "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
-    return "".join(rep.get(c, c) for c in str(s))
-
-
-def _sci(x: float, digits: int = 3) -> str:
-    m, e = f"{x:.{digits - 1}e}".split("e")
-    return rf"{m}\times 10^{{{int(e)}}}"
-
-
-def fmt(x, decimals: int = 4, *, math_mode: bool = True, sci_above: float = SCI_ABOVE) -> str:
-    """A number for a table cell: fixed decimals, a real minus sign, ``inf`` as infinity,
-    missing as a dash, scientific notation past ``sci_above``."""
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return DASH
-    x = float(x)
-    if math.isinf(x):
-        body = r"\infty" if x > 0 else r"-\infty"
-    elif abs(x) >= sci_above:
-        body = _sci(x)
-    else:
-        body = f"{x:.{decimals}f}"
-        if float(body) == 0:
-            body = body.lstrip("-")
-    return f"${body}$" if math_mode else rf"\ensuremath{{{body}}}"
-
-
-def _fmt_exact(x: float, decimals: int) -> str:
-    """The paper's number exactly as printed (shortest repr), padded with phantom zeros to
-    ``decimals`` so that it lines up with fixed-decimal numbers in a right-aligned column."""
-    s = repr(float(x))
-    if "e" in s or "E" in s:
-        return fmt(x, decimals)
-    frac = len(s.split(".")[1]) if "." in s else 0
-    pad = max(0, decimals - frac)
-    return f"${s}$" + (rf"\phantom{{{'0' * pad}}}" if pad else "")
-
-
-#: Marks an unstable controller in a table cell.
-DAGGER = r"\rlap{$^\dagger$}"
 _DAGGER_NOTE = (" $^\\dagger$: closed loop unstable (no run of that algorithm or plant ended stable; the "
                 "lowest $J$ of all its runs is shown).")
 
 
-def _dag(cell: str, stable) -> str:
-    """``cell`` marked with a dagger (not shifting its alignment) when ``stable`` is False."""
-    return cell + DAGGER if stable is False else cell
-
-
-def _rel_pct(a, b):
-    """``100 (a - b) / |b|`` or None."""
-    if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) or b == 0:
-        return None
-    return 100.0 * (a - b) / abs(b)
-
-
-def _j_decimals(values) -> int:
-    """Decimals so that J of this magnitude shows about seven significant digits."""
-    finite = [abs(v) for v in values if v is not None and math.isfinite(v) and 0 < abs(v) < SCI_ABOVE]
-    if not finite:
-        return 4
-    mag = math.floor(math.log10(min(finite)))
-    return int(min(6, max(2, 6 - mag)))
-
-
-def _macro_name(*parts) -> str:
-    name = "".join(re.sub(r"[^A-Za-z]", "", str(p)) for p in parts)
-    return name
-
-
-def _float(v):
-    return math.inf if v is None else float(v)
-
-
-# ================================================================== statistics
-def _plant_order(recs) -> list[str]:
-    present = list(dict.fromkeys(r["plant"] for r in recs))
-    return [p for p in paper.PLANTS if p in present] + [p for p in present if p not in paper.PLANTS]
-
-
-def _ok(r, key: str = "stable") -> bool:
-    """Whether a run may be a "best" value: its controller is not known to be unstable
-    (``key`` is ``"stable"`` for the polished gains, ``"stable_ea"`` for the EA's)."""
-    return r.get(key) is not False
-
-
-def _best(rs, J, key, stable_best):
-    """Index of the lowest ``J`` among the runs ``rs`` that may be best (all runs when none may)."""
-    ok = [i for i, r in enumerate(rs) if not stable_best or _ok(r, key)] or list(range(len(rs)))
-    return min(ok, key=lambda i: J[i])
-
-
-def summarize(records: list[dict], *, stable_best: bool = False) -> dict:
-    """Statistics per plant and algorithm (what the tables, figures and macros show).
-
-    ``std`` is the sample standard deviation (``ddof = 1``, MATLAB's ``std``;
-    None for a single run). With ``stable_best`` a run whose controller is
-    unstable (``stable_ea`` / ``stable`` False in its record) is no "best"
-    value: the best run, the best polished run, the optimum and the near-optimum
-    counts are taken over the other runs (over all runs only when none is
-    stable; the ``*_stable`` fields then say False). Means and standard
-    deviations are over all runs either way.
-    """
-    out = {"plants": {}, "order": _plant_order(records), "stable_best": bool(stable_best)}
-    for p in out["order"]:
-        recs_p = [r for r in records if r["plant"] == p]
-        entry = {"algorithms": {}, "units": len(recs_p)}
-        for a in [a for a in ALGORITHMS if any(r["algorithm"] == a for r in recs_p)]:
-            rs = sorted((r for r in recs_p if r["algorithm"] == a), key=lambda r: r["run"])
-            J = np.array([_float(r["J"]) for r in rs])
-            Jp = np.array([_float(r["J_polished"]) for r in rs])
-            ib = _best(rs, J, "stable_ea", stable_best)
-            ip = _best(rs, Jp, "stable", stable_best)
-            fin = J[np.isfinite(J)]
-            with np.errstate(over="ignore", invalid="ignore"):
-                std = float(np.std(J, ddof=1)) if fin.size == J.size and J.size > 1 else None
-            st = {
-                "runs": len(rs),
-                "mean": float(np.mean(J)) if fin.size == J.size else math.inf,
-                "std": std,
-                "min": float(J[ib]), "max": float(np.max(J)),
-                "best_run": int(rs[ib]["run"]), "best_gains": list(rs[ib]["gains"]),
-                "best_stable": rs[ib].get("stable_ea"),
-                "polished_min": float(Jp[ip]), "polished_best_run": int(rs[ip]["run"]),
-                "polished_best_gains": list(rs[ip]["polished_gains"]),
-                "polished_best_stable": rs[ip].get("stable"),
-                "polish_converged": int(sum(bool(r.get("polish", {}).get("success")) for r in rs)),
-                "stable_runs": int(sum(r.get("stable") is True for r in rs)),
-                "stable_ea_runs": int(sum(r.get("stable_ea") is True for r in rs)),
-            }
-            if p in paper.TABLE3:
-                pm, ps = paper.TABLE3[p][a]
-                st.update(paper_mean=pm, paper_std=ps, rel_mean_pct=_rel_pct(st["mean"], pm))
-            entry["algorithms"][a] = st
-        algs = entry["algorithms"]
-        ipol = _best(recs_p, [_float(r["J_polished"]) for r in recs_p], "stable", stable_best)
-        best_pol = recs_p[ipol]
-        entry["optimum"] = {"J": _float(best_pol["J_polished"]), "gains": list(best_pol["polished_gains"]),
-                            "algorithm": best_pol["algorithm"], "run": int(best_pol["run"]),
-                            "stable": best_pol.get("stable"),
-                            "spectral_radius": best_pol.get("spectral_radius"),
-                            "slowest_time_constant": best_pol.get("slowest_time_constant")}
-        may_ea = [r for r in recs_p if not stable_best or _ok(r, "stable_ea")]
-        entry["ea_best"] = min((_float(r["J"]) for r in may_ea), default=math.inf)
-        Jopt = entry["optimum"]["J"]
-        entry["near_optimum"] = {a: int(sum(_float(r["J"]) <= Jopt * (1 + NEAR) + 1e-300
-                                            for r in may_ea if r["algorithm"] == a)) for a in algs}
-        entry["polished_near_optimum"] = int(sum(_float(r["J_polished"]) <= Jopt * (1 + 1e-6)
-                                                 for r in recs_p if not stable_best or _ok(r)))
-        entry["stable_runs"] = int(sum(r.get("stable") is True for r in recs_p))
-        entry["stable_ea_runs"] = int(sum(r.get("stable_ea") is True for r in recs_p))
-        if algs:
-            key_mean = lambda a: (algs[a]["mean"], algs[a]["min"])
-            entry["lowest_mean"] = min(algs, key=key_mean)
-            entry["highest_mean"] = max(algs, key=key_mean)
-            with_std = [a for a in algs if algs[a]["std"] is not None]
-            entry["lowest_std"] = min(with_std, key=lambda a: algs[a]["std"]) if with_std else None
-        r0 = recs_p[0]
-        entry.update(step=r0["step"], horizon=r0["horizon"], time_unit=r0.get("time_unit", ""),
-                     name=r0.get("plant_name", p))
-        out["plants"][p] = entry
-    return out
-
-
-def _fidelity(plants, steps) -> dict:
-    """J of the paper's 12 gain sets by our cost (for the paper plants among ``plants``)."""
-    from ..loop.problem import Problem
-    out = {}
-    for p in plants:
-        if p not in paper.GAINS:
-            continue
-        prob = Problem(p, step=steps.get(p))
-        out[p] = {a: float(prob.cost(paper.gains(p, a))) for a in paper.ALGORITHMS}
-    return out
-
-
-def _rga(plants) -> dict:
-    from ..plants.registry import load_plant
-    return {p: np.asarray(load_plant(p).rga(), dtype=float).tolist() for p in plants}
-
-
-# ================================================================== tables
-def _table(caption: str, label: str, colspec: str, header: list[str], body: list[str],
-           note: str | None = None, size: str = r"\small") -> str:
-    lines = [r"% generated by toolkit.report.paper -- do not edit", r"\begin{table}[htbp]", r"\centering",
-             size, rf"\caption{{{caption}}}", rf"\label{{{label}}}", rf"\begin{{tabular}}{{{colspec}}}",
-             r"\toprule", *header, r"\midrule", *body, r"\bottomrule", r"\end{tabular}"]
-    if note:
-        lines += [r"\par\smallskip", rf"\parbox{{0.95\linewidth}}{{\footnotesize {note}}}"]
-    lines += [r"\end{table}", ""]
-    return "\n".join(lines)
-
-
-def _gain_table(summary, loop: int) -> str:
-    i0 = 3 * (loop - 1)
-    idx = loop
-    body = []
-    unstable = False
-    order = summary["order"]
-    for k, p in enumerate(order):
-        e = summary["plants"][p]
-        rows = [(a, s["best_gains"], paper.GAINS.get(p, {}).get(a), s.get("best_stable"))
-                for a, s in e["algorithms"].items()]
-        rows.append(("polished", e["optimum"]["gains"], None, e["optimum"].get("stable")))
-        for j, (a, g, pg, stable) in enumerate(rows):
-            name = tex_escape(paper.PLANT_NAMES.get(p, e["name"])) if j == 0 else ""
-            unstable = unstable or stable is False
-            cells = [name, _dag(ALG_LABEL[a], stable)] + [fmt(v, 6) for v in g[i0:i0 + 3]]
-            cells += [_fmt_exact(v, 6) for v in pg[i0:i0 + 3]] if pg is not None else [DASH] * 3
-            body.append(" & ".join(cells) + r" \\")
-        if k < len(order) - 1:
-            body.append(r"\addlinespace")
-    header = [r" & & \multicolumn{3}{c}{This study} & \multicolumn{3}{c}{Paper (Table %s)} \\"
-              % ("I" if loop == 1 else "II"),
-              r"\cmidrule(lr){3-5}\cmidrule(lr){6-8}",
-              rf"Process & Algorithm & $K_{{p{idx}}}$ & $K_{{i{idx}}}$ & $K_{{d{idx}}}$ & "
-              rf"$K_{{p{idx}}}$ & $K_{{i{idx}}}$ & $K_{{d{idx}}}$ \\"]
-    cap = (f"Tuned controller parameters of loop {loop}: the EA gains of the best of the runs "
-           f"of each algorithm, and the polished optimum (Ipopt from the EA results, best over all "
-           f"runs), beside the paper's Table {'I' if loop == 1 else 'II'}"
-           + (" (best over the runs whose closed loop is stable)" if summary.get("stable_best") else "")
-           + "." + (_DAGGER_NOTE if unstable else ""))
-    return _table(cap, f"tab:gains{loop}", "llrrrrrr", header, body)
-
-
-def _table3(summary) -> str:
-    body = []
-    unstable = False
-    order = summary["order"]
-    for k, p in enumerate(order):
-        e = summary["plants"][p]
-        algs = e["algorithms"]
-        vals = [v for a in algs for v in (algs[a]["mean"], algs[a]["min"], algs[a].get("paper_mean"))]
-        d = _j_decimals(vals + [e["optimum"]["J"]])
-        for j, a in enumerate(algs):
-            s = algs[a]
-            name = tex_escape(paper.PLANT_NAMES.get(p, e["name"])) if j == 0 else ""
-            unstable = unstable or s.get("best_stable") is False or s.get("polished_best_stable") is False
-            cells = [name, ALG_LABEL[a], fmt(s["mean"], d), fmt(s["std"], d),
-                     _dag(fmt(s["min"], d), s.get("best_stable")),
-                     _dag(fmt(s["polished_min"], d), s.get("polished_best_stable")),
-                     fmt(s.get("paper_mean"), d), fmt(s.get("paper_std"), d),
-                     fmt(s.get("rel_mean_pct"), 3)]
-            body.append(" & ".join(cells) + r" \\")
-        if k < len(order) - 1:
-            body.append(r"\addlinespace")
-    header = [r" & & \multicolumn{4}{c}{This study} & \multicolumn{2}{c}{Paper (Table III)} & \\",
-              r"\cmidrule(lr){3-6}\cmidrule(lr){7-8}",
-              r"Process & Alg. & mean $J$ & std $J$ & best $J$ & polished $J$ & mean $J$ & std $J$ "
-              r"& $\Delta$mean (\%) \\"]
-    cap = ("Consistency of the EAs: mean and sample standard deviation of the best $J$ over the "
-           "runs, the best run, and the best polished $J$ over that algorithm's runs, beside the "
-           "paper's Table III; $\\Delta$mean is the relative difference of our mean from the paper's"
-           + ("; best and polished $J$ are over the runs whose closed loop is stable" if summary.get("stable_best")
-              else "") + "." + (_DAGGER_NOTE if unstable else ""))
-    return _table(cap, "tab:consistency", "llrrrrrrr", header, body, size=r"\footnotesize")
-
-
-def _rga_table(rgas) -> str:
-    body = []
-    plants = [p for p in rgas]
-    for k, p in enumerate(plants):
-        ours = np.array(rgas[p])
-        cells = [tex_escape(paper.PLANT_NAMES.get(p, p)), "this study"] + [fmt(v, 4) for v in ours.ravel()]
-        if p in paper.RGA:
-            ref = paper.rga(p)
-            cells.append(fmt(float(np.max(np.abs(ours - ref))), 6))
-            body.append(" & ".join(cells) + r" \\")
-            body.append(" & ".join(["", f"paper, eq.~({paper.RGA_EQUATION[p]})"]
-                                   + [fmt(v, 4) for v in ref.ravel()] + [""]) + r" \\")
-        else:
-            body.append(" & ".join(cells + [DASH]) + r" \\")
-        if k < len(plants) - 1:
-            body.append(r"\addlinespace")
-    header = [r"Process & Source & $\lambda_{11}$ & $\lambda_{12}$ & $\lambda_{21}$ & $\lambda_{22}$ "
-              r"& $\max|\Delta\lambda|$ \\"]
-    cap = ("Relative gain arrays $G_p(0) \\otimes (G_p(0)^{-1})^T$ from our plant models, beside the "
-           "paper's equations (7)--(10); $\\max|\\Delta\\lambda|$ is the largest absolute difference "
-           "from the paper's four-decimal values.")
-    return _table(cap, "tab:rga", "llrrrrr", header, body)
-
-
-def _fidelity_table(fid) -> str:
-    body = []
-    plants = list(fid)
-    for k, p in enumerate(plants):
-        d = _j_decimals(list(fid[p].values()))
-        for j, a in enumerate(paper.ALGORITHMS):
-            J = fid[p][a]
-            pm = paper.j_mean(p, a)
-            cells = [tex_escape(paper.PLANT_NAMES[p]) if j == 0 else "", ALG_LABEL[a], fmt(J, d), fmt(pm, d),
-                     fmt(_rel_pct(J, pm), 4)]
-            body.append(" & ".join(cells) + r" \\")
-        if k < len(plants) - 1:
-            body.append(r"\addlinespace")
-    header = [r"Process & Alg. & $J$(paper gains), our cost & paper mean $J$ & $\Delta$ (\%) \\"]
-    cap = ("Fidelity of our cost: the paper's twelve gain sets (Tables I and II) evaluated by our "
-           "discretized closed loop, against the paper's Table III mean for the same plant and "
-           "algorithm. The paper's gains are its best run, its mean is over five runs, so a small "
-           "negative $\\Delta$ is expected.")
-    return _table(cap, "tab:fidelity", "llrrr", header, body)
-
-
-def _runs_table(records, summary) -> str:
-    lines = [r"% generated by toolkit.report.paper -- do not edit", r"{\footnotesize",
-             r"\begin{longtable}{llrrrrlrr}",
-             r"\caption{Every unit of the study: the EA's best $J$, the polished $J$, the spectral radius "
-             r"$\rho$ of the sampled closed loop at the polished gains, Ipopt's return status and iterations, "
-             r"and the unit's wall time; $^\dagger$: closed loop unstable (Nyquist criterion, as recorded).}"
-             r"\label{tab:runs}\\",
-             r"\toprule",
-             r"Plant & Alg. & Run & EA $J$ & polished $J$ & $\rho$ & Ipopt status & it. & time (s) \\",
-             r"\midrule", r"\endfirsthead",
-             r"\toprule",
-             r"Plant & Alg. & Run & EA $J$ & polished $J$ & $\rho$ & Ipopt status & it. & time (s) \\",
-             r"\midrule", r"\endhead",
-             r"\bottomrule", r"\endfoot"]
-    for p in summary["order"]:
-        rs = [r for r in records if r["plant"] == p]
-        d = _j_decimals([_float(r["J_polished"]) for r in rs])
-        for r in sorted(rs, key=lambda r: (ALGORITHMS.index(r["algorithm"]), r["run"])):
-            pol = r.get("polish", {})
-            it = pol.get("iterations")
-            cells = [p, ALG_LABEL[r["algorithm"]], str(r["run"]), _dag(fmt(_float(r["J"]), d), r.get("stable_ea")),
-                     _dag(fmt(_float(r["J_polished"]), d), r.get("stable")), fmt(r.get("spectral_radius"), 6),
-                     tex_escape(pol.get("status", "")).replace(r"\_", r"\_\allowbreak "),
-                     str(it) if it is not None else DASH, fmt(r.get("wall_time", {}).get("total"), 1)]
-            lines.append(" & ".join(cells) + r" \\")
-    lines += [r"\end{longtable}", "}", ""]
-    return "\n".join(lines)
-
-
-def _lags_tex(poly) -> str:
-    """``prod (tau s + 1)`` for a polynomial with real negative roots, else the polynomial."""
-    c = np.asarray(poly, dtype=float)
-    if c.size == 1:
-        return ""
-    c = c / c[-1]
-    roots = np.roots(c)
-    if np.all(np.abs(roots.imag) < 1e-12) and np.all(roots.real < 0):
-        taus = sorted((-1.0 / r.real for r in roots), reverse=True)
-        f = [f"({t:.6g}s+1)" for t in taus]
-        return f[0][1:-1] if len(f) == 1 else "".join(f)
-    terms = []
-    for k, a in enumerate(c):
-        pw = c.size - 1 - k
-        if a == 0:
-            continue
-        s_ = {0: "", 1: "s"}.get(pw, f"s^{{{pw}}}")
-        terms.append(f"{a:.6g}{s_}" if (a != 1 or pw == 0) else s_)
-    return " + ".join(terms).replace("+ -", "- ")
-
-
-def _element_tex(el) -> str:
-    if el.gain == 0:
-        return "$0$"
-    num = _lags_tex(el.num)
-    den = _lags_tex(el.den)
-    top = f"{el.gain:.6g}" + (f"({num})" if num else "")
-    if el.delay:
-        top += r"e^{-s}" if el.delay == 1 else rf"e^{{-{el.delay:.6g}s}}"
-    return rf"$\dfrac{{{top}}}{{{den}}}$" if den else f"${top}$"
-
-
-def _plants_table(plants) -> str:
-    from ..plants.registry import load_plant
-    body = []
-    for p in plants:
-        pl = load_plant(p)
-        if pl.shape != (2, 2):
-            continue
-        cells = [tex_escape(paper.PLANT_NAMES.get(p, pl.name)) + f" ({p})"]
-        cells += [_element_tex(pl[i, j]) for i in range(2) for j in range(2)]
-        cells += [f"{pl.horizon:g}" if pl.horizon else DASH, tex_escape(pl.time_unit)]
-        body.append(" & ".join(cells) + r" \\[6pt]")
-    header = [r"Process & $g_{11}(s)$ & $g_{12}(s)$ & $g_{21}(s)$ & $g_{22}(s)$ & $T$ & unit \\"]
-    cap = ("The four plants as simulated (the paper's equations (2)--(5)), from the package's catalogue, "
-           "with the horizon $T$ of the cost integral.")
-    return _table(cap, "tab:plants", "lllllrl", header, body)
-
-
-def _settings_table(records) -> str:
-    body = []
-    for a in ALGORITHMS:
-        opts = next((r.get("ea_options") for r in records if r["algorithm"] == a and r.get("ea_options")), None)
-        if not opts:
-            continue
-        items = [f"{tex_escape(k)} = {tex_escape(_opt(v))}" for k, v in opts.items() if k not in ("budget", "target")]
-        body.append(rf"{ALG_LABEL[a]} & \parbox[t]{{0.78\linewidth}}{{\raggedright {', '.join(items)}}} \\")
-        body.append(r"\addlinespace")
-    import inspect
-    from ..optimize.ipopt_polish import polish
-    pol = {k: v.default for k, v in inspect.signature(polish).parameters.items()
-           if v.kind is inspect.Parameter.KEYWORD_ONLY and k != "print_level" and v.default is not None}
-    pol.update(next((r.get("polish_options") for r in records if r.get("polish_options")), None) or {})
-    body.append(r"Ipopt polish & \parbox[t]{0.78\linewidth}{\raggedright "
-                + ", ".join(f"{tex_escape(k)} = {tex_escape(_opt(v))}" for k, v in pol.items()) + r"} \\")
-    header = [r"Algorithm & settings (as recorded in the result files) \\"]
-    return _table("Settings of the optimizers, read back from the result files.", "tab:settings", "ll",
-                  header, body)
-
-
-def _opt(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
-
-
+# ================================================================== the report's own computations
+# (the robustness figures of the tabulated controllers, the paper's gains by our cost, the RGAs;
+# they enter summarize() as inputs and will be read from the studies' stores)
 # ================================================================== stability and robustness
 #: Every plant gain and delay off by this relative amount in the worst-case J.
 ROB_REL = 0.2
@@ -587,7 +180,7 @@ def _run_pool(todo, fn, jobs: int, done) -> None:
 def _robustness_task(task: dict) -> dict:
     """:func:`toolkit.analyze` of one controller (module level, so that a pool can pickle it)."""
     from ..analysis.controller import analyze
-    from .analysis import encode
+    from .records import encode
     t0 = time.perf_counter()
     r = analyze(_problem(task["plant"], task["step"]), np.asarray(task["gains"], dtype=float),
                      worst_case="sample", n=task["n"], seed=task["seed"])
@@ -624,7 +217,7 @@ def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEE
     ``analysis`` (analyze's dict) and ``verdict`` (the record's verdict, analyze's Nyquist verdict for
     the paper's gains); ``timing`` has ``seconds``, ``computed``, ``cached``, ``corners``, ``seed``.
     """
-    from .analysis import decode
+    from .records import decode
     from ..study.runner import plant_digest
     t0 = time.perf_counter()
     cache = _JsonCache(results_dir / ROB_FILE, ROB_SCHEMA)
@@ -661,31 +254,470 @@ def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEE
     return out, timing
 
 
-def _slowest_tau(rho, h):
-    """The slowest closed-loop time constant ``-h / ln rho`` of a stable sampled loop (None if ``rho >= 1``)."""
-    if rho is None or not (0.0 < float(rho) < 1.0):
-        return None
-    return -float(h) / math.log(float(rho))
+def _fidelity(plants, steps) -> dict:
+    """J of the paper's 12 gain sets by our cost (for the paper plants among ``plants``)."""
+    from ..loop.problem import Problem
+    out = {}
+    for p in plants:
+        if p not in paper.GAINS:
+            continue
+        prob = Problem(p, step=steps.get(p))
+        out[p] = {a: float(prob.cost(paper.gains(p, a))) for a in paper.ALGORITHMS}
+    return out
 
 
-def _sig_decimals(values, digits: int = 6) -> int:
-    """Decimals that show about ``digits`` significant digits of the smallest finite value."""
-    finite = [abs(v) for v in values if v is not None and math.isfinite(v) and 0 < abs(v) < SCI_ABOVE]
-    if not finite:
-        return 2
-    return int(min(6, max(0, digits - 1 - math.floor(math.log10(min(finite))))))
+def _rga(plants) -> dict:
+    from ..plants.registry import load_plant
+    return {p: np.asarray(load_plant(p).rga(), dtype=float).tolist() for p in plants}
 
 
-def _robustness_table(summary, rob, timing) -> str:
+
+# ================================================================== summarize
+def summarize(records: list[dict], *, meta: dict | None = None, fidelity: dict | None = None,
+              rga: dict | None = None, robustness: dict | None = None, timing: dict | None = None,
+              corner_params: dict | None = None) -> dict:
+    """Everything the paper section shows, as plain data (no I/O, no LaTeX).
+
+    Parameters
+    ----------
+    records : list of dict
+        The study's unit records (:func:`toolkit.load_results`), at least one.
+    meta : dict, optional
+        The study's facts not in the unit records (``wall_time``, ``jobs``, ``quick``).
+    fidelity : dict, optional
+        ``{plant: {algorithm: J}}``: the paper's gain sets by our cost (paper plants only).
+    rga : dict, optional
+        ``{plant: 2 x 2 nested list}``: our relative gain arrays.
+    robustness : dict, optional
+        ``{plant: [controller row]}``: each row a tabulated controller (``label``, ``kind``,
+        ``source``, ``gains``, ``stable``), its ``verdict`` and ``analysis``
+        (:func:`toolkit.analyze`'s figures, with ``seconds``).
+    timing : dict, optional
+        The robustness settings and counts (``corners``, ``seed``, ``rel``, ``controllers``).
+    corner_params : dict, optional
+        ``{plant: number of parameters the worst case perturbs}``.
+
+    Returns
+    -------
+    dict
+        ``stats`` (:func:`toolkit.report.records.run_statistics` with ``stable_best``), the inputs
+        (``fidelity``, ``rga``, ``robustness``, ``timing``, ``corner_params``, ``meta``),
+        ``totals`` (counts and times over all units), ``plants`` (per plant of the paper and of
+        the study: ``None`` for a paper plant not in the study), ``counts`` and ``paper_counts``
+        (on how many plants each algorithm has the lowest mean, highest mean and lowest standard
+        deviation), and the fidelity, RGA and paper-comparison aggregates.
+    """
+    meta, fid, rgas = meta or {}, fidelity or {}, rga or {}
+    rob = robustness or {}
+    stats = run_statistics(records, stable_best=True)
+
+    def wall(key, recs=records):
+        return sum(float(r.get("wall_time", {}).get(key, 0.0)) for r in recs)
+
+    r0 = records[0] if records else {}
+    totals = {
+        "units": len(records), "runs": sorted({r["run"] for r in records}),
+        "budgets": sorted({r["budget"] for r in records}),
+        "seeds0": sorted({r.get("seed0") for r in records if r.get("seed0") is not None}),
+        "plants": len(stats["order"]), "algorithms": len({r["algorithm"] for r in records}),
+        "jobs": meta.get("jobs"), "wall_time": meta.get("wall_time"), "quick": bool(meta.get("quick")),
+        "unit_time": wall("total"), "ea_time": wall("ea"), "polish_time": wall("polish"),
+        "polish_converged": sum(bool(r.get("polish", {}).get("success")) for r in records),
+        "polish_improved": sum(bool(r.get("polish", {}).get("improved")) for r in records),
+        "versions": r0.get("versions", {}), "bounds": r0.get("bounds"), "weights": r0.get("weights"),
+        "stability_modes": sorted({str(r.get("stability")) for r in records if r.get("stability")}),
+        "stable": sum(r.get("stable") is True for r in records),
+        "stable_ea": sum(r.get("stable_ea") is True for r in records),
+        "unstable": sum(r.get("stable") is False for r in records),
+        "no_verdict": sum(r.get("stable") is None for r in records),
+    }
+
+    paper_rows = [r for rows in rob.values() for r in rows if r["kind"].startswith("paper_")]
+    slow = [p for p, rows in rob.items() for r in rows
+            if r["verdict"] and (slowest_tau(r["analysis"]["spectral_radius"], stats["plants"][p]["step"]) or 0)
+            > stats["plants"][p]["horizon"]]
+    robust = {"seconds": sum(float(r["analysis"].get("seconds", 0.0)) for rows in rob.values() for r in rows)
+              if rob else None,
+              "paper_sets_checked": len(paper_rows), "paper_sets_stable": sum(bool(r["verdict"]) for r in paper_rows),
+              "slow_controllers": len(slow), "slow_plants": list(dict.fromkeys(slow))}
+
+    kinds = ("lowest_mean", "highest_mean", "lowest_std")
+    counts = {k: {a: 0 for a in ALGORITHMS} for k in kinds}
+    paper_counts = {k: {a: 0 for a in ALGORITHMS} for k in kinds}
+    for p in paper.PLANTS:
+        t3 = paper.TABLE3[p]
+        paper_counts["lowest_mean"][min(t3, key=lambda a: t3[a][0])] += 1
+        paper_counts["highest_mean"][max(t3, key=lambda a: t3[a][0])] += 1
+        paper_counts["lowest_std"][min(t3, key=lambda a: t3[a][1])] += 1
+
+    plants, pol_vs_paper = {}, []
+    for p in list(paper.PLANTS) + [p for p in stats["order"] if p not in paper.PLANTS]:
+        e = stats["plants"].get(p)
+        if e is None:
+            plants[p] = None
+            continue
+        pol = next((r["analysis"] for r in rob.get(p, []) if r["kind"] == "polished"), None)
+        for k in kinds:
+            if e.get(k):
+                counts[k][e[k]] += 1
+        f = {"polished": pol, "unit_time": wall("total", [r for r in records if r["plant"] == p]),
+             "tau_opt": slowest_tau(pol["spectral_radius"], e["step"]) if pol else None,
+             "polish_gain": rel_pct(e["ea_best"], e["optimum"]["J"]), "paper_best_mean": None,
+             "paper_gains_best": None, "pol_vs_paper": None, "fidelity_rel": {}}
+        if p in paper.TABLE3:
+            t3 = paper.TABLE3[p]
+            ab = min(t3, key=lambda a: t3[a][0])
+            f["paper_best_mean"] = {"algorithm": ab, "J": t3[ab][0]}
+        if p in fid:
+            f["paper_gains_best"] = min(fid[p].values())
+            f["pol_vs_paper"] = rel_pct(e["optimum"]["J"], f["paper_gains_best"])
+            if f["pol_vs_paper"] is not None:
+                pol_vs_paper.append(f["pol_vs_paper"])
+            f["fidelity_rel"] = {a: rel_pct(fid[p][a], paper.j_mean(p, a)) for a in ALGORITHMS}
+        plants[p] = f
+
+    fid_rel = [(abs(rel_pct(fid[p][a], paper.j_mean(p, a))), p, a) for p in fid for a in paper.ALGORITHMS]
+    fidelity_max = None
+    if fid_rel:
+        m, p, a = max(fid_rel)
+        fidelity_max = {"rel_pct": m, "plant": p, "algorithm": a, "sets": len(fid_rel),
+                        "below_mean": sum(fid[p][a] < paper.j_mean(p, a) for p in fid for a in paper.ALGORITHMS)}
+    rga_diff = [float(np.max(np.abs(np.array(rgas[p]) - paper.rga(p)))) for p in rgas if p in paper.RGA]
+    return {"stats": stats, "meta": meta, "fidelity": fid, "rga": rgas, "robustness": rob, "timing": timing,
+            "corner_params": dict(corner_params or {}), "totals": totals, "robust": robust, "plants": plants,
+            "counts": counts, "paper_counts": paper_counts, "fidelity_max": fidelity_max,
+            "rga_max_diff": max(rga_diff) if rga_diff else None,
+            "pol_below_paper": sum(r < 0 for r in pol_vs_paper), "pol_vs_paper": len(pol_vs_paper)}
+
+
+# ================================================================== render: numbers.tex
+def _numbers(s: dict) -> Macros:
+    """The macros and conditionals of ``numbers.tex`` from :func:`summarize`'s data."""
+    m = Macros()
+    t, rs, stats, fid = s["totals"], s["robust"], s["stats"], s["fidelity"]
+    timing, have = s["timing"] or {}, t["units"] > 0
+    m["Runs"] = str(len(t["runs"])) if have else DASH
+    m["Budget"] = ", ".join(str(b) for b in t["budgets"]) if t["budgets"] else DASH
+    m["SeedZero"] = ", ".join(str(x) for x in t["seeds0"]) if t["seeds0"] else DASH
+    m["NumUnits"] = str(t["units"])
+    m["NumPlants"] = str(t["plants"])
+    m["NumAlgorithms"] = str(t["algorithms"])
+    m["Jobs"] = str(t["jobs"] if t["jobs"] is not None else DASH)
+    wall = t["wall_time"]
+    m["WallTime"] = fmt_text(wall, 1) if wall is not None else DASH
+    m["WallTimeMin"] = fmt_text(wall / 60, 1) if wall is not None else DASH
+    m["UnitTime"] = fmt_text(t["unit_time"], 1)
+    m["EATime"] = fmt_text(t["ea_time"], 1)
+    m["PolishTime"] = fmt_text(t["polish_time"], 1)
+    m["PolishConverged"] = str(t["polish_converged"])
+    m["PolishImproved"] = str(t["polish_improved"])
+    for key, name in (("python", "PythonVersion"), ("numpy", "NumpyVersion"), ("scipy", "ScipyVersion"),
+                      ("casadi", "CasadiVersion"), ("toolkit", "ToolkitVersion"), ("platform", "PlatformName")):
+        m[name] = tex_escape(t["versions"].get(key, "unknown"))
+    m["StudyKind"] = "quick" if t["quick"] else "full"
+    m["GainLo"] = fmt_text(t["bounds"][0], 0) if have else DASH
+    m["GainHi"] = fmt_text(t["bounds"][1], 0) if have else DASH
+    m["WeightOne"] = fmt_text(t["weights"][0], 0) if have else DASH
+    m["WeightTwo"] = fmt_text(t["weights"][1], 0) if have else DASH
+    m["PaperRuns"] = str(paper.RUNS)
+    m["Near"] = fmt_text(100 * NEAR, 0)
+    m["StabilityMode"] = ", ".join(tex_escape(x) for x in t["stability_modes"]) if t["stability_modes"] else DASH
+    m["NumStable"] = str(t["stable"])
+    m["NumStableEA"] = str(t["stable_ea"])
+    m["NumUnstable"] = str(t["unstable"])
+    m["NumNoVerdict"] = str(t["no_verdict"])
+    m["RobCorners"] = str(timing.get("corners", DASH))
+    m["RobSeed"] = str(timing.get("seed", DASH))
+    m["RobRel"] = fmt_text(100 * timing["rel"], 0) if timing else DASH
+    # seconds to compute the figures (as cached: the same on every re-run)
+    m["RobTime"] = fmt_text(rs["seconds"], 1) if rs["seconds"] is not None else DASH
+    m["NumRobControllers"] = str(timing.get("controllers", DASH))
+    m["NumPaperSetsChecked"] = str(rs["paper_sets_checked"])
+    m["NumPaperSetsStable"] = str(rs["paper_sets_stable"])
+    m["NumSlowControllers"] = str(rs["slow_controllers"])
+    m["SlowPlants"] = ", ".join(tex_escape(p) for p in rs["slow_plants"]) or "none"
+    m["StudyPlants"] = ",".join(macro_name(p) for p in stats["order"] if macro_name(p))
+
+    for p, f in s["plants"].items():
+        P = macro_name(p)
+        if not P:
+            continue
+        if f is None:
+            for nm in ("Name", "Horizon", "Step", "TimeUnit", "Jpol", "JpolAlg", "JeaBest", "PolishGain",
+                       "LowestMeanAlg", "HighestMeanAlg", "LowestStdAlg", "Units", "NearOpt",
+                       "PolNearOpt", "PolVsPaper", "PaperGainsBest", "PaperBestMean", "PaperBestMeanAlg",
+                       "UnitTime", "StableRuns", "StableEARuns", "TauOpt", "LcmOpt", "JworstOpt"):
+                m[nm + P] = DASH
+            for a in ALGORITHMS:
+                for nm in ("Mean", "Std", "Min", "Polished", "PaperMean", "PaperStd", "RelMean", "Fid",
+                           "FidRel", "NearOpt"):
+                    m[nm + ALG_LABEL[a] + P] = DASH
+            continue
+        e = stats["plants"][p]
+        algs = e["algorithms"]
+        dec = j_decimals([x["mean"] for x in algs.values()] + [e["optimum"]["J"]])
+        m["Key" + P] = tex_escape(p)
+        m["Name" + P] = tex_escape(e["name"])
+        m["Horizon" + P] = f"{e['horizon']:g}"
+        m["Step" + P] = f"{e['step']:g}"
+        m["TimeUnit" + P] = tex_escape(e["time_unit"])
+        m["Jpol" + P] = (fmt_text(e["optimum"]["J"], dec)
+                         + (r"\ensuremath{^\dagger}" if e["optimum"].get("stable") is False else ""))
+        m["StableRuns" + P] = str(e["stable_runs"])
+        m["StableEARuns" + P] = str(e["stable_ea_runs"])
+        pol = f["polished"]
+        m["TauOpt" + P] = fmt_text(f["tau_opt"], 1) if pol else DASH
+        m["LcmOpt" + P] = fmt_text(pol["Lcm_db"], 2) if pol else DASH
+        m["JworstOpt" + P] = fmt_text(pol["J_worst_20pct"], dec) if pol else DASH
+        m["JpolAlg" + P] = ALG_LABEL[e["optimum"]["algorithm"]]
+        m["JeaBest" + P] = fmt_text(e["ea_best"], dec)
+        m["PolishGain" + P] = fmt_text(f["polish_gain"], 4)
+        for k, nm in (("lowest_mean", "LowestMeanAlg"), ("highest_mean", "HighestMeanAlg"),
+                      ("lowest_std", "LowestStdAlg")):
+            m[nm + P] = ALG_LABEL[e[k]] if e.get(k) else DASH
+        m["Units" + P] = str(e["units"])
+        m["UnitTime" + P] = fmt_text(f["unit_time"], 1)
+        m["NearOpt" + P] = str(sum(e["near_optimum"].values()))
+        m["PolNearOpt" + P] = str(e["polished_near_optimum"])
+        pb = f["paper_best_mean"]
+        m["PaperBestMean" + P] = fmt_text(pb["J"], dec) if pb else DASH
+        m["PaperBestMeanAlg" + P] = ALG_LABEL[pb["algorithm"]] if pb else DASH
+        m["PaperGainsBest" + P] = fmt_text(f["paper_gains_best"], dec) if p in fid else DASH
+        m["PolVsPaper" + P] = fmt_text(f["pol_vs_paper"], 4) if p in fid else DASH
+        for a in ALGORITHMS:
+            A = ALG_LABEL[a]
+            x = algs.get(a)
+            if x is None:
+                for nm in ("Mean", "Std", "Min", "Polished", "PaperMean", "PaperStd", "RelMean", "NearOpt"):
+                    m[nm + A + P] = DASH
+            else:
+                m["Mean" + A + P] = fmt_text(x["mean"], dec)
+                m["Std" + A + P] = fmt_text(x["std"], dec)
+                m["Min" + A + P] = fmt_text(x["min"], dec)
+                m["Polished" + A + P] = fmt_text(x["polished_min"], dec)
+                m["PaperMean" + A + P] = fmt_text(x.get("paper_mean"), dec)
+                m["PaperStd" + A + P] = fmt_text(x.get("paper_std"), dec)
+                m["RelMean" + A + P] = fmt_text(x.get("rel_mean_pct"), 3)
+                m["NearOpt" + A + P] = str(e["near_optimum"][a])
+            m["Fid" + A + P] = fmt_text(fid[p][a], dec) if p in fid else DASH
+            m["FidRel" + A + P] = fmt_text(f["fidelity_rel"][a], 4) if p in fid else DASH
+    for k, nm in (("lowest_mean", "CountLowestMean"), ("highest_mean", "CountHighestMean"),
+                  ("lowest_std", "CountLowestStd")):
+        for a in ALGORITHMS:
+            m[nm + ALG_LABEL[a]] = str(s["counts"][k][a])
+            m["Paper" + nm + ALG_LABEL[a]] = str(s["paper_counts"][k][a])
+    fm = s["fidelity_max"]
+    m["MaxFidRel"] = fmt_text(fm["rel_pct"], 3) if fm else DASH
+    m["MaxFidRelSet"] = f"{ALG_LABEL[fm['algorithm']]}/{fm['plant']}" if fm else DASH
+    m["NumFidBelowMean"] = str(fm["below_mean"]) if fm else DASH
+    m["NumFid"] = str(fm["sets"]) if fm else DASH
+    m["MaxRgaDiff"] = fmt_text(s["rga_max_diff"], 6) if s["rga_max_diff"] is not None else DASH
+    m["NumPolBelowPaper"] = str(s["pol_below_paper"])
+    m["NumPolVsPaper"] = str(s["pol_vs_paper"])
+    m.flag("AllRunsStable", t["stable"] == t["units"])
+    m.flag("quickstudy", t["quick"])
+    return m
+
+
+def _numbers_tex(s: dict) -> str:
+    return "\n".join([r"% generated by toolkit.report.paper -- do not edit",
+                      r"% every number the report's text quotes; \providecommand so that a re-\input is harmless",
+                      *_numbers(s).lines()]) + "\n"
+
+
+# ================================================================== render: tables and figures
+def _gain_table(summary, loop: int) -> str:
+    i0 = 3 * (loop - 1)
+    idx = loop
+    body = []
+    unstable = False
+    order = summary["order"]
+    for k, p in enumerate(order):
+        e = summary["plants"][p]
+        rows = [(a, s["best_gains"], paper.GAINS.get(p, {}).get(a), s.get("best_stable"))
+                for a, s in e["algorithms"].items()]
+        rows.append(("polished", e["optimum"]["gains"], None, e["optimum"].get("stable")))
+        for j, (a, g, pg, stable) in enumerate(rows):
+            name = tex_escape(paper.PLANT_NAMES.get(p, e["name"])) if j == 0 else ""
+            unstable = unstable or stable is False
+            cells = [name, dagger(ALG_LABEL[a], stable)] + [fmt(v, 6) for v in g[i0:i0 + 3]]
+            cells += [fmt_exact(v, 6) for v in pg[i0:i0 + 3]] if pg is not None else [DASH] * 3
+            body.append(" & ".join(cells) + r" \\")
+        if k < len(order) - 1:
+            body.append(r"\addlinespace")
+    header = [r" & & \multicolumn{3}{c}{This study} & \multicolumn{3}{c}{Paper (Table %s)} \\"
+              % ("I" if loop == 1 else "II"),
+              r"\cmidrule(lr){3-5}\cmidrule(lr){6-8}",
+              rf"Process & Algorithm & $K_{{p{idx}}}$ & $K_{{i{idx}}}$ & $K_{{d{idx}}}$ & "
+              rf"$K_{{p{idx}}}$ & $K_{{i{idx}}}$ & $K_{{d{idx}}}$ \\"]
+    cap = (f"Tuned controller parameters of loop {loop}: the EA gains of the best of the runs "
+           f"of each algorithm, and the polished optimum (Ipopt from the EA results, best over all "
+           f"runs), beside the paper's Table {'I' if loop == 1 else 'II'}"
+           + (" (best over the runs whose closed loop is stable)" if summary.get("stable_best") else "")
+           + "." + (_DAGGER_NOTE if unstable else ""))
+    return table(cap, f"tab:gains{loop}", "llrrrrrr", header, body)
+
+
+def _table3(summary) -> str:
+    body = []
+    unstable = False
+    order = summary["order"]
+    for k, p in enumerate(order):
+        e = summary["plants"][p]
+        algs = e["algorithms"]
+        vals = [v for a in algs for v in (algs[a]["mean"], algs[a]["min"], algs[a].get("paper_mean"))]
+        d = j_decimals(vals + [e["optimum"]["J"]])
+        for j, a in enumerate(algs):
+            s = algs[a]
+            name = tex_escape(paper.PLANT_NAMES.get(p, e["name"])) if j == 0 else ""
+            unstable = unstable or s.get("best_stable") is False or s.get("polished_best_stable") is False
+            cells = [name, ALG_LABEL[a], fmt(s["mean"], d), fmt(s["std"], d),
+                     dagger(fmt(s["min"], d), s.get("best_stable")),
+                     dagger(fmt(s["polished_min"], d), s.get("polished_best_stable")),
+                     fmt(s.get("paper_mean"), d), fmt(s.get("paper_std"), d),
+                     fmt(s.get("rel_mean_pct"), 3)]
+            body.append(" & ".join(cells) + r" \\")
+        if k < len(order) - 1:
+            body.append(r"\addlinespace")
+    header = [r" & & \multicolumn{4}{c}{This study} & \multicolumn{2}{c}{Paper (Table III)} & \\",
+              r"\cmidrule(lr){3-6}\cmidrule(lr){7-8}",
+              r"Process & Alg. & mean $J$ & std $J$ & best $J$ & polished $J$ & mean $J$ & std $J$ "
+              r"& $\Delta$mean (\%) \\"]
+    cap = ("Consistency of the EAs: mean and sample standard deviation of the best $J$ over the "
+           "runs, the best run, and the best polished $J$ over that algorithm's runs, beside the "
+           "paper's Table III; $\\Delta$mean is the relative difference of our mean from the paper's"
+           + ("; best and polished $J$ are over the runs whose closed loop is stable" if summary.get("stable_best")
+              else "") + "." + (_DAGGER_NOTE if unstable else ""))
+    return table(cap, "tab:consistency", "llrrrrrrr", header, body, size=r"\footnotesize")
+
+
+def _rga_table(rgas) -> str:
+    body = []
+    plants = [p for p in rgas]
+    for k, p in enumerate(plants):
+        ours = np.array(rgas[p])
+        cells = [tex_escape(paper.PLANT_NAMES.get(p, p)), "this study"] + [fmt(v, 4) for v in ours.ravel()]
+        if p in paper.RGA:
+            ref = paper.rga(p)
+            cells.append(fmt(float(np.max(np.abs(ours - ref))), 6))
+            body.append(" & ".join(cells) + r" \\")
+            body.append(" & ".join(["", f"paper, eq.~({paper.RGA_EQUATION[p]})"]
+                                   + [fmt(v, 4) for v in ref.ravel()] + [""]) + r" \\")
+        else:
+            body.append(" & ".join(cells + [DASH]) + r" \\")
+        if k < len(plants) - 1:
+            body.append(r"\addlinespace")
+    header = [r"Process & Source & $\lambda_{11}$ & $\lambda_{12}$ & $\lambda_{21}$ & $\lambda_{22}$ "
+              r"& $\max|\Delta\lambda|$ \\"]
+    cap = ("Relative gain arrays $G_p(0) \\otimes (G_p(0)^{-1})^T$ from our plant models, beside the "
+           "paper's equations (7)--(10); $\\max|\\Delta\\lambda|$ is the largest absolute difference "
+           "from the paper's four-decimal values.")
+    return table(cap, "tab:rga", "llrrrrr", header, body)
+
+
+def _fidelity_table(fid) -> str:
+    body = []
+    plants = list(fid)
+    for k, p in enumerate(plants):
+        d = j_decimals(list(fid[p].values()))
+        for j, a in enumerate(paper.ALGORITHMS):
+            J = fid[p][a]
+            pm = paper.j_mean(p, a)
+            cells = [tex_escape(paper.PLANT_NAMES[p]) if j == 0 else "", ALG_LABEL[a], fmt(J, d), fmt(pm, d),
+                     fmt(rel_pct(J, pm), 4)]
+            body.append(" & ".join(cells) + r" \\")
+        if k < len(plants) - 1:
+            body.append(r"\addlinespace")
+    header = [r"Process & Alg. & $J$(paper gains), our cost & paper mean $J$ & $\Delta$ (\%) \\"]
+    cap = ("Fidelity of our cost: the paper's twelve gain sets (Tables I and II) evaluated by our "
+           "discretized closed loop, against the paper's Table III mean for the same plant and "
+           "algorithm. The paper's gains are its best run, its mean is over five runs, so a small "
+           "negative $\\Delta$ is expected.")
+    return table(cap, "tab:fidelity", "llrrr", header, body)
+
+
+def _runs_table(records, summary) -> str:
+    lines = [r"% generated by toolkit.report.paper -- do not edit", r"{\footnotesize",
+             r"\begin{longtable}{llrrrrlrr}",
+             r"\caption{Every unit of the study: the EA's best $J$, the polished $J$, the spectral radius "
+             r"$\rho$ of the sampled closed loop at the polished gains, Ipopt's return status and iterations, "
+             r"and the unit's wall time; $^\dagger$: closed loop unstable (Nyquist criterion, as recorded).}"
+             r"\label{tab:runs}\\",
+             r"\toprule",
+             r"Plant & Alg. & Run & EA $J$ & polished $J$ & $\rho$ & Ipopt status & it. & time (s) \\",
+             r"\midrule", r"\endfirsthead",
+             r"\toprule",
+             r"Plant & Alg. & Run & EA $J$ & polished $J$ & $\rho$ & Ipopt status & it. & time (s) \\",
+             r"\midrule", r"\endhead",
+             r"\bottomrule", r"\endfoot"]
+    for p in summary["order"]:
+        rs = [r for r in records if r["plant"] == p]
+        d = j_decimals([as_float(r["J_polished"]) for r in rs])
+        for r in sorted(rs, key=lambda r: (ALGORITHMS.index(r["algorithm"]), r["run"])):
+            pol = r.get("polish", {})
+            it = pol.get("iterations")
+            cells = [p, ALG_LABEL[r["algorithm"]], str(r["run"]), dagger(fmt(as_float(r["J"]), d), r.get("stable_ea")),
+                     dagger(fmt(as_float(r["J_polished"]), d), r.get("stable")), fmt(r.get("spectral_radius"), 6),
+                     tex_escape(pol.get("status", "")).replace(r"\_", r"\_\allowbreak "),
+                     str(it) if it is not None else DASH, fmt(r.get("wall_time", {}).get("total"), 1)]
+            lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\end{longtable}", "}", ""]
+    return "\n".join(lines)
+
+
+def _plants_table(plants) -> str:
+    body = []
+    for p, pl in plants.items():
+        if pl.shape != (2, 2):
+            continue
+        cells = [tex_escape(paper.PLANT_NAMES.get(p, pl.name)) + f" ({p})"]
+        cells += [element_tex(pl[i, j]) for i in range(2) for j in range(2)]
+        cells += [f"{pl.horizon:g}" if pl.horizon else DASH, tex_escape(pl.time_unit)]
+        body.append(" & ".join(cells) + r" \\[6pt]")
+    header = [r"Process & $g_{11}(s)$ & $g_{12}(s)$ & $g_{21}(s)$ & $g_{22}(s)$ & $T$ & unit \\"]
+    cap = ("The four plants as simulated (the paper's equations (2)--(5)), from the package's catalogue, "
+           "with the horizon $T$ of the cost integral.")
+    return table(cap, "tab:plants", "lllllrl", header, body)
+
+
+def _settings_table(records) -> str:
+    body = []
+    for a in ALGORITHMS:
+        opts = next((r.get("ea_options") for r in records if r["algorithm"] == a and r.get("ea_options")), None)
+        if not opts:
+            continue
+        items = [f"{tex_escape(k)} = {tex_escape(_opt(v))}" for k, v in opts.items() if k not in ("budget", "target")]
+        body.append(rf"{ALG_LABEL[a]} & \parbox[t]{{0.78\linewidth}}{{\raggedright {', '.join(items)}}} \\")
+        body.append(r"\addlinespace")
+    import inspect
+    from ..optimize.ipopt_polish import polish
+    pol = {k: v.default for k, v in inspect.signature(polish).parameters.items()
+           if v.kind is inspect.Parameter.KEYWORD_ONLY and k != "print_level" and v.default is not None}
+    pol.update(next((r.get("polish_options") for r in records if r.get("polish_options")), None) or {})
+    body.append(r"Ipopt polish & \parbox[t]{0.78\linewidth}{\raggedright "
+                + ", ".join(f"{tex_escape(k)} = {tex_escape(_opt(v))}" for k, v in pol.items()) + r"} \\")
+    header = [r"Algorithm & settings (as recorded in the result files) \\"]
+    return table("Settings of the optimizers, read back from the result files.", "tab:settings", "ll",
+                  header, body)
+
+
+def _opt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+
+def _robustness_table(summary, rob, timing, corner_params) -> str:
     body = []
     order = [p for p in summary["order"] if rob.get(p)]
     slow = False
     for k, p in enumerate(order):
         e = summary["plants"][p]
-        d = _sig_decimals([r["analysis"]["J"] for r in rob[p]])
+        d = sig_decimals([r["analysis"]["J"] for r in rob[p]])
         for j, r in enumerate(rob[p]):
             a = r["analysis"]
-            tau = _slowest_tau(a["spectral_radius"], e["step"])
+            tau = slowest_tau(a["spectral_radius"], e["step"])
             tcell = fmt(tau, 1)
             if tau is not None and tau > e["horizon"]:
                 tcell, slow = rf"$\mathbf{{{tcell.strip('$')}}}$", True
@@ -700,8 +732,7 @@ def _robustness_table(summary, rob, timing) -> str:
         if k < len(order) - 1:
             body.append(r"\addlinespace")
     pct = f"{100 * timing['rel']:g}"
-    from .analysis import _corner_parameters
-    npar = sorted({_corner_parameters(p) for p in order})
+    npar = sorted({corner_params[p] for p in order})
     corners_text = (f"$2^{{{npar[0]}}} = {2 ** npar[0]}$ corners" if len(npar) == 1
                     else "$2^p$ corners ($p$ perturbed parameters)")
     header = [r" & & & & & & & \multicolumn{2}{c}{loop 1} & \multicolumn{2}{c}{loop 2} & "
@@ -719,78 +750,8 @@ def _robustness_table(summary, rob, timing) -> str:
            "of each loop with the other loop closed; worst $J$: the largest $J$ when every plant gain and "
            f"delay is off by $\\pm{pct}\\,\\%$, over {timing['corners']} corners drawn at random (seed "
            f"{timing['seed']}) from the {corners_text}, and unst.: how many of those corners are unstable.")
-    return _table(cap, "tab:robustness", "llrlrrrrrrrrr", header, body, size=r"\footnotesize")
+    return table(cap, "tab:robustness", "llrlrrrrrrrrr", header, body, size=r"\footnotesize")
 
-
-# ================================================================== figures
-def _style():
-    import matplotlib
-    return matplotlib.rc_context({
-        "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
-        "xtick.labelsize": 7, "ytick.labelsize": 7, "lines.linewidth": 1.1, "axes.grid": True,
-        "grid.alpha": 0.3, "grid.linewidth": 0.5, "figure.dpi": 100, "pdf.fonttype": 3,
-        "savefig.bbox": "tight", "savefig.pad_inches": 0.02, "axes.spines.top": False,
-        "axes.spines.right": False, "legend.frameon": False,
-    })
-
-
-@contextlib.contextmanager
-def _drawing():
-    """Matplotlib on its file backend, with the overflow warnings of log axes over J up to 1e100
-    (harmless) silenced."""
-    import warnings
-
-    import matplotlib
-    matplotlib.use("Agg", force=True)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "overflow encountered", RuntimeWarning)
-        yield
-
-
-def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with np.errstate(all="ignore"):  # log axes over J up to 1e100 overflow harmlessly
-        fig.savefig(tmp, format="pdf", metadata={"CreationDate": None, "Creator": "toolkit.report.paper"})
-    os.replace(tmp, path)
-
-
-def _finish(fig, path: Path, rect=None) -> Path:
-    """Lay out ``fig`` (``tight_layout``, within ``rect``), save it to ``path`` and close it."""
-    import matplotlib.pyplot as plt
-    fig.tight_layout(**({} if rect is None else {"rect": rect}))
-    _save(fig, path)
-    plt.close(fig)
-    return path
-
-
-def _response_curves(prob, entry) -> list[tuple]:
-    """``(algorithm, simulation, J)`` of each algorithm's best run and of the polished optimum
-    (last). A best run whose J is far above the optimum (more than :data:`POOR` times) is a poor,
-    often unstable, controller: its response would only flatten the axes, so it is not simulated
-    (``None``) and :func:`_plot_loop` only names it in the legend."""
-    curves = [(a, s["best_gains"], s["min"]) for a, s in entry["algorithms"].items()]
-    curves.append(("polished", entry["optimum"]["gains"], entry["optimum"]["J"]))
-    Jopt = entry["optimum"]["J"]
-
-    def poor(a, J):
-        return a != "polished" and not (math.isfinite(J) and J <= POOR * Jopt)
-
-    return [(a, None if poor(a, J) else prob.simulate(np.asarray(g, dtype=float)), J) for a, g, J in curves]
-
-
-def _plot_loop(ay, au, prob, sims, i: int, pol_label: str = "polished optimum") -> None:
-    """Loop ``i`` of the :func:`_response_curves` ``sims``: ``y_i`` with its set-point on ``ay``, ``u_i`` on ``au``."""
-    t = sims[-1][1].t
-    ay.plot(t, np.full_like(t, prob.setpoints[i]), color="0.5", ls=":", lw=1.0, label="set-point")
-    for a, s, J in sims:
-        lab = ALG_LABEL[a] if a != "polished" else pol_label
-        kw = dict(color=COLORS[a], ls="--" if a == "polished" else "-", lw=0.9 if a == "polished" else 1.1)
-        if s is None:
-            jt = _sci(J, 2) if math.isfinite(J) else r"\infty"
-            ay.plot([], [], label=f"{lab} (best $J = {jt}$, not drawn)", **kw)
-            continue
-        ay.plot(s.t, s.y[i], label=lab, **kw)
-        au.plot(s.t, s.u[i], **kw)
 
 
 def _response_figure(p: str, entry: dict, out: Path) -> Path:
@@ -802,14 +763,14 @@ def _response_figure(p: str, entry: dict, out: Path) -> Path:
     prob = Problem(p, step=entry["step"])
     plant = prob.plant
     pol_label = "polished optimum" if entry["optimum"].get("stable") is not False else "polished (unstable)"
-    sims = _response_curves(prob, entry)
+    sims = response_curves(prob, entry)
     n = prob.n
     unit = plant.time_unit
-    with _style():
+    with style():
         fig, axes = plt.subplots(2, n, figsize=(6.3, 4.2), sharex=True, squeeze=False)
         for i in range(n):
             ay, au = axes[0, i], axes[1, i]
-            _plot_loop(ay, au, prob, sims, i, pol_label)
+            plot_loop(ay, au, prob, sims, i, pol_label)
             ay.set_xlim(0, prob.horizon)
             ay.set_ylabel(f"$y_{i + 1}$ ({plant.outputs[i]})")
             au.set_ylabel(f"$u_{i + 1}$ ({plant.inputs[i]})")
@@ -820,80 +781,9 @@ def _response_figure(p: str, entry: dict, out: Path) -> Path:
         ncol = 5 if max(len(x) for x in lab) < 20 else 3
         fig.legend(h, lab, loc="lower center", ncol=min(len(lab), ncol), bbox_to_anchor=(0.5, -0.01))
         fig.suptitle(f"{plant.name} ({p}): step responses, unit set-point steps at $t = 0$", y=0.995)
-        return _finish(fig, out / f"{p}-response.pdf", rect=(0, 0.05 if ncol == 5 else 0.08, 1, 0.98))
+        return finish(fig, out / f"{p}-response.pdf", rect=(0, 0.05 if ncol == 5 else 0.08, 1, 0.98))
 
 
-def tex_free(s: str) -> str:
-    """A signal name safe for matplotlib's mathtext-free labels."""
-    return str(s).replace("_", r"\_").replace("$", "")
-
-
-def _step_curve(hist, grid):
-    """Best J so far at each evaluation count of ``grid`` (NaN before the first record)."""
-    h = np.asarray([[row[0], _float(row[1])] for row in hist], dtype=float).reshape(-1, 2)
-    if h.size == 0:
-        return np.full(grid.size, np.nan)
-    idx = np.searchsorted(h[:, 0], grid, side="right") - 1
-    out = np.where(idx >= 0, h[np.clip(idx, 0, None), 1], np.nan)
-    return np.where(np.isfinite(out), out, np.nan)
-
-
-def _convergence_figure(p: str, entry: dict, records: list[dict], out: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    with _style():
-        fig, ax = plt.subplots(figsize=(3.1, 3.0))
-        finals, lows, highs = [], [], []
-        for a in entry["algorithms"]:
-            hists = [r["history"] for r in records if r["plant"] == p and r["algorithm"] == a]
-            grid = np.unique(np.concatenate([np.asarray(h, dtype=float).reshape(-1, 2)[:, 0] for h in hists]))
-            curves = np.array([_step_curve(h, grid) for h in hists])
-            with np.errstate(all="ignore"):
-                import warnings
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    med = np.nanmedian(curves, axis=0)
-                    lo, hi = np.nanmin(curves, axis=0), np.nanmax(curves, axis=0)
-            ax.fill_between(grid, lo, hi, color=COLORS[a], alpha=0.18, lw=0, step="post")
-            ax.step(grid, med, where="post", color=COLORS[a], label=f"{ALG_LABEL[a]} (median, {len(hists)} runs)")
-            finals += [v for v in hi[-1:] if np.isfinite(v)]
-            lows += [v for v in lo if np.isfinite(v) and v > 0]
-            highs += [v for v in hi if np.isfinite(v) and v > 0]
-        Jopt = entry["optimum"]["J"]
-        refs = [Jopt] if math.isfinite(Jopt) and Jopt > 0 else []
-        ax.axhline(Jopt, color="k", ls="--", lw=0.8, label="polished optimum")
-        if p in paper.TABLE3:
-            best_paper = min(m for m, _ in paper.TABLE3[p].values())
-            ax.axhline(best_paper, color="0.5", ls=":", lw=0.9, label="paper, best mean")
-            refs.append(best_paper)
-        ax.set_yscale("log")
-        # the interesting part is near the optimum: the first generations (often unstable,
-        # J up to 1e100) are cut off above max(10 J*, 2 x the worst final value)
-        if lows or refs:
-            bottom = 0.9 * min(lows + refs)
-            top = max([10 * r for r in refs] + [2 * f for f in finals])
-            top = min(top, 1.5 * max(highs + refs))
-            if top > bottom:
-                ax.set_ylim(bottom, top)
-        ax.set_xlabel("cost evaluations")
-        ax.set_ylabel("best $J$ so far")
-        ax.set_title(f"{entry['name']} ({p})")
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize=6.5)
-        return _finish(fig, out / f"{p}-convergence.pdf")
-
-
-def _figure_env(graphics, caption: str, label: str, *, half: bool = False, hfill_last: bool = False) -> list[str]:
-    """The lines of a figure environment: each of ``graphics`` at full width, or with ``half`` at
-    half width, two to a row (``hfill_last``: an odd last one is followed by ``\\hfill``, not by
-    the row break)."""
-    lines = [r"\begin{figure}[htbp]", r"\centering"]
-    for k, g in enumerate(graphics):
-        if not half:
-            lines.append(rf"\includegraphics[width=\linewidth]{{{g}}}")
-            continue
-        lines.append(rf"\includegraphics[width=0.49\linewidth]{{{g}}}%")
-        lines.append(r"\hfill" if k % 2 == 0 and (hfill_last or k < len(graphics) - 1) else r"\par\medskip")
-    return lines + [rf"\caption{{{caption}}}", rf"\label{{{label}}}", r"\end{figure}", ""]
 
 
 def _figures_tex(summary, have_conv) -> str:
@@ -902,13 +792,13 @@ def _figures_tex(summary, have_conv) -> str:
         e = summary["plants"][p]
         figs = PAPER_FIGS.get(p)
         cf = f" (the paper's Figs.~{figs[0]} and~{figs[1]})" if figs else ""
-        lines += _figure_env([f"generated/{p}-response.pdf"],
+        lines += figure_env([f"generated/{p}-response.pdf"],
                              rf"{tex_escape(e['name'])} ({p}): process variables $y_i(t)$ with their "
                              rf"set-points (top) and manipulated variables $u_i(t)$ (bottom) for the best run of each "
                              rf"algorithm and the polished optimum{cf}.", f"fig:response-{p}")
     conv = [p for p in summary["order"] if p in have_conv]
     if conv:
-        lines += _figure_env([f"generated/{p}-convergence.pdf" for p in conv],
+        lines += figure_env([f"generated/{p}-convergence.pdf" for p in conv],
                              r"Convergence: best $J$ found versus cost evaluations, median (line) and "
                              r"min--max band (shaded) over the runs of each algorithm; dashed, the polished "
                              r"optimum; dotted, the paper's best Table~III mean. Log scale.", "fig:convergence",
@@ -916,227 +806,9 @@ def _figures_tex(summary, have_conv) -> str:
     return "\n".join(lines)
 
 
-# ================================================================== numbers.tex
-def _fmt_macro(x, decimals) -> str:
-    return fmt(x, decimals, math_mode=False)
 
 
-def _macro_defs(defs) -> list[str]:
-    """A ``\\providecommand``/``\\renewcommand`` line for each ``(name, value)`` of ``defs``
-    (the first value of a name defined twice), so that a re-``\\input`` is harmless."""
-    lines, seen = [], set()
-    for name, value in defs:
-        if name not in seen:
-            seen.add(name)
-            lines.append(rf"\providecommand{{\{name}}}{{}}\renewcommand{{\{name}}}{{{value}}}")
-    return lines
-
-
-def _stability_sentence(summary, records) -> str:
-    """How many runs ended stable, from the records (a sentence for the report's text)."""
-    n = len(records)
-    st = sum(r.get("stable") is True for r in records)
-    st_ea = sum(r.get("stable_ea") is True for r in records)
-    unknown = sum(r.get("stable") is None for r in records)
-    text = (f"{st} of the {n} runs ended with a closed-loop stable polished controller, and the EA's own "
-            f"gains were stable in {st_ea}")
-    if st == n:
-        return text + "; no run ended unstable."
-    per = ", ".join(f"{tex_escape(p)} {summary['plants'][p]['stable_runs']} of {summary['plants'][p]['units']}"
-                    for p in summary["order"])
-    text += f" (stable polished controllers per plant: {per})"
-    if unknown:
-        text += f"; {unknown} records carry no verdict"
-    return text + r". Unstable controllers are marked $^\dagger$ in the tables and are not taken as best values."
-
-
-def _numbers_tex(summary, records, fid, rgas, meta, rob=None, timing=None) -> str:
-    defs: list[tuple[str, str]] = []
-
-    def d(name, value):
-        defs.append((name, value))
-
-    n_units = len(records)
-    runs = sorted({r["run"] for r in records})
-    budgets = sorted({r["budget"] for r in records})
-    seeds0 = sorted({r.get("seed0") for r in records if r.get("seed0") is not None})
-    d("Runs", str(len(runs)) if records else DASH)
-    d("Budget", ", ".join(str(b) for b in budgets) if budgets else DASH)
-    d("SeedZero", ", ".join(str(s) for s in seeds0) if seeds0 else DASH)
-    d("NumUnits", str(n_units))
-    d("NumPlants", str(len(summary["order"])))
-    d("NumAlgorithms", str(len({r["algorithm"] for r in records})))
-    d("Jobs", str(meta.get("jobs", DASH)))
-    wall = meta.get("wall_time")
-    d("WallTime", _fmt_macro(wall, 1) if wall is not None else DASH)
-    d("WallTimeMin", _fmt_macro(wall / 60, 1) if wall is not None else DASH)
-    cpu = sum(float(r.get("wall_time", {}).get("total", 0.0)) for r in records)
-    d("UnitTime", _fmt_macro(cpu, 1))
-    ea_t = sum(float(r.get("wall_time", {}).get("ea", 0.0)) for r in records)
-    pol_t = sum(float(r.get("wall_time", {}).get("polish", 0.0)) for r in records)
-    d("EATime", _fmt_macro(ea_t, 1))
-    d("PolishTime", _fmt_macro(pol_t, 1))
-    conv = sum(bool(r.get("polish", {}).get("success")) for r in records)
-    d("PolishConverged", str(conv))
-    improved = sum(bool(r.get("polish", {}).get("improved")) for r in records)
-    d("PolishImproved", str(improved))
-    vers = records[0].get("versions", {}) if records else {}
-    for key, name in (("python", "PythonVersion"), ("numpy", "NumpyVersion"), ("scipy", "ScipyVersion"),
-                      ("casadi", "CasadiVersion"), ("toolkit", "ToolkitVersion"), ("platform", "PlatformName")):
-        d(name, tex_escape(vers.get(key, "unknown")))
-    d("StudyKind", "quick" if meta.get("quick") else "full")
-    d("GainLo", _fmt_macro(records[0]["bounds"][0], 0) if records else DASH)
-    d("GainHi", _fmt_macro(records[0]["bounds"][1], 0) if records else DASH)
-    d("WeightOne", _fmt_macro(records[0]["weights"][0], 0) if records else DASH)
-    d("WeightTwo", _fmt_macro(records[0]["weights"][1], 0) if records else DASH)
-    d("PaperRuns", str(paper.RUNS))
-    d("Near", _fmt_macro(100 * NEAR, 0))
-    modes = sorted({str(r.get("stability")) for r in records if r.get("stability")})
-    d("StabilityMode", ", ".join(tex_escape(m) for m in modes) if modes else DASH)
-    d("NumStable", str(sum(r.get("stable") is True for r in records)))
-    d("NumStableEA", str(sum(r.get("stable_ea") is True for r in records)))
-    d("NumUnstable", str(sum(r.get("stable") is False for r in records)))
-    d("StabilitySentence", _stability_sentence(summary, records) if records else DASH)
-    timing = timing or {}
-    rob = rob or {}
-    d("RobCorners", str(timing.get("corners", DASH)))
-    d("RobSeed", str(timing.get("seed", DASH)))
-    d("RobRel", _fmt_macro(100 * timing["rel"], 0) if timing else DASH)
-    # seconds to compute the figures (as cached: the same on every re-run)
-    d("RobTime", _fmt_macro(sum(float(r["analysis"].get("seconds", 0.0)) for rows in rob.values() for r in rows), 1)
-      if rob else DASH)
-    d("NumRobControllers", str(timing.get("controllers", DASH)))
-    paper_rows = [r for rows in rob.values() for r in rows if r["kind"].startswith("paper_")]
-    d("NumPaperSetsChecked", str(len(paper_rows)))
-    d("NumPaperSetsStable", str(sum(bool(r["verdict"]) for r in paper_rows)))
-    slow = [(p, r) for p, rows in rob.items() for r in rows
-            if r["verdict"] and (_slowest_tau(r["analysis"]["spectral_radius"], summary["plants"][p]["step"]) or 0)
-            > summary["plants"][p]["horizon"]]
-    d("NumSlowControllers", str(len(slow)))
-    d("SlowPlants", ", ".join(tex_escape(p) for p in dict.fromkeys(p for p, _ in slow)) or "none")
-
-    counts = {k: {a: 0 for a in ALGORITHMS} for k in ("lowest_mean", "highest_mean", "lowest_std")}
-    paper_counts = {k: {a: 0 for a in ALGORITHMS} for k in ("lowest_mean", "highest_mean", "lowest_std")}
-    for p in paper.PLANTS:
-        t3 = paper.TABLE3[p]
-        paper_counts["lowest_mean"][min(t3, key=lambda a: t3[a][0])] += 1
-        paper_counts["highest_mean"][max(t3, key=lambda a: t3[a][0])] += 1
-        paper_counts["lowest_std"][min(t3, key=lambda a: t3[a][1])] += 1
-
-    plants_all = list(paper.PLANTS) + [p for p in summary["order"] if p not in paper.PLANTS]
-    pol_vs_paper = []
-    for p in plants_all:
-        e = summary["plants"].get(p)
-        P = _macro_name(p)
-        if not P:
-            continue
-        if e is None:
-            for nm in ("Name", "Horizon", "Step", "TimeUnit", "Jpol", "JpolAlg", "JeaBest", "PolishGain",
-                       "LowestMeanAlg", "HighestMeanAlg", "LowestStdAlg", "Units", "NearOpt",
-                       "PolNearOpt", "PolVsPaper", "PaperGainsBest", "PaperBestMean", "PaperBestMeanAlg",
-                       "UnitTime", "StableRuns", "StableEARuns", "TauOpt", "LcmOpt", "JworstOpt"):
-                d(nm + P, DASH)
-            for a in ALGORITHMS:
-                for nm in ("Mean", "Std", "Min", "Polished", "PaperMean", "PaperStd", "RelMean", "Fid",
-                           "FidRel", "NearOpt"):
-                    d(nm + ALG_LABEL[a] + P, DASH)
-            continue
-        algs = e["algorithms"]
-        dec = _j_decimals([s["mean"] for s in algs.values()] + [e["optimum"]["J"]])
-        d("Name" + P, tex_escape(e["name"]))
-        d("Horizon" + P, f"{e['horizon']:g}")
-        d("Step" + P, f"{e['step']:g}")
-        d("TimeUnit" + P, tex_escape(e["time_unit"]))
-        d("Jpol" + P, _fmt_macro(e["optimum"]["J"], dec)
-          + (r"\ensuremath{^\dagger}" if e["optimum"].get("stable") is False else ""))
-        d("StableRuns" + P, str(e["stable_runs"]))
-        d("StableEARuns" + P, str(e["stable_ea_runs"]))
-        pol = next((r["analysis"] for r in rob.get(p, []) if r["kind"] == "polished"), None)
-        d("TauOpt" + P, _fmt_macro(_slowest_tau(pol["spectral_radius"], e["step"]), 1) if pol else DASH)
-        d("LcmOpt" + P, _fmt_macro(pol["Lcm_db"], 2) if pol else DASH)
-        d("JworstOpt" + P, _fmt_macro(pol["J_worst_20pct"], dec) if pol else DASH)
-        d("JpolAlg" + P, ALG_LABEL[e["optimum"]["algorithm"]])
-        d("JeaBest" + P, _fmt_macro(e["ea_best"], dec))
-        d("PolishGain" + P, _fmt_macro(_rel_pct(e["ea_best"], e["optimum"]["J"]), 4))
-        for k in ("lowest_mean", "highest_mean", "lowest_std"):
-            a = e.get(k)
-            d({"lowest_mean": "LowestMeanAlg", "highest_mean": "HighestMeanAlg",
-               "lowest_std": "LowestStdAlg"}[k] + P, ALG_LABEL[a] if a else DASH)
-            if a:
-                counts[k][a] += 1
-        d("Units" + P, str(e["units"]))
-        d("UnitTime" + P, _fmt_macro(sum(float(r.get("wall_time", {}).get("total", 0.0))
-                                         for r in records if r["plant"] == p), 1))
-        d("NearOpt" + P, str(sum(e["near_optimum"].values())))
-        d("PolNearOpt" + P, str(e["polished_near_optimum"]))
-        if p in paper.TABLE3:
-            t3 = paper.TABLE3[p]
-            ab = min(t3, key=lambda a: t3[a][0])
-            d("PaperBestMean" + P, _fmt_macro(t3[ab][0], dec))
-            d("PaperBestMeanAlg" + P, ALG_LABEL[ab])
-        else:
-            d("PaperBestMean" + P, DASH)
-            d("PaperBestMeanAlg" + P, DASH)
-        if p in fid:
-            best_fid = min(fid[p].values())
-            d("PaperGainsBest" + P, _fmt_macro(best_fid, dec))
-            rel = _rel_pct(e["optimum"]["J"], best_fid)
-            d("PolVsPaper" + P, _fmt_macro(rel, 4))
-            if rel is not None:
-                pol_vs_paper.append(rel)
-        else:
-            d("PaperGainsBest" + P, DASH)
-            d("PolVsPaper" + P, DASH)
-        for a in ALGORITHMS:
-            A = ALG_LABEL[a]
-            s = algs.get(a)
-            if s is None:
-                for nm in ("Mean", "Std", "Min", "Polished", "PaperMean", "PaperStd", "RelMean", "NearOpt"):
-                    d(nm + A + P, DASH)
-            else:
-                d("Mean" + A + P, _fmt_macro(s["mean"], dec))
-                d("Std" + A + P, _fmt_macro(s["std"], dec))
-                d("Min" + A + P, _fmt_macro(s["min"], dec))
-                d("Polished" + A + P, _fmt_macro(s["polished_min"], dec))
-                d("PaperMean" + A + P, _fmt_macro(s.get("paper_mean"), dec))
-                d("PaperStd" + A + P, _fmt_macro(s.get("paper_std"), dec))
-                d("RelMean" + A + P, _fmt_macro(s.get("rel_mean_pct"), 3))
-                d("NearOpt" + A + P, str(e["near_optimum"][a]))
-            if p in fid:
-                d("Fid" + A + P, _fmt_macro(fid[p][a], dec))
-                d("FidRel" + A + P, _fmt_macro(_rel_pct(fid[p][a], paper.j_mean(p, a)), 4))
-            else:
-                d("Fid" + A + P, DASH)
-                d("FidRel" + A + P, DASH)
-    for k, nm in (("lowest_mean", "CountLowestMean"), ("highest_mean", "CountHighestMean"),
-                  ("lowest_std", "CountLowestStd")):
-        for a in ALGORITHMS:
-            d(nm + ALG_LABEL[a], str(counts[k][a]))
-            d("Paper" + nm + ALG_LABEL[a], str(paper_counts[k][a]))
-    fid_rel = [(abs(_rel_pct(fid[p][a], paper.j_mean(p, a))), p, a) for p in fid for a in paper.ALGORITHMS]
-    if fid_rel:
-        m, p, a = max(fid_rel)
-        d("MaxFidRel", _fmt_macro(m, 3))
-        d("MaxFidRelSet", f"{ALG_LABEL[a]}/{p}")
-        d("NumFidBelowMean", str(sum(fid[p][a] < paper.j_mean(p, a) for p in fid for a in paper.ALGORITHMS)))
-        d("NumFid", str(len(fid_rel)))
-    else:
-        for nm in ("MaxFidRel", "MaxFidRelSet", "NumFidBelowMean", "NumFid"):
-            d(nm, DASH)
-    rga_diff = [float(np.max(np.abs(np.array(rgas[p]) - paper.rga(p)))) for p in rgas if p in paper.RGA]
-    d("MaxRgaDiff", _fmt_macro(max(rga_diff), 6) if rga_diff else DASH)
-    d("NumPolBelowPaper", str(sum(r < 0 for r in pol_vs_paper)))
-    d("NumPolVsPaper", str(len(pol_vs_paper)))
-
-    lines = [r"% generated by toolkit.report.paper -- do not edit",
-             r"% every number the report's text quotes; \providecommand so that a re-\input is harmless",
-             *_macro_defs(defs)]
-    quick = bool(meta.get("quick"))
-    lines.append(r"\newif\ifquickstudy" + (r"\quickstudytrue" if quick else r"\quickstudyfalse"))
-    return "\n".join(lines) + "\n"
-
-
-# ================================================================== summary files
+# ================================================================== render: summary files
 def _summary_csv(records) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -1146,23 +818,87 @@ def _summary_csv(records) -> str:
                + [f"polished_gain{i + 1}" for i in range(ng)])
     for r in records:
         w.writerow([r["plant"], r["algorithm"], r["run"], r["seed"], r["budget"], r["nfev"],
-                    repr(_float(r["J"])), repr(_float(r["J_polished"])), r.get("polish", {}).get("status"),
+                    repr(as_float(r["J"])), repr(as_float(r["J_polished"])), r.get("polish", {}).get("status"),
                     r.get("polish", {}).get("iterations"), f"{r.get('wall_time', {}).get('total', 0.0):.3f}"]
                    + [repr(float(g)) for g in r["gains"]] + [""] * (ng - len(r["gains"]))
                    + [repr(float(g)) for g in r["polished_gains"]] + [""] * (ng - len(r["gains"])))
     return buf.getvalue()
 
 
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+def _summary_json(s: dict, files: list[str]) -> dict:
+    """What ``summary.json`` holds: the run statistics, the inputs and the files written."""
+    out = dict(s["stats"])
+    out.update(fidelity=s["fidelity"], rga=s["rga"], meta=s["meta"], files=sorted(files + ["summary.json"]),
+               robustness={p: [{k: r[k] for k in ("label", "kind", "source", "gains", "stable", "verdict")}
+                               | {"analysis": {k: v for k, v in r["analysis"].items() if k != "seconds"}}
+                               for r in rows] for p, rows in s["robustness"].items()},
+               robustness_timing=s["timing"])
+    return out
+
+
+# ================================================================== render
+def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = True) -> dict:
+    """Write the paper section's files into ``out`` from :func:`summarize`'s data.
+
+    Parameters
+    ----------
+    s : dict
+        :func:`summarize`'s result.
+    records : list of dict
+        The unit records it was made from (the runs table, the CSV, the convergence figures).
+    plants : dict
+        ``{plant key: toolkit.Plant}`` of the study's plants (the plants table).
+    out : path
+        The generated folder (created if needed; its files are overwritten).
+    figures : bool
+        Also draw the PDF figures.
+
+    Returns
+    -------
+    dict
+        What ``summary.json`` holds (the run statistics, the inputs and ``files``, the names written).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stats, rob, timing = s["stats"], s["robustness"], s["timing"]
+    fid = s["fidelity"]
+    files = {
+        "table1.tex": _gain_table(stats, 1),
+        "table2.tex": _gain_table(stats, 2),
+        "table3.tex": _table3(stats),
+        "rga.tex": _rga_table(s["rga"]),
+        "fidelity.tex": _fidelity_table(fid) if fid else "% generated: no paper plant in the study\n",
+        "runs.tex": _runs_table(records, stats),
+        "plants.tex": _plants_table(plants),
+        "settings.tex": _settings_table(records),
+        "numbers.tex": _numbers_tex(s),
+        "robustness.tex": (_robustness_table(stats, rob, timing, s["corner_params"]) if rob
+                           else "% generated: no robustness figures\n"),
+        "summary.csv": _summary_csv(records),
+    }
+    have_conv = set()
+    written = []
+    if figures:
+        with drawing():
+            for p in stats["order"]:
+                e = stats["plants"][p]
+                paper_best = min(m for m, _ in paper.TABLE3[p].values()) if p in paper.TABLE3 else None
+                written.append(_response_figure(p, e, out).name)
+                written.append(convergence_figure(p, e, records, out, paper_best).name)
+                have_conv.add(p)
+    files["figures.tex"] = _figures_tex(stats, have_conv) if figures else "% generated: no figures\n"
+    for name, text in files.items():
+        write_text(out / name, text)
+    summary = _summary_json(s, written + list(files))
+    atomic_write_json(out / "summary.json", summary)
+    return summary
 
 
 # ================================================================== entry point
 def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool = True,
              robustness: bool = True, jobs: int | None = None, log=None) -> dict:
-    """Write every generated report file for the study in ``results_dir`` into ``report_dir``.
+    """Write every generated file of the paper section for the study in ``results_dir`` into
+    ``report_dir``: read the stores, :func:`summarize`, :func:`render`.
 
     Parameters
     ----------
@@ -1189,76 +925,30 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     dict
         The summary written to ``summary.json``, with ``files`` listing what was written.
     """
-    results_dir, out = Path(results_dir), Path(report_dir)
+    from ..plants.registry import load_plant
+    results_dir = Path(results_dir)
     records = load_results(results_dir)
     if not records:
         raise FileNotFoundError(f"no result files under {results_dir / 'results'}")
     if meta is None:
         meta = read_unit(results_dir / "study.json") or {}
-    out.mkdir(parents=True, exist_ok=True)
-    summary = summarize(records, stable_best=True)
-    steps = {p: summary["plants"][p]["step"] for p in summary["order"]}
-    fid = _fidelity(summary["order"], steps)
-    rgas = _rga(summary["order"])
+    stats = run_statistics(records, stable_best=True)
+    steps = {p: stats["plants"][p]["step"] for p in stats["order"]}
+    fid = _fidelity(stats["order"], steps)
+    rgas = _rga(stats["order"])
     rob, timing = {}, None
     if robustness:
         corners = ROB_CORNERS_QUICK if meta.get("quick") else ROB_CORNERS
-        rob, timing = _robustness(summary, results_dir, corners=corners, jobs=max(1, int(jobs or os.cpu_count() or 1)),
+        rob, timing = _robustness(stats, results_dir, corners=corners, jobs=max(1, int(jobs or os.cpu_count() or 1)),
                                   log=log)
-    files = {
-        "table1.tex": _gain_table(summary, 1),
-        "table2.tex": _gain_table(summary, 2),
-        "table3.tex": _table3(summary),
-        "rga.tex": _rga_table(rgas),
-        "fidelity.tex": _fidelity_table(fid) if fid else "% generated: no paper plant in the study\n",
-        "runs.tex": _runs_table(records, summary),
-        "plants.tex": _plants_table(summary["order"]),
-        "settings.tex": _settings_table(records),
-        "numbers.tex": _numbers_tex(summary, records, fid, rgas, meta, rob, timing),
-        "robustness.tex": (_robustness_table(summary, rob, timing) if rob
-                           else "% generated: no robustness figures\n"),
-        "summary.csv": _summary_csv(records),
-    }
-    have_conv = set()
-    written = []
-    if figures:
-        with _drawing():
-            for p in summary["order"]:
-                written.append(_response_figure(p, summary["plants"][p], out).name)
-                written.append(_convergence_figure(p, summary["plants"][p], records, out).name)
-                have_conv.add(p)
-    files["figures.tex"] = _figures_tex(summary, have_conv) if figures else "% generated: no figures\n"
-    for name, text in files.items():
-        _write_text(out / name, text)
-    written += list(files)
-    summary.update(fidelity=fid, rga=rgas, meta=meta, files=sorted(written + ["summary.json"]),
-                   robustness={p: [{k: r[k] for k in ("label", "kind", "source", "gains", "stable", "verdict")}
-                                   | {"analysis": {k: v for k, v in r["analysis"].items() if k != "seconds"}}
-                                   for r in rows] for p, rows in rob.items()},
-                   robustness_timing=timing)
-    atomic_write_json(out / "summary.json", summary)
-    return summary
-
-
-def _main(argv, prog: str, doc: str, generate_fn, subdir: str = "", **kw) -> int:
-    """``prog RESULTS_DIR REPORT_DIR [--no-figures]``: ``generate_fn`` and a line saying what it wrote
-    (into ``REPORT_DIR/subdir``); a missing study ends with exit status 2."""
-    import argparse
-    ap = argparse.ArgumentParser(prog=prog, description=doc.splitlines()[0])
-    ap.add_argument("results_dir")
-    ap.add_argument("report_dir")
-    ap.add_argument("--no-figures", action="store_true")
-    args = ap.parse_args(argv)
-    try:
-        s = generate_fn(args.results_dir, args.report_dir, figures=not args.no_figures, **kw)
-    except FileNotFoundError as e:
-        ap.exit(2, f"error: {e}\n")
-    print(f"wrote {len(s['files'])} files to {Path(args.report_dir) / subdir if subdir else args.report_dir}")
-    return 0
+    plants = {p: load_plant(p) for p in stats["order"]}
+    s = summarize(records, meta=meta, fidelity=fid, rga=rgas, robustness=rob, timing=timing,
+                  corner_params={p: corner_parameters(pl) for p, pl in plants.items()})
+    return render(s, records, plants, report_dir, figures=figures)
 
 
 def main(argv=None) -> int:
-    return _main(argv, "python -m toolkit.report.paper", __doc__, generate, log=print)
+    return section_main(argv, "python -m toolkit.report.paper", __doc__, generate, log=print)
 
 
 if __name__ == "__main__":
