@@ -337,3 +337,30 @@ def test_robustness_cache_reused(generated, tmp_path, monkeypatch):
     # other settings (the full study's corners) are other keys
     generate(res, tmp_path / "g3", meta={"quick": False}, figures=False, jobs=1)
     assert len(calls) == 2 * n and {c[2] for c in calls[n:]} == {ROB_CORNERS}
+
+
+# ------------------------------------------------------------------ summarize, on hand-written records
+def _hand_record(alg, run, J, Jp, stable=True):
+    return {"plant": "WB", "algorithm": alg, "run": run, "J": J, "J_polished": Jp, "gains": [0.1] * 6,
+            "polished_gains": [0.2] * 6, "stable": stable, "stable_ea": stable, "step": 0.1, "horizon": 100.0,
+            "budget": 60, "seed0": 0, "bounds": [-1, 1], "weights": [1, 1], "stability": "require",
+            "polish": {"success": True, "improved": Jp < J}, "wall_time": {"total": 2.0, "ea": 1.5, "polish": 0.5}}
+
+
+def test_summarize_is_plain_data_from_records():
+    from toolkit.report.paper import summarize
+    recs = [_hand_record("ga", 0, 10.0, 9.0), _hand_record("es", 0, 12.0, 9.5, stable=False),
+            _hand_record("ca", 0, 11.0, 9.2)]
+    fid = {"WB": {a: paper.j_mean("WB", a) * 0.99 for a in paper.ALGORITHMS}}
+    s = summarize(recs, meta={"quick": True, "jobs": 2}, fidelity=fid, rga={"WB": paper.rga("WB").tolist()})
+    t = s["totals"]
+    assert (t["units"], t["stable"], t["unstable"], t["no_verdict"], t["polish_improved"]) == (3, 2, 1, 0, 3)
+    assert t["unit_time"] == 6.0 and t["ea_time"] == 4.5 and t["quick"] is True
+    assert s["plants"]["VL"] is None  # a paper plant not in the study
+    wb = s["plants"]["WB"]
+    assert wb["paper_gains_best"] == min(fid["WB"].values())
+    assert s["stats"]["plants"]["WB"]["optimum"]["J"] == 9.0
+    assert s["fidelity_max"]["below_mean"] == 3 and abs(s["fidelity_max"]["rel_pct"] - 1.0) < 1e-9
+    assert s["rga_max_diff"] == 0.0 and s["robust"]["seconds"] is None
+    assert sum(s["counts"]["lowest_mean"].values()) == 1 and s["counts"]["lowest_mean"]["ga"] == 1
+    json.dumps(s)  # plain data
