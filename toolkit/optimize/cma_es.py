@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import OptimizeResult
 
-from .common import DEFAULT_BUDGET, BudgetedCost, Run
+from .common import DEFAULT_BUDGET, BudgetedCost, Run, fill_doc
 
 __all__ = ["cmaes"]
 
 
+@fill_doc
 def cmaes(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, sigma0: float = 2.0,
           popsize: int | None = None, x0=None) -> OptimizeResult:
     """CMA-ES on a box, ask/tell with one vectorized ``fun`` call per generation.
@@ -35,17 +36,7 @@ def cmaes(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None
 
     Parameters
     ----------
-    fun : callable
-        Vectorized cost ``fun(X) -> (m,)`` for ``X`` of shape ``(m, d)``.
-    bounds : (lower, upper) or sequence of (lo, hi) pairs
-        The search box.
-    budget : int
-        Cost evaluations, never exceeded.
-    seed : int, None or numpy.random.Generator
-        Seed of the run's generator (start points, cma's seed); None draws
-        fresh entropy, recorded in ``result.seed``.
-    callback : callable, optional
-        ``callback(result_so_far)`` after every generation; True stops the run.
+    {signature_parameters}
     sigma0 : float
         Initial step size (box units).
     popsize : int, optional

@@ -33,7 +33,7 @@ from scipy.optimize import OptimizeResult
 
 __all__ = ["DEFAULT_BUDGET", "COST_CEILING", "make_rng", "check_bounds", "reflect",
            "clean_costs", "rank_order", "rank_scaling", "sus", "convex_crossover", "spread_shape",
-           "initial_population", "check_budget", "fill_doc", "COMMON_PARAMETERS",
+           "initial_population", "check_budget", "fill_doc", "COMMON_PARAMETERS", "SIGNATURE_PARAMETERS",
            "COMMON_RETURNS", "Run"]
 
 #: Default number of cost evaluations, the same for every algorithm: 8000.
@@ -243,7 +243,8 @@ def initial_population(rng: np.random.Generator, lo, hi, n: int, x0=None) -> np.
 
 
 # ------------------------------------------------------------ docstrings
-COMMON_PARAMETERS = """\
+#: The parameters every optimizer of :data:`toolkit.OPTIMIZERS` shares (its signature).
+SIGNATURE_PARAMETERS = """\
 fun : callable
     Vectorized cost: ``fun(X)``, ``X`` of shape ``(m, d)``, returns ``(m,)``
     costs. Called once per generation with all new individuals. NaN, +-inf
@@ -258,7 +259,10 @@ seed : int, None or numpy.random.Generator, default None
     result bit for bit. The int to pass again is recorded in ``result.seed``.
 callback : callable, optional
     ``callback(result_so_far)`` after every generation, the initial
-    population included; returning True stops the run.
+    population included; returning True stops the run."""
+
+#: The package's own EAs (GA, ES, CA) take two more.
+COMMON_PARAMETERS = SIGNATURE_PARAMETERS + """
 x0 : array_like, shape (k, d), optional
     Individuals placed first in the initial population (``k`` at most the
     population size; reflected into the bounds); the rest is uniform in the
@@ -274,8 +278,8 @@ OptimizeResult
 
 
 def fill_doc(func):
-    """Decorator: put :data:`COMMON_PARAMETERS` and :data:`COMMON_RETURNS` in
-    place of ``{common_parameters}`` and ``{common_returns}`` at the start of
+    """Decorator: put :data:`COMMON_PARAMETERS`, :data:`SIGNATURE_PARAMETERS` and :data:`COMMON_RETURNS` in
+    place of ``{common_parameters}``, ``{signature_parameters}`` and ``{common_returns}`` at the start of
     a docstring line, with that line's indentation."""
     def fill(doc, key, text):
         return re.sub(r"^( *)\{%s\}" % key,
@@ -283,8 +287,8 @@ def fill_doc(func):
                                           for line in text.splitlines()),
                       doc, flags=re.M)
 
-    func.__doc__ = fill(fill(func.__doc__, "common_parameters", COMMON_PARAMETERS),
-                        "common_returns", COMMON_RETURNS)
+    doc = fill(func.__doc__, "common_parameters", COMMON_PARAMETERS)
+    func.__doc__ = fill(fill(doc, "signature_parameters", SIGNATURE_PARAMETERS), "common_returns", COMMON_RETURNS)
     return func
 
 

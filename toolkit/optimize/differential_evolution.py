@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import OptimizeResult, differential_evolution
 
-from .common import DEFAULT_BUDGET, BudgetedCost, Run
+from .common import DEFAULT_BUDGET, BudgetedCost, Run, fill_doc
 
 __all__ = ["de"]
 
 
+@fill_doc
 def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, popsize: int = 15,
        strategy: str = "best1bin", mutation=(0.5, 1.0), recombination: float = 0.7) -> OptimizeResult:
     """Differential evolution (:func:`scipy.optimize.differential_evolution`) on a box.
@@ -28,17 +29,7 @@ def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, p
 
     Parameters
     ----------
-    fun : callable
-        Vectorized cost ``fun(X) -> (m,)`` for ``X`` of shape ``(m, d)``.
-    bounds : (lower, upper) or sequence of (lo, hi) pairs
-        The search box.
-    budget : int
-        Cost evaluations.
-    seed : int, None or numpy.random.Generator
-        Seeds ``numpy.random.default_rng``, passed to scipy as ``rng``; None
-        draws fresh entropy, recorded in ``result.seed``.
-    callback : callable, optional
-        ``callback(result_so_far)`` after every generation; True stops the run.
+    {signature_parameters}
     popsize, strategy, mutation, recombination
         As for :func:`scipy.optimize.differential_evolution` (``popsize`` is
         the largest multiplier ``m``).
