@@ -28,7 +28,7 @@ study:
 tex:
 	sh ./install-tex.sh
 
-report.pdf: report.tex $(STAMP) $(wildcard $(GEN)/*.tex $(GEN)/*.pdf $(GEN)/*/*.tex $(GEN)/*/*.pdf) | tex
+report.pdf: report.tex $(wildcard *-section.tex) $(STAMP) $(wildcard $(GEN)/*.tex $(GEN)/*.pdf $(GEN)/*/*.tex $(GEN)/*/*.pdf) | tex
 	$(LATEXMK) -pdf -interaction=nonstopmode -halt-on-error -file-line-error report.tex
 
 clean:

@@ -4,7 +4,7 @@
 The paper claims that "all algorithms lead to stable controllers" and that "CA
 was the most effective", from five runs and a finite-horizon cost. This study
 checks both, in two resumable parts, and writes the report section
-``<report-dir>/analysis/analysis.tex`` (``toolkit.report.analysis``).
+``<report-dir>/analysis/`` (``toolkit.report.analysis``; the text is ``report/analysis-section.tex``).
 
 (a) Statistics. For every plant, GA, ES, CA (the package's EAs), DE
     (``toolkit.de``) and CMA-ES (``toolkit.cmaes``) are

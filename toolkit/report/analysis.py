@@ -13,24 +13,27 @@
     The run's settings and wall times.
 
 and, for the best cost known of each plant, the paper study's results
-(``results/``, polished costs included). It writes into ``out_dir``
-(``report/generated/analysis/``, every file generated):
+(``results/``, polished costs included); :func:`summarize` turns them into plain data and
+:func:`render` writes into ``out_dir`` (``report/generated/analysis/``, every file generated):
 
-``analysis.tex``
-    ``\\section{Analysis beyond the paper}``: the macros of every number its
-    text quotes (``\\An...``, defined at the top of the file), the protocol,
-    one comparison table per plant (J, stability, spectral radius, L_cm,
-    GM/PM per loop, worst-case J), the gains of every method with the same
-    stability and robustness columns, the statistics table (median, IQR,
-    min, max, mean, std, success rate, unstable runs), the Holm-corrected
-    pairwise Mann--Whitney table, the figures, and one verdict each on the
-    paper's two claims.
+``macros.tex``
+    The macros of every number and label the section's text quotes (``\\An...``) and the
+    ``\\newif`` conditionals of its variants (claim confirmed or corrected, fragile or robust
+    controllers, CMA-ES stops, quick run, ...).
+``controllers.tex``, ``stats.tex``, ``pairs.tex``, ``figures.tex``
+    One comparison table per plant (J, stability, spectral radius, L_cm, GM/PM per loop,
+    worst-case J) and the gains of every method with the same stability and robustness
+    columns; the statistics table (median, IQR, min, max, mean, std, success rate, unstable
+    runs); the Holm-corrected pairwise Mann--Whitney table; the figure environments.
 ``<plant>-box.pdf``, ``<plant>-convergence.pdf``
     Final J per algorithm (box plot with the runs as points) and best J
     versus evaluations (median and interquartile band), both as the relative
     excess over the best known J on a log scale (vector PDF).
 ``analysis-summary.json``
     The statistics, the controllers and the claims as data.
+
+The prose, the two claim verdicts included, is LaTeX: ``report/analysis-section.tex``, which
+``report/report.tex`` inputs after ``macros.tex`` when the study has run.
 
 Non-finite floats are stored in the JSON files as the strings ``"inf"``,
 ``"-inf"`` and ``"nan"`` (:func:`encode` / :func:`decode`), so that an
@@ -53,7 +56,7 @@ from .latex import (ALG_LABEL, DASH, Macros, fmt, fmt_g, fmt_p, fmt_sig, fmt_tex
 from .records import corner_parameters, decode, encode
 from ..analysis.statistics import ALPHA, PAPER_EAS, SUCCESS_TOL, best_known, study_statistics
 
-__all__ = ["generate", "encode", "decode", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
+__all__ = ["generate", "summarize", "render", "encode", "decode", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
 
 #: Statistics-study optimizers and comparison methods, in report order.
 ALGORITHM_ORDER = ("ga", "es", "ca", "de", "cmaes")
@@ -407,9 +410,387 @@ def _convergence_figure(p, stat_recs, best, budget, out: Path) -> Path:
         return finish(fig, out / f"{p}-convergence.pdf")
 
 
+# ====================================================================== summarize
+def _count(recs, **match) -> int:
+    return sum(1 for r in recs if all(r.get(k) == v for k, v in match.items()))
+
+
+def summarize(stat_recs: list[dict], rob_recs: list[dict], *, meta: dict | None = None,
+              paper_best: dict | None = None, paper_sets: dict | None = None, det_flips: dict | None = None,
+              corner_params: dict | None = None) -> dict:
+    """Everything the analysis section shows, as plain data (no I/O, no LaTeX).
+
+    Parameters
+    ----------
+    stat_recs, rob_recs : list of dict
+        The statistics and robustness records (:func:`load_analysis`), at least one statistics record.
+    meta : dict, optional
+        The run's settings and wall times (``analysis.json``: ``rel``, ``wall_time``, ``jobs``,
+        ``quick``, ...).
+    paper_best : dict, optional
+        ``{plant: lowest J of a stable controller of the paper study}`` (``inf`` when none).
+    paper_sets : dict, optional
+        ``{plant: {algorithm: Nyquist verdict of the paper's gain set}}``.
+    det_flips : dict, optional
+        ``{plant: (corners where det G(0) changes sign, all corners)}`` of the ``+-rel`` perturbations.
+    corner_params : dict, optional
+        ``{plant: number of parameters the worst case perturbs}``.
+
+    Returns
+    -------
+    dict
+        Plain data: ``plants``, ``best`` / ``best_src`` (J* and where it comes from), ``samples``,
+        ``stable_runs``, ``stats`` (:func:`toolkit.analysis.statistics.study_statistics`),
+        ``unstable`` (run counts per plant and optimizer), ``rob_by_plant``, the settings, the
+        timing, the CMA-ES stops and the facts behind the two claims (``claim1``, ``claim2``).
+    """
+    meta = meta or {}
+    paper_best, paper_sets = paper_best or {}, paper_sets or {}
+    det_flips, corner_params = det_flips or {}, corner_params or {}
+    plants = sorted({r["plant"] for r in stat_recs}, key=_porder)
+    rob_by_plant = {p: [r for r in rob_recs if r["plant"] == p] for p in plants}
+    samples = {p: {a: [r["J"] for r in stat_recs if r["plant"] == p and r["algorithm"] == a]
+                   for a in ALGORITHM_ORDER if any(r["plant"] == p and r["algorithm"] == a for r in stat_recs)}
+               for p in plants}
+    stable_runs = {p: {a: [r.get("nyquist_stable") is True for r in stat_recs
+                           if r["plant"] == p and r["algorithm"] == a] for a in samples[p]} for p in plants}
+    best, best_src = {}, {}
+    for p in plants:
+        cands = {"this study's runs": best_known([r["J"] for r in stat_recs
+                                                  if r["plant"] == p and r.get("nyquist_stable") is True]),
+                 "the paper study": paper_best.get(p, math.inf),
+                 "the controllers of the comparison": best_known([r["J"] for r in rob_by_plant[p] if r["stable"]])}
+        best[p] = min(cands.values())
+        best_src[p] = min(cands, key=lambda k: cands[k])
+    stats = study_statistics(samples, best, stable_by_plant=stable_runs)
+    unstable = {p: {a: {"runs": _count(stat_recs, plant=p, algorithm=a),
+                        "unstable": _count(stat_recs, plant=p, algorithm=a, nyquist_stable=False),
+                        "unknown": _count(stat_recs, plant=p, algorithm=a, nyquist_stable=None),
+                        "below_best": sum(1 for r in stat_recs if r["plant"] == p and r["algorithm"] == a
+                                          and r.get("nyquist_stable") is not True and _f(r["J"]) < best[p])}
+                    for a in samples[p]} for p in plants}
+
+    def unit_time(recs):
+        return sum(_f(r.get("wall_time", {}).get("total", 0)) for r in recs)
+
+    cma_opts = next((r.get("options") for r in stat_recs if r["algorithm"] == "cmaes"), {}) or {}
+    de_opts = next((r.get("options") for r in stat_recs if r["algorithm"] == "de"), {}) or {}
+    # CMA-ES stops when one of cma's own termination criteria fires, possibly long before the budget
+    cma_runs = [r for r in stat_recs if r["algorithm"] == "cmaes"]
+    cma_stop = [r for r in cma_runs if str(r.get("message", "")).startswith("cma stopped")]
+    pop = int(cma_opts.get("popsize", 0) or 0)
+    first_gen = [r for r in cma_stop if pop and int(r["nfev"]) <= pop and not math.isfinite(_f(r["J"]))]
+
+    # claim 1: "all algorithms lead to stable controllers"
+    ea_runs = [r for r in stat_recs if r["algorithm"] in PAPER_EAS]
+    ea_unst = [r for r in ea_runs if r.get("nyquist_stable") is False]
+    below = [r for r in stat_recs if r.get("nyquist_stable") is False and _f(r["J"]) < best[r["plant"]]]
+    unst_ctrl = [r for r in rob_recs if not r["stable"]]
+    fragile = [r for r in rob_recs if r["worst_case_unstable"] > 0]
+    ea_rows = [r for r in rob_recs if r["method"] in ("ga", "es", "ca", "paper_ca")]
+    n_sets = sum(len(v) for v in paper_sets.values())
+    n_sets_stable = sum(sum(v.values()) for v in paper_sets.values())
+    ea_rows_stable = not any(not r["stable"] for r in ea_rows)
+    claim1 = {"confirmed": (not ea_unst) and ea_rows_stable and n_sets_stable == n_sets,
+              "paper_ea_runs": len(ea_runs), "unstable_paper_ea_runs": len(ea_unst),
+              "unstable_paper_ea_runs_by_plant": {p: sum(1 for r in ea_unst if r["plant"] == p) for p in plants},
+              "unstable_runs_all": sum(1 for r in stat_recs if r.get("nyquist_stable") is False),
+              "below_best_unstable": len(below),
+              "below_best_unstable_paper_eas": sum(1 for r in below if r["algorithm"] in PAPER_EAS),
+              "unstable_controllers": [(r["method"], r["plant"]) for r in unst_ctrl],
+              "disagreements": sum(1 for r in rob_recs if not r.get("agree", True)),
+              "fragile_controllers": [(r["method"], r["plant"]) for r in fragile],
+              "paper_ea_rows": len(ea_rows), "paper_ea_rows_stable": ea_rows_stable,
+              "unstable_paper_ea_rows": sum(1 for r in ea_rows if not r["stable"]),
+              "fragile_paper_ea_rows": sum(1 for r in ea_rows if r["worst_case_unstable"] > 0),
+              "paper_sets": n_sets, "paper_sets_stable": n_sets_stable}
+
+    # claim 2: "CA was the most effective"
+    holds_on = stats["holds_on"]
+    pen_on = stats.get("penalized_holds_on", [])
+    have_ca = all(a in samples[p] for p in plants for a in PAPER_EAS)
+    exc = [_rel_excess(stats["plants"][p]["algorithms"][a]["median"], best[p]) for p in plants for a in PAPER_EAS
+           if a in stats["plants"][p]["algorithms"]]
+    exc = [x for x in exc if x is not None]
+    max_exc = max(exc) if exc else None
+    claim2 = {"tested": have_ca, "confirmed": bool(have_ca and stats["claim_holds"]), "holds_on": holds_on,
+              "lowest_median_on": [p for p in plants if stats["plants"][p]["verdict"]["lowest_median"]],
+              "penalized_holds_on": pen_on, "penalized_same": set(pen_on) == set(holds_on),
+              "max_median_excess": max_exc,
+              "tiny_excess": bool(have_ca and max_exc is not None and max_exc < SUCCESS_TOL)}
+
+    n_alg = len({r["algorithm"] for r in stat_recs})
+    return {
+        "plants": plants, "rob_by_plant": rob_by_plant, "samples": samples, "stable_runs": stable_runs,
+        "best": best, "best_src": best_src, "stats": stats, "unstable": unstable, "paper_sets": paper_sets,
+        "meta": meta, "quick": bool(meta.get("quick")),
+        "runs": sorted({len(v) for s in samples.values() for v in s.values()}),
+        "budgets": sorted({int(r["budget"]) for r in stat_recs}),
+        "seeds0": sorted({int(r["seed0"]) for r in stat_recs}),
+        "n_alg": n_alg, "num_runs": len(stat_recs), "num_controllers": len(rob_recs),
+        "runs_of": {a: _count(stat_recs, algorithm=a) for a in ALGORITHM_ORDER},
+        "unstable_of": {a: _count(stat_recs, algorithm=a, nyquist_stable=False) for a in ALGORITHM_ORDER},
+        "paper_eas": [a for a in PAPER_EAS if any(r["algorithm"] == a for r in stat_recs)],
+        "rel": _f(meta.get("rel", 0.2)),
+        "corner_modes": sorted({r["worst_case_mode"] for r in rob_recs}),
+        "corner_params": corner_params.get(plants[0]),
+        "corners": sorted({int(r["worst_case_corners"]) for r in rob_recs}),
+        "corner_seeds": sorted({r["worst_case_seed"] for r in rob_recs if r.get("worst_case_seed") is not None}),
+        "det_flips": {p: det_flips.get(p) for p in plants},
+        "timing": {"wall": meta.get("wall_time"), "wall_statistics": meta.get("wall_time_statistics"),
+                   "wall_robustness": meta.get("wall_time_robustness"), "jobs": meta.get("jobs"),
+                   "statistics_computed": meta.get("statistics_computed"),
+                   "robustness_computed": meta.get("robustness_computed"),
+                   "statistics_units": unit_time(stat_recs), "robustness_units": unit_time(rob_recs)},
+        "cma": {"options": cma_opts, "stopped": len(cma_stop), "first_generation": len(first_gen),
+                "stopped_by_plant": {p: sum(1 for r in cma_stop if r["plant"] == p) for p in plants},
+                "median_nfev": {p: (float(np.median([int(r["nfev"]) for r in cma_runs if r["plant"] == p]))
+                                    if any(r["plant"] == p for r in cma_runs) else None) for p in plants}},
+        "de": {"options": de_opts},
+        "claim1": claim1, "claim2": claim2,
+    }
+
+
+# ====================================================================== render
+def _corners_caption(modes) -> str:
+    """How the worst case picked its corners, for the comparison tables' captions."""
+    if modes == ["corners"]:
+        return r"all \AnCornersTotal{} corners"
+    if modes == ["sample"]:
+        return (r"\AnCorners{} of the \AnCornersTotal{} corners drawn at random with seed "
+                r"\AnCornerSeed{}, the same for every method")
+    return r"\AnCorners{} corners (all or a seeded random sample, see the results)"
+
+
+def _joined(values) -> str:
+    return ", ".join(str(v) for v in values) if values else DASH
+
+
+def _macros(s: dict) -> Macros:
+    """The macros and conditionals that ``report/analysis-section.tex`` quotes."""
+    m = Macros("An")
+    d = m.define
+    plants, stats, best, unstable = s["plants"], s["stats"], s["best"], s["unstable"]
+    # plant keys inside macro names: letters only (distinct keys that differ only in other
+    # characters would collide; the paper's plants are letters)
+    PK = {p: macro_name(p) for p in plants}
+    t, cma, c1, c2 = s["timing"], s["cma"], s["claim1"], s["claim2"]
+    d("PlantList", ",".join(PK[p] for p in plants))
+    d("FirstPlant", plants[0])
+    for p in plants:
+        d("Key" + PK[p], p)
+    d("PaperEAList", ",".join(MACRO[a] for a in s["paper_eas"]))
+    for a in ALGORITHM_ORDER:
+        d("Label" + MACRO[a], LABEL[a])
+    d("Runs", ", ".join(str(v) for v in s["runs"]))
+    d("Budget", ", ".join(str(v) for v in s["budgets"]))
+    d("SeedZero", ", ".join(str(v) for v in s["seeds0"]))
+    d("NumAlgorithms", s["n_alg"])
+    d("NumPlants", len(plants))
+    d("NumRuns", s["num_runs"])
+    d("NumPairs", s["n_alg"] * (s["n_alg"] - 1) // 2)
+    d("Alpha", f"{ALPHA:g}")
+    d("SuccessTol", f"{100 * SUCCESS_TOL:g}")
+    d("Rel", f"{100 * s['rel']:g}")
+    n_par = s["corner_params"]
+    d("CornerParams", n_par)
+    d("CornersTotal", 2 ** n_par)
+    d("Corners", _joined(s["corners"]))
+    d("CornerSeed", _joined(s["corner_seeds"]))
+    m.flag("AllCorners", s["corner_modes"] == ["corners"])
+    m.flag("SampledCorners", s["corner_modes"] == ["sample"])
+
+    def seconds(v, decimals):
+        return fmt_text(v, decimals) if v is not None else DASH
+
+    d("WallTime", seconds(t["wall"], 0))
+    d("WallTimeMin", seconds(t["wall"] / 60 if t["wall"] is not None else None, 1))
+    d("WallStat", seconds(t["wall_statistics"], 0))
+    d("WallRob", seconds(t["wall_robustness"], 0))
+    d("Jobs", t["jobs"] if t["jobs"] is not None else DASH)
+    m.flag("JobsKnown", t["jobs"] is not None)
+    d("StatComputed", t["statistics_computed"] if t["statistics_computed"] is not None else DASH)
+    d("RobComputed", t["robustness_computed"] if t["robustness_computed"] is not None else DASH)
+    d("UnitTime", fmt_text(t["statistics_units"] + t["robustness_units"], 0))
+    d("NumControllers", s["num_controllers"])
+    d("StatUnitTime", fmt_text(t["statistics_units"], 0))
+    d("RobUnitTime", fmt_text(t["robustness_units"], 0))
+    cma_opts, de_opts = cma["options"], s["de"]["options"]
+    d("CMASigma", f"{_f(cma_opts.get('sigma0')):g}" if cma_opts else DASH)
+    d("CMAPop", cma_opts.get("popsize", DASH))
+    d("DEPop", de_opts.get("population", DASH))
+    d("CMAStopped", cma["stopped"])
+    d("CMAFirstGen", cma["first_generation"])
+    for p in plants:
+        d("CMAStopped" + PK[p], cma["stopped_by_plant"][p])
+        nfev = cma["median_nfev"][p]
+        d("CMAMedianNfev" + PK[p], f"{nfev:g}" if nfev is not None else DASH)
+
+    for p in plants:
+        e = stats["plants"][p]
+        algs = e["algorithms"]
+        dec = j_decimals([algs[a]["median"] for a in algs] + [best[p]])
+        d("BestKnown" + PK[p], fmt_text(best[p], dec))
+        d("BestKnownSource" + PK[p], s["best_src"][p])
+        for a, st in algs.items():
+            A = MACRO[a]
+            d("Median" + A + PK[p], fmt_text(st["median"], dec))
+            d("MedExcess" + A + PK[p], fmt_g(_rel_excess(st["median"], best[p]), math_mode=False))
+            d("IQR" + A + PK[p], fmt_text(st["iqr"], dec))
+            d("Success" + A + PK[p], _pct(st["success_rate"]))
+            d("UnstableRuns" + A + PK[p], unstable[p][a]["unstable"])
+        bm = e["best_median"]
+        d("BestMedianAlg" + PK[p], LABEL[bm["algorithm"]] if bm["algorithm"] else DASH)
+        # 0: no test, 1: significantly better than every other optimizer, 2: not than BestMedianNotSig
+        d("BestMedianSigState" + PK[p], 0 if not bm["significant_vs"] else 1 if bm["significant_all"] else 2)
+        d("BestMedianNotSig" + PK[p], ", ".join(LABEL[o] for o, v in bm["significant_vs"].items() if not v))
+        bp = e["best_median_paper"]
+        d("BestPaperEA" + PK[p], LABEL[bp["algorithm"]] if bp["algorithm"] else DASH)
+        m.flag("CAHolds" + PK[p], e["verdict"]["holds"])
+        for r in ("ga", "es"):
+            d("PCA" + MACRO[r] + PK[p], fmt_p(e["verdict"]["p_holm"].get(r), math_mode=False))
+        for r in s["rob_by_plant"][p]:
+            M = MACRO.get(r["method"], "")
+            d("J" + M + PK[p], fmt_text(r["J"], dec))
+            m.flag("Stable" + M + PK[p], r["stable"])
+            d("Worst" + M + PK[p], fmt_text(r["worst_J"], dec))
+            d("WorstUnstable" + M + PK[p], r["worst_case_unstable"])
+            d("Lcm" + M + PK[p], fmt_text(r["Lcm_db"], 2))
+
+    # claim 1
+    d("RunsPaperEAs", c1["paper_ea_runs"])
+    d("UnstableRunsPaperEAs", c1["unstable_paper_ea_runs"])
+    d("UnstableRunsAll", c1["unstable_runs_all"])
+    for a in ALGORITHM_ORDER:
+        d("UnstableRuns" + MACRO[a], s["unstable_of"][a])
+        d("RunsOf" + MACRO[a], s["runs_of"][a])
+    for p in plants:
+        d("UnstableRunsPaperEAs" + PK[p], c1["unstable_paper_ea_runs_by_plant"][p])
+        d("DetFlip" + PK[p], s["det_flips"][p][0])
+    d("BelowBestUnstable", c1["below_best_unstable"])
+    d("BelowBestUnstablePaperEAs", c1["below_best_unstable_paper_eas"])
+    d("UnstableControllers", len(c1["unstable_controllers"]))
+    d("Disagreements", c1["disagreements"])
+    d("FragileControllers", len(c1["fragile_controllers"]))
+    d("PaperEARows", c1["paper_ea_rows"])
+    d("UnstablePaperEARows", c1["unstable_paper_ea_rows"])
+    d("FragilePaperEARows", c1["fragile_paper_ea_rows"])
+    d("PaperSets", c1["paper_sets"])
+    d("PaperSetsStable", c1["paper_sets_stable"])
+    d("UnstableControllerList", ", ".join(f"{LABEL[a]} on {p}" for a, p in c1["unstable_controllers"]) or "none")
+    d("FragileList", ", ".join(f"{LABEL[a]}/{p}" for a, p in c1["fragile_controllers"]) or "none")
+    m.flag("StableClaim", c1["confirmed"])
+    m.flag("PaperEARowsStable", c1["paper_ea_rows_stable"])
+
+    # claim 2
+    d("CAHoldsCount", len(c2["holds_on"]))
+    d("CALowestMedianCount", len(c2["lowest_median_on"]))
+    d("CAHoldsList", ", ".join(c2["holds_on"]) or "none")
+    d("CAHoldsPenCount", len(c2["penalized_holds_on"]))
+    d("CAHoldsPenList", ", ".join(c2["penalized_holds_on"]) or "none")
+    d("MaxMedExcessPaperEAs", fmt_g(c2["max_median_excess"], math_mode=False))
+    m.flag("CATested", c2["tested"])
+    m.flag("CAClaim", c2["confirmed"])
+    m.flag("TinyExcess", c2["tiny_excess"])
+    m.flag("PenalizedSame", c2["penalized_same"])
+    m.flag("Quick", s["quick"])
+    return m
+
+
+def _figures_tex(plants) -> str:
+    lines = figure_env([f"{GRAPHICS_PREFIX}{p}-box.pdf" for p in plants],
+                       r"Final $J$ of the \AnRuns{} runs of each optimizer per plant, as the relative excess "
+                       r"$(J - J^*)/J^*$ over the best known $J^*$ (log scale; boxes: quartiles and median, "
+                       r"whiskers: 1.5 IQR; points: the runs, excesses below "
+                       rf"${sci(FLOOR, 1)}$ drawn at ${sci(FLOOR, 1)}$; black crosses: runs whose loop is "
+                       r"unstable (at the bottom when their $J$ is below $J^*$); triangles: off scale, $J$ "
+                       rf"infinite or more than ${sci(CEIL, 1)}$ times $J^*$; dashed: the success threshold).",
+                       "fig:analysis-box", half=True)
+    lines += figure_env([f"{GRAPHICS_PREFIX}{p}-convergence.pdf" for p in plants],
+                        r"Convergence: best $J$ so far against cost evaluations as $(J - J^*)/J^*$, median "
+                        r"(line) and interquartile band (shaded) over the runs of each optimizer, log scale; "
+                        r"dashed: the success threshold.", "fig:analysis-convergence", half=True)
+    return "\n".join(lines) + "\n"
+
+
+def _summary_json(s: dict, rob_recs: list[dict], files: list[str]) -> dict:
+    c1, c2 = s["claim1"], s["claim2"]
+    return {"plants": s["plants"], "best_known": s["best"], "best_known_source": s["best_src"],
+            "statistics": s["stats"], "unstable_runs": s["unstable"], "paper_sets_nyquist_stable": s["paper_sets"],
+            "controllers": [{k: r.get(k) for k in ("plant", "method", "source", "gains", "J", "stable",
+                                                   "spectral_radius", "agree", "Lcm_db", "margins", "worst_J",
+                                                   "worst_case_mode", "worst_case_corners",
+                                                   "worst_case_unstable", "worst_case_seed")}
+                            for r in rob_recs],
+            "claims": {"all_stable": {"confirmed": bool(c1["confirmed"]),
+                                      "unstable_paper_ea_runs": c1["unstable_paper_ea_runs"],
+                                      "paper_ea_runs": c1["paper_ea_runs"],
+                                      "fragile_controllers": len(c1["fragile_controllers"]),
+                                      "unstable_controllers": len(c1["unstable_controllers"])},
+                       "ca_most_effective": {"confirmed": c2["confirmed"], "holds_on": c2["holds_on"]}},
+            "meta": s["meta"], "files": sorted(files)}
+
+
+def render(s: dict, stat_recs: list[dict], rob_recs: list[dict], out, *, figures: bool = True) -> dict:
+    """Write the analysis section's generated files into ``out`` from :func:`summarize`'s data.
+
+    ``macros.tex`` (every number and label ``report/analysis-section.tex`` quotes, and its
+    conditionals), ``controllers.tex`` (a comparison table per plant and the gains table),
+    ``stats.tex``, ``pairs.tex``, ``figures.tex`` with the ``<plant>-box.pdf`` and
+    ``<plant>-convergence.pdf`` figures, and ``analysis-summary.json``.
+
+    Parameters
+    ----------
+    s : dict
+        :func:`summarize`'s result.
+    stat_recs, rob_recs : list of dict
+        The records it was made from (the convergence figures, the summary's controllers).
+    out : path
+        Created if needed; its files are overwritten.
+    figures : bool
+        Also draw the PDF figures.
+
+    Returns
+    -------
+    dict
+        The summary written to ``analysis-summary.json`` (``files`` lists what was written).
+    """
+    from ..study.runner import atomic_write_json
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plants, rob_by_plant = s["plants"], s["rob_by_plant"]
+    macros = _macros(s)
+    tables = [_comparison_table(p, rob_by_plant[p], j_decimals([r["J"] for r in rob_by_plant[p]]),
+                                _corners_caption(s["corner_modes"])) for p in plants if rob_by_plant[p]]
+    if tables:
+        tables.append(_gains_table([p for p in plants if rob_by_plant[p]], rob_by_plant))
+    written = []
+    if figures:
+        budget = max(s["budgets"])
+        with drawing():
+            for p in plants:
+                written.append(_box_figure(p, s["samples"][p], s["best"][p], out, s["stable_runs"][p]).name)
+                written.append(_convergence_figure(p, [r for r in stat_recs if r["plant"] == p], s["best"][p],
+                                                   budget, out).name)
+    files = {"controllers.tex": "\n".join(tables) + "\n" if tables else "% generated: no controllers\n",
+             "stats.tex": _stats_table(plants, s["stats"], s["unstable"]),
+             "pairs.tex": _pairs_table(plants, s["stats"]),
+             "figures.tex": _figures_tex(plants) if figures else "% generated: no figures\n",
+             "macros.tex": "\n".join([r"% generated by toolkit.report.analysis from studies/analysis.py's results "
+                                      r"-- do not edit", r"% the numbers, labels and conditionals of "
+                                      r"report/analysis-section.tex; \providecommand so that a re-\input is "
+                                      r"harmless", *macros.lines()]) + "\n"}
+    for name, text in files.items():
+        write_text(out / name, text)
+    summary = _summary_json(s, rob_recs, written + list(files) + ["analysis-summary.json"])
+    atomic_write_json(out / "analysis-summary.json", encode(summary))
+    return summary
+
+
 # ====================================================================== entry point
 def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = None, figures: bool = True) -> dict:
-    """Write ``analysis.tex``, the figures and ``analysis-summary.json`` into ``out_dir``.
+    """Write the analysis section's generated files into ``out_dir``: read the stores,
+    :func:`summarize`, :func:`render`.
 
     Parameters
     ----------
@@ -422,380 +803,28 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
         the best known J of each plant.
     meta : dict, optional
         The run's settings and wall times; default ``analysis_dir/analysis.json``.
+    figures : bool
+        Also draw the PDF figures.
 
     Returns
     -------
     dict
-        The summary written to ``analysis-summary.json`` (``files`` lists what was written).
+        :func:`render`'s result.
     """
-    from ..study.runner import atomic_write_json, read_unit
-    analysis_dir, out = Path(analysis_dir), Path(out_dir)
+    from ..study.runner import read_unit
+    analysis_dir = Path(analysis_dir)
     stat_recs, rob_recs = load_analysis(analysis_dir)
     if not stat_recs:
         raise FileNotFoundError(f"no statistics results under {analysis_dir}")
     if meta is None:
         meta = read_unit(analysis_dir / "analysis.json") or {}
-    out.mkdir(parents=True, exist_ok=True)
     plants = sorted({r["plant"] for r in stat_recs}, key=_porder)
     steps = {p: float(next(r["step"] for r in stat_recs if r["plant"] == p)) for p in plants}
     theirs = _paper_study(paper_results, plants, steps)
-    rob_by_plant = {p: [r for r in rob_recs if r["plant"] == p] for p in plants}
-
-    samples = {p: {a: [r["J"] for r in stat_recs if r["plant"] == p and r["algorithm"] == a]
-                   for a in ALGORITHM_ORDER if any(r["plant"] == p and r["algorithm"] == a for r in stat_recs)}
-               for p in plants}
-    stable_runs = {p: {a: [r.get("nyquist_stable") is True for r in stat_recs
-                           if r["plant"] == p and r["algorithm"] == a] for a in samples[p]} for p in plants}
-    best, best_src, best_any = {}, {}, {}
-    for p in plants:
-        cands = {"this study's runs": best_known([r["J"] for r in stat_recs
-                                                  if r["plant"] == p and r.get("nyquist_stable") is True]),
-                 "the paper study": _best_stable_paper_study(p, theirs[p]),
-                 "the controllers of the comparison": best_known([r["J"] for r in rob_by_plant[p] if r["stable"]])}
-        best[p] = min(cands.values())
-        best_src[p] = min(cands, key=lambda k: cands[k])
-        best_any[p] = min(best[p], best_known(*samples[p].values()))
-    stats = study_statistics(samples, best, stable_by_plant=stable_runs)
-    unstable = {p: {a: {"runs": sum(1 for r in stat_recs if r["plant"] == p and r["algorithm"] == a),
-                        "unstable": sum(1 for r in stat_recs if r["plant"] == p and r["algorithm"] == a
-                                        and r.get("nyquist_stable") is False),
-                        "unknown": sum(1 for r in stat_recs if r["plant"] == p and r["algorithm"] == a
-                                       and r.get("nyquist_stable") is None),
-                        "below_best": sum(1 for r in stat_recs if r["plant"] == p and r["algorithm"] == a
-                                          and r.get("nyquist_stable") is not True and _f(r["J"]) < best[p])}
-                    for a in samples[p]} for p in plants}
-    paper_sets = _paper_sets_stability(plants)
-
-    # ------------------------------------------------------------------ macros
-    macros = Macros("An")
-    d = macros.define
-
-    # plant keys inside macro names: letters only (distinct keys that differ only in other
-    # characters would collide; the paper's plants are letters)
-    PK = {p: macro_name(p) for p in plants}
-
-    runs = sorted({len(v) for s in samples.values() for v in s.values()})
-    budgets = sorted({int(r["budget"]) for r in stat_recs})
-    seeds0 = sorted({int(r["seed0"]) for r in stat_recs})
-    n_alg = len({r["algorithm"] for r in stat_recs})
-    d("Runs", ", ".join(str(v) for v in runs))
-    d("Budget", ", ".join(str(v) for v in budgets))
-    d("SeedZero", ", ".join(str(v) for v in seeds0))
-    d("NumAlgorithms", n_alg)
-    d("NumPlants", len(plants))
-    d("NumRuns", len(stat_recs))
-    d("NumPairs", n_alg * (n_alg - 1) // 2)
-    d("Alpha", f"{ALPHA:g}")
-    d("SuccessTol", f"{100 * SUCCESS_TOL:g}")
-    d("Rel", f"{100 * _f(meta.get('rel', 0.2)):g}")
-    modes = {r["worst_case_mode"] for r in rob_recs}
-    n_par = _corner_parameters(plants[0])
-    d("CornerParams", n_par)
-    d("CornersTotal", 2 ** n_par)
     rel = _f(meta.get("rel", 0.2))
-    det_flips = {p: _det_flip_corners(p, rel) for p in plants}
-    n_corners = sorted({int(r["worst_case_corners"]) for r in rob_recs})
-    d("Corners", ", ".join(str(v) for v in n_corners) if n_corners else DASH)
-    cseeds = sorted({r["worst_case_seed"] for r in rob_recs if r.get("worst_case_seed") is not None})
-    d("CornerSeed", ", ".join(str(v) for v in cseeds) if cseeds else DASH)
-    if modes == {"corners"}:
-        corners_text = r"all \AnCornersTotal{} corners"
-    elif modes == {"sample"}:
-        corners_text = (r"\AnCorners{} of the \AnCornersTotal{} corners drawn at random with seed "
-                        r"\AnCornerSeed{}, the same for every method")
-    else:
-        corners_text = r"\AnCorners{} corners (all or a seeded random sample, see the results)"
-    wall = meta.get("wall_time")
-    d("WallTime", fmt_text(wall, 0) if wall is not None else DASH)
-    d("WallTimeMin", fmt_text(wall / 60, 1) if wall is not None else DASH)
-    d("WallStat", fmt_text(meta.get("wall_time_statistics"), 0) if meta.get("wall_time_statistics") is not None else DASH)
-    d("WallRob", fmt_text(meta.get("wall_time_robustness"), 0) if meta.get("wall_time_robustness") is not None else DASH)
-    d("Jobs", meta.get("jobs", DASH))
-    d("StatComputed", meta.get("statistics_computed", DASH))
-    d("RobComputed", meta.get("robustness_computed", DASH))
-    d("JobsText", f"{meta.get('jobs')} worker process" + ("" if meta.get("jobs") == 1 else "es")
-      if meta.get("jobs") is not None else "worker processes")
-    d("UnitTime", fmt_text(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in stat_recs)
-                    + sum(_f(r.get("wall_time", {}).get("total", 0)) for r in rob_recs), 0))
-    d("NumControllers", len(rob_recs))
-    d("StatUnitTime", fmt_text(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in stat_recs), 0))
-    d("RobUnitTime", fmt_text(sum(_f(r.get("wall_time", {}).get("total", 0)) for r in rob_recs), 0))
-    d("BestKnownWord", "the lowest $J$ of a closed-loop stable controller over this study's runs, the paper "
-                       "study's runs, polished ones included, and the controllers of the comparison tables")
-    cma_opts = next((r.get("options") for r in stat_recs if r["algorithm"] == "cmaes"), {}) or {}
-    de_opts = next((r.get("options") for r in stat_recs if r["algorithm"] == "de"), {}) or {}
-    d("CMASigma", f"{_f(cma_opts.get('sigma0')):g}" if cma_opts else DASH)
-    d("CMAPop", cma_opts.get("popsize", DASH))
-    d("DEPop", de_opts.get("population", DASH))
-    # CMA-ES stops when one of cma's own termination criteria fires, possibly long before the budget
-    cma_runs = [r for r in stat_recs if r["algorithm"] == "cmaes"]
-    cma_stop = [r for r in cma_runs if str(r.get("message", "")).startswith("cma stopped")]
-    pop = int(cma_opts.get("popsize", 0) or 0)
-    first_gen = [r for r in cma_stop if pop and int(r["nfev"]) <= pop and not math.isfinite(_f(r["J"]))]
-    d("CMAStopped", len(cma_stop))
-    d("CMAFirstGen", len(first_gen))
-    for p in plants:
-        rs = [r for r in cma_runs if r["plant"] == p]
-        d("CMAStopped" + PK[p], sum(1 for r in cma_stop if r["plant"] == p))
-        d("CMAMedianNfev" + PK[p], f"{float(np.median([int(r['nfev']) for r in rs])):g}" if rs else DASH)
-    cma_text = ""
-    if cma_stop:
-        cma_text = (r"CMA-ES ends a run when one of cma's own termination criteria fires, which happened in "
-                    r"\AnCMAStopped{} of its \AnRunsOfCMAES{} runs (median evaluations used: "
-                    + ", ".join(rf"{p} \AnCMAMedianNfev{PK[p]}" for p in plants) + ")")
-        if first_gen:
-            cma_text += (r"; \AnCMAFirstGen{} of them stopped after the first generation because every $J$ in it "
-                         r"was infinite (unstable loops), which the baseline tells cma as one constant, so that "
-                         r"its flat-fitness test ends the run with no finite $J$ found")
-        cma_text += ". "
-
-    for p in plants:
-        e = stats["plants"][p]
-        algs = e["algorithms"]
-        dec = j_decimals([algs[a]["median"] for a in algs] + [best[p]])
-        d("BestKnown" + PK[p], fmt_text(best[p], dec))
-        d("BestKnownSource" + PK[p], best_src[p])
-        for a, s in algs.items():
-            A = MACRO[a]
-            d("Median" + A + PK[p], fmt_text(s["median"], dec))
-            d("MedExcess" + A + PK[p], fmt_g(_rel_excess(s["median"], best[p]), math_mode=False))
-            d("IQR" + A + PK[p], fmt_text(s["iqr"], dec))
-            d("Success" + A + PK[p], _pct(s["success_rate"]))
-            d("UnstableRuns" + A + PK[p], unstable[p][a]["unstable"])
-        bm = e["best_median"]
-        d("BestMedianAlg" + PK[p], LABEL[bm["algorithm"]] if bm["algorithm"] else DASH)
-        if not bm["significant_vs"]:
-            sig_text = DASH
-        elif bm["significant_all"]:
-            sig_text = "significantly better than each other optimizer"
-        else:
-            sig_text = "not significantly better than " + ", ".join(
-                LABEL[o] for o, v in bm["significant_vs"].items() if not v)
-        d("BestMedianSig" + PK[p], sig_text)
-        bp = e["best_median_paper"]
-        d("BestPaperEA" + PK[p], LABEL[bp["algorithm"]] if bp["algorithm"] else DASH)
-        v = e["verdict"]
-        d("CAHolds" + PK[p], "holds" if v["holds"] else "does not hold")
-        for r in ("ga", "es"):
-            d("PCA" + MACRO[r] + PK[p], fmt_p(v["p_holm"].get(r), math_mode=False))
-        for r in rob_by_plant[p]:
-            M = MACRO.get(r["method"], "")
-            d("J" + M + PK[p], fmt_text(r["J"], dec))
-            d("Stable" + M + PK[p], "stable" if r["stable"] else "unstable")
-            d("Worst" + M + PK[p], fmt_text(r["worst_J"], dec))
-            d("WorstUnstable" + M + PK[p], r["worst_case_unstable"])
-            d("Lcm" + M + PK[p], fmt_text(r["Lcm_db"], 2))
-
-    # ------------------------------------------------------------------ claim 1: stability
-    ea_runs = [r for r in stat_recs if r["algorithm"] in PAPER_EAS]
-    ea_unst = [r for r in ea_runs if r.get("nyquist_stable") is False]
-    all_unst = [r for r in stat_recs if r.get("nyquist_stable") is False]
-    d("RunsPaperEAs", len(ea_runs))
-    d("UnstableRunsPaperEAs", len(ea_unst))
-    d("UnstableRunsAll", len(all_unst))
-    for a in ALGORITHM_ORDER:
-        d("UnstableRuns" + MACRO[a], sum(1 for r in stat_recs if r["algorithm"] == a and r.get("nyquist_stable") is False))
-        d("RunsOf" + MACRO[a], sum(1 for r in stat_recs if r["algorithm"] == a))
-    for p in plants:
-        d("UnstableRunsPaperEAs" + PK[p], sum(1 for r in ea_unst if r["plant"] == p))
-        d("DetFlip" + PK[p], det_flips[p][0])
-    below = [r for r in stat_recs if r.get("nyquist_stable") is False and _f(r["J"]) < best[r["plant"]]]
-    d("BelowBestUnstable", len(below))
-    d("BelowBestUnstablePaperEAs", sum(1 for r in below if r["algorithm"] in PAPER_EAS))
-    tuned = rob_recs
-    unst_ctrl = [r for r in tuned if not r["stable"]]
-    disagree = [r for r in tuned if not r.get("agree", True)]
-    fragile = [r for r in tuned if r["worst_case_unstable"] > 0]
-    ea_rows = [r for r in tuned if r["method"] in ("ga", "es", "ca", "paper_ca")]
-    d("UnstableControllers", len(unst_ctrl))
-    d("Disagreements", len(disagree))
-    d("FragileControllers", len(fragile))
-    d("PaperEARows", len(ea_rows))
-    d("UnstablePaperEARows", sum(1 for r in ea_rows if not r["stable"]))
-    d("FragilePaperEARows", sum(1 for r in ea_rows if r["worst_case_unstable"] > 0))
-    n_sets = sum(len(v) for v in paper_sets.values())
-    n_sets_stable = sum(sum(v.values()) for v in paper_sets.values())
-    d("PaperSets", n_sets)
-    d("PaperSetsStable", n_sets_stable)
-    unst_list = ", ".join(f"{LABEL[r['method']]} on {r['plant']}" for r in unst_ctrl)
-    frag_list = ", ".join(f"{LABEL[r['method']]}/{r['plant']}" for r in fragile)
-    d("UnstableControllerList", unst_list or "none")
-    d("FragileList", frag_list or "none")
-    by_alg = ", ".join(rf"{LABEL[a]} \AnUnstableRuns{MACRO[a]}{{}} of \AnRunsOf{MACRO[a]}"
-                       for a in PAPER_EAS if any(r["algorithm"] == a for r in stat_recs))
-    by_plant = ", ".join(rf"{p} \AnUnstableRunsPaperEAs{PK[p]}" for p in plants)
-    stable_claim_ok = (not ea_unst) and not any(not r["stable"] for r in ea_rows) and n_sets_stable == n_sets
-    if stable_claim_ok:
-        s1 = (r"\textbf{Confirmed for the nominal plants:} all \AnRunsPaperEAs{} GA, ES and CA runs of the "
-              r"statistics study end at gains that give a stable closed loop, as do the best GA, ES and CA "
-              r"controllers and the paper's CA gains in Tables~\ref{tab:analysis-" + plants[0] + r"}ff.\ and "
-              r"\AnPaperSetsStable{} of the paper's \AnPaperSets{} gain sets (Nyquist)")
-    else:
-        s1 = (r"\textbf{Corrected:} not every run of the paper's algorithms ends at a stable controller: "
-              r"\AnUnstableRunsPaperEAs{} of the \AnRunsPaperEAs{} GA, ES and CA runs of the statistics study "
-              rf"end at gains whose closed loop is unstable (Nyquist; {by_alg}; by plant {by_plant}), "
-              r"although their finite-horizon $J$ is finite (\AnBelowBestUnstablePaperEAs{} of them even end below "
-              r"$J^*$, the lowest $J$ of any stable controller: the truncated cost rewards these slowly diverging "
-              r"loops), while \AnPaperSetsStable{} of the paper's "
-              r"\AnPaperSets{} own gain sets and " +
-              (r"all" if not any(not r["stable"] for r in ea_rows) else r"not all") +
-              r" of the best GA, ES and CA controllers in Tables~\ref{tab:analysis-" + plants[0] +
-              r"}ff.\ are stable")
-    if fragile:
-        s1 += (r"; the stability is fragile, though: with every plant gain and delay off by $\pm\AnRel\,\%$, "
-               r"\AnFragileControllers{} of the \AnNumControllers{} tuned controllers of the comparison "
-               r"(\AnFragilePaperEARows{} of the \AnPaperEARows{} GA, ES, CA and paper-CA ones) have at least "
-               r"one corner with an unstable loop (\AnFragileList). Some of this is structural: "
-               + ", ".join(rf"\AnDetFlip{PK[p]}{{}} ({p})" for p in plants) +
-               r" of the \AnCornersTotal{} corners reverse the sign of $\det G(0)$, where no decentralized "
-               r"controller with integral action in every loop can be stable (Niederlinski).")
-    else:
-        s1 += (r"; it also survives plant errors: with every plant gain and delay off by $\pm\AnRel\,\%$, "
-               r"none of the \AnNumControllers{} tuned controllers of the comparison has a corner with an "
-               r"unstable loop among those evaluated.")
-    if unst_ctrl:
-        s1 += r" Nominally unstable controllers in the comparison: \AnUnstableControllerList."
-
-    # ------------------------------------------------------------------ claim 2: CA most effective
-    holds_on = stats["holds_on"]
-    lowest_ca = [p for p in plants if stats["plants"][p]["verdict"]["lowest_median"]]
-    d("CAHoldsCount", len(holds_on))
-    d("CALowestMedianCount", len(lowest_ca))
-    d("CAHoldsList", ", ".join(holds_on) if holds_on else "none")
-    pen_on = stats.get("penalized_holds_on", [])
-    d("CAHoldsPenCount", len(pen_on))
-    d("CAHoldsPenList", ", ".join(pen_on) if pen_on else "none")
-    have_ca = all(a in samples[p] for p in plants for a in PAPER_EAS)
-    per_plant = "; ".join(
-        rf"{p}: median excess over $J^*$ CA \AnMedExcessCA{PK[p]}{{}} against GA \AnMedExcessGA{PK[p]}{{}} and ES "
-        rf"\AnMedExcessES{PK[p]}{{}} "
-        rf"($p_{{\mathrm{{Holm}}}}$ \AnPCAGA{PK[p]}{{}} and \AnPCAES{PK[p]}), lowest of all five: "
-        rf"\AnBestMedianAlg{PK[p]}{{}} (\AnBestMedianSig{PK[p]})" for p in plants) if have_ca else ""
-    if have_ca and stats["claim_holds"]:
-        s2 = (r"\textbf{Confirmed:} on every plant CA has the lowest median final $J$ of GA, ES and CA and is "
-              r"significantly better than both (two-sided Mann--Whitney, Holm-corrected, $\alpha = \AnAlpha$) "
-              rf"over \AnRuns{{}} runs of \AnBudget{{}} evaluations ({per_plant}).")
-    elif have_ca:
-        s2 = (r"\textbf{Corrected:} over \AnRuns{} runs of \AnBudget{} evaluations, CA has the lowest median "
-              r"final $J$ of GA, ES and CA on \AnCALowestMedianCount{} of the \AnNumPlants{} plants and is "
-              r"significantly better than both GA and ES (two-sided Mann--Whitney, Holm-corrected, "
-              r"$\alpha = \AnAlpha$) on \AnCAHoldsCount{} (\AnCAHoldsList), so the claim "
-              + ("holds on some plants only" if holds_on else "does not hold on any plant")
-              + rf" ({per_plant}).")
-    else:
-        s2 = r"Not tested: the statistics study does not have runs of all of GA, ES and CA."
-    exc = [_rel_excess(stats["plants"][p]["algorithms"][a]["median"], best[p]) for p in plants for a in PAPER_EAS
-           if a in stats["plants"][p]["algorithms"]]
-    exc = [x for x in exc if x is not None]
-    max_exc = max(exc) if exc else None
-    d("MaxMedExcessPaperEAs", fmt_g(max_exc, math_mode=False))
-    if have_ca and max_exc is not None and max_exc < SUCCESS_TOL:
-        s2 += (r" These are differences in the last digits: on every plant the median run of each of GA, ES "
-               r"and CA is within a relative \AnMaxMedExcessPaperEAs{} of $J^*$, so the ranking separates "
-               r"controllers that are practically the same.")
-    if have_ca:
-        same = set(pen_on) == set(holds_on)
-        s2 += (r" Ranking every run whose loop is unstable last (its $J$ taken as $\infty$) "
-               + (r"does not change this" if same else r"changes this") +
-               r": the claim then holds on \AnCAHoldsPenCount{} of the \AnNumPlants{} plants (\AnCAHoldsPenList).")
-
-    # ------------------------------------------------------------------ the section
-    quick = bool(meta.get("quick"))
-    lines = [r"% generated by toolkit.report.analysis from studies/analysis.py's results -- do not edit",
-             r"% every number the text quotes; \providecommand so that a re-\input is harmless",
-             *macros.lines()]
-    lines += ["", r"\section{Analysis beyond the paper}\label{sec:analysis}"]
-    if quick:
-        lines += [r"\begin{center}\fbox{\parbox{0.9\linewidth}{\textbf{Quick analysis.} This section comes from "
-                  r"\texttt{studies/analysis.py --quick} (\AnRuns{} runs of \AnBudget{} evaluations, \AnCorners{} "
-                  r"corners): it checks the pipeline, not the claims.}}\end{center}", ""]
-    lines += [
-        r"The paper concludes that ``all algorithms lead to stable controllers'' and that ``CA was the most "
-        r"effective'', from five runs per algorithm and a cost truncated at a finite horizon, which does not "
-        r"show whether a loop is stable (a diverging loop can still have a finite cost on $[0, T]$). This "
-        r"section checks both claims with more runs, a stability test and a robustness test, and adds the "
-        r"baselines a control engineer would use: Ziegler--Nichols PI (ZN), Luyben's biggest-log-modulus "
-        r"tuning (BLT), and two general-purpose optimizers, differential evolution (DE) and CMA-ES, at the "
-        r"paper's evaluation budget.", "",
-        r"\subsection{Protocol}",
-        r"\emph{Statistics.} GA, ES and CA (Section~2), DE (SciPy's \texttt{differential\_evolution}, "
-        r"\texttt{best1bin}, Latin-hypercube start, population \AnDEPop, no polish) and CMA-ES (the \texttt{cma} "
-        r"package, $\sigma_0 = \AnCMASigma$, population \AnCMAPop, random start in the box) were each run "
-        r"\AnRuns{} times per plant with \AnBudget{} cost evaluations, with seeds derived from the root seed "
-        r"\AnSeedZero{} and each run's identity (\AnNumRuns{} runs in all). The final $J$ of a run is the "
-        r"optimizer's best, without the Ipopt polish. " + cma_text + r"A run is a \emph{success} when its "
-        r"controller is closed-loop stable and its $J$ is within "
-        r"\AnSuccessTol\,\% of $J^*$, the best $J$ known for the plant (\AnBestKnownWord). The \AnNumPairs{} "
-        r"pairs of optimizers of each plant are compared by two-sided Mann--Whitney $U$ tests with the "
-        r"Holm--Bonferroni correction over those \AnNumPairs{} tests, at $\alpha = \AnAlpha$.", "",
-        r"\emph{Stability and robustness.} For each plant the comparison takes one controller per method: "
-        r"the best GA, ES and CA runs, the polished optimum, ZN, BLT, the best DE and CMA-ES runs and the "
-        r"paper's CA gains (the sources are listed under each table). Each is checked by the Nyquist criterion "
-        r"on $\det(I + G(s)C(s))$ with exact delays and by the spectral radius $\rho$ of the sampled closed loop "
-        r"that the cost simulates, and is given Luyben's $L_{cm}$, the gain and phase margins of each loop "
-        r"with the other loop closed, and the worst $J$ when each of the \AnCornerParams{} plant gains and "
-        rf"delays is off by $\pm\AnRel\,\%$ ({corners_text}). "
-        r"The final gains of every run of the statistics study are checked by the Nyquist criterion. "
-        r"Computing the \AnNumRuns{} runs took \AnStatUnitTime~s and analyzing the \AnNumControllers{} "
-        r"controllers \AnRobUnitTime~s, summed over the units (each on one core; the machine was shared with "
-        r"other jobs); the last run of \texttt{studies/analysis.py} took \AnWallTime~s of wall time on "
-        r"\AnJobsText, computing \AnStatComputed{} runs and \AnRobComputed{} controllers and reading the "
-        r"others from disk.", "",
-        r"\subsection{The tuned controllers}",
-        r"Tables~\ref{tab:analysis-" + plants[0] + r"}ff.\ compare the controllers of each plant and "
-        r"Table~\ref{tab:analysis-gains} lists their gains.", ""]
-    for p in plants:
-        rs = rob_by_plant[p]
-        if not rs:
-            continue
-        dec = j_decimals([r["J"] for r in rs])
-        lines.append(_comparison_table(p, rs, dec, corners_text))
-    if any(rob_by_plant[p] for p in plants):
-        lines.append(_gains_table([p for p in plants if rob_by_plant[p]], rob_by_plant))
-    lines += [r"\subsection{Statistics over \AnRuns{} runs}",
-              r"Table~\ref{tab:analysis-stats} summarizes the final $J$ of every optimizer, "
-              r"Table~\ref{tab:analysis-pairs} tests the differences, Figure~\ref{fig:analysis-box} shows the "
-              r"distributions and Figure~\ref{fig:analysis-convergence} the convergence.", "",
-              _stats_table(plants, stats, unstable), _pairs_table(plants, stats)]
-    written = []
-    if figures:
-        budget = max(budgets)
-        with drawing():
-            for p in plants:
-                written.append(_box_figure(p, samples[p], best[p], out, stable_runs[p]).name)
-                written.append(_convergence_figure(p, [r for r in stat_recs if r["plant"] == p], best[p], budget,
-                                                   out).name)
-        lines += figure_env([f"{GRAPHICS_PREFIX}{p}-box.pdf" for p in plants],
-                             r"Final $J$ of the \AnRuns{} runs of each optimizer per plant, as the relative excess "
-                             r"$(J - J^*)/J^*$ over the best known $J^*$ (log scale; boxes: quartiles and median, "
-                             r"whiskers: 1.5 IQR; points: the runs, excesses below "
-                             rf"${sci(FLOOR, 1)}$ drawn at ${sci(FLOOR, 1)}$; black crosses: runs whose loop is "
-                             r"unstable (at the bottom when their $J$ is below $J^*$); triangles: off scale, $J$ "
-                             rf"infinite or more than ${sci(CEIL, 1)}$ times $J^*$; dashed: the success threshold).",
-                             "fig:analysis-box", half=True)
-        lines += figure_env([f"{GRAPHICS_PREFIX}{p}-convergence.pdf" for p in plants],
-                             r"Convergence: best $J$ so far against cost evaluations as $(J - J^*)/J^*$, median "
-                             r"(line) and interquartile band (shaded) over the runs of each optimizer, log scale; "
-                             r"dashed: the success threshold.", "fig:analysis-convergence", half=True)
-    lines += [r"\subsection{The paper's claims}",
-              r"\paragraph{``All algorithms lead to stable controllers.''} " + s1, "",
-              r"\paragraph{``CA was the most effective.''} " + s2, "", r"\clearpage", ""]
-    tex = "\n".join(lines) + "\n"
-    write_text(out / "analysis.tex", tex)
-    written.append("analysis.tex")
-
-    summary = {"plants": plants, "best_known": best, "best_known_source": best_src, "statistics": stats,
-               "unstable_runs": unstable, "paper_sets_nyquist_stable": paper_sets,
-               "controllers": [{k: r.get(k) for k in ("plant", "method", "source", "gains", "J", "stable",
-                                                      "spectral_radius", "agree", "Lcm_db", "margins", "worst_J",
-                                                      "worst_case_mode", "worst_case_corners",
-                                                      "worst_case_unstable", "worst_case_seed")}
-                               for r in rob_recs],
-               "claims": {"all_stable": {"confirmed": bool(stable_claim_ok), "unstable_paper_ea_runs": len(ea_unst),
-                                         "paper_ea_runs": len(ea_runs), "fragile_controllers": len(fragile),
-                                         "unstable_controllers": len(unst_ctrl)},
-                          "ca_most_effective": {"confirmed": bool(have_ca and stats["claim_holds"]),
-                                                "holds_on": holds_on}},
-               "meta": meta, "files": sorted(written + ["analysis-summary.json"])}
-    atomic_write_json(out / "analysis-summary.json", encode(summary))
-    return summary
+    s = summarize(stat_recs, rob_recs, meta=meta,
+                  paper_best={p: _best_stable_paper_study(p, theirs[p]) for p in plants},
+                  paper_sets=_paper_sets_stability(plants),
+                  det_flips={p: _det_flip_corners(p, rel) for p in plants},
+                  corner_params={p: _corner_parameters(p) for p in plants})
+    return render(s, stat_recs, rob_recs, out_dir, figures=figures)
