@@ -492,7 +492,7 @@ def _j_table(keys, entries, checks) -> str:
         o = e["optimum"]
         body.append(" & ".join(["", r"\multicolumn{5}{l}{polished optimum (best of all runs, "
                                 f"{ALG_LABEL[o['algorithm']]} run {o['run']})}}", fmt(o["J"], d)]) + r" \\")
-        body.append(" & ".join(["", r"\multicolumn{5}{l}{BLT PI reference (\texttt{toolkit.\_baselines.blt})}",
+        body.append(" & ".join(["", r"\multicolumn{5}{l}{BLT PI reference (\texttt{toolkit.blt})}",
                                 fmt(c["blt_J"], d)]) + r" \\")
         if k < len(keys) - 1:
             body.append(r"\addlinespace")
@@ -538,7 +538,7 @@ def _accuracy_table(keys, entries, checks) -> str:
         body.append(" & ".join(cells) + r" \\")
     header = [r"Plant & $h$ & $J(h)$ & $J(h/2)$ & $J(h/4)$ & order & $J$ limit & err.\ $h$ (\%) & "
               r"err.\ $h/2$ (\%) \\"]
-    cap = ("Accuracy of the study step at each plant's polished optimum (\\texttt{toolkit.\\_cli.convergence\\_rows}, "
+    cap = ("Accuracy of the study step at each plant's polished optimum (\\texttt{toolkit.cli.commands.convergence\\_rows}, "
            "CasADi VM): $J$ at the study step $h$, $h/2$ and $h/4$, the observed order "
            "$\\log_2\\frac{J(h)-J(h/2)}{J(h/2)-J(h/4)}$ (a dash where the differences change sign), the "
            "Richardson limit (with that order, else 2) and the relative error of $J(h)$ and $J(h/2)$ from it.")
@@ -595,7 +595,7 @@ def _stability_table(keys, entries, checks) -> str:
     note = None
     if capped:
         note = ("Nyquist contour radius capped (see the text) for " + ", ".join(tex_escape(k) for k in capped) + ".")
-    cap = ("Closed-loop stability (\\texttt{toolkit.\\_stability.closed\\_loop\\_stable}) of every unit's polished "
+    cap = ("Closed-loop stability (\\texttt{toolkit.loop.stability.closed\\_loop\\_stable}) of every unit's polished "
            "controller, the BLT reference and, where the polished optimum is unstable, the EA point it was polished "
            "from: spectral radius $\\rho$ of "
            "the sampled loop at the study step, the time constant $h/\\ln\\rho$ of its slowest mode (in the plant's "
