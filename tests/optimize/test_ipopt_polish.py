@@ -245,7 +245,7 @@ def test_polish_many_serial_and_on_processes():
     assert [r.fun <= r.fun0 for r in serial] == [True, True]
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as ex:
-        par = polish_many(p, starts, executor=ex)
+        par = polish_many(p, starts, executor=ex, chunks=2)
     for a, b in zip(serial, par):
         assert b.fun == pytest.approx(a.fun, rel=1e-12)
         np.testing.assert_allclose(b.x, a.x, rtol=1e-8, atol=1e-10)

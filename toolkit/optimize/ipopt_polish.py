@@ -517,7 +517,7 @@ def _polish_chunk(problem, starts, kwargs) -> list[OptimizeResult]:
     return [polish(problem, x, **kwargs) for x in starts]
 
 
-def polish_many(problem, starts, executor=None, **kwargs) -> list[OptimizeResult]:
+def polish_many(problem, starts, executor=None, chunks: int | None = None, **kwargs) -> list[OptimizeResult]:
     """:func:`polish` each row of ``starts``; results in order.
 
     Parameters
@@ -528,18 +528,26 @@ def polish_many(problem, starts, executor=None, **kwargs) -> list[OptimizeResult
         Should be a :class:`~concurrent.futures.ProcessPoolExecutor`: Ipopt
         is not safe on several threads of one process (inside a CasADi
         ``"thread"`` map it crashes; this module's lock would serialize
-        Python threads anyway). The starts are split into one chunk per
-        worker, so each worker unpickles ``problem`` and builds its Ipopt
-        solver once per chunk. None: serially in this process.
+        Python threads anyway). The starts are split into ``chunks`` chunks,
+        so each worker unpickles ``problem`` and builds its Ipopt solver once
+        per chunk. None: serially in this process.
+    chunks : int, optional
+        Chunks submitted to ``executor`` (give its number of workers; default
+        the CPU count).
     **kwargs
         Passed to :func:`polish`.
+
+    Returns
+    -------
+    list of OptimizeResult
+        One per row of ``starts``, in order.
     """
     starts = np.atleast_2d(np.asarray(starts, dtype=float))
     if executor is None:
         return _polish_chunk(problem, starts, kwargs)
-    workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
-    chunks = [c for c in np.array_split(starts, min(len(starts), int(workers))) if len(c)]
-    futures = [executor.submit(_polish_chunk, problem, c, kwargs) for c in chunks]
+    n = int(chunks or os.cpu_count() or 1)
+    parts = [c for c in np.array_split(starts, min(len(starts), n)) if len(c)]
+    futures = [executor.submit(_polish_chunk, problem, c, kwargs) for c in parts]
     return [r for fut in futures for r in fut.result()]
 
 
