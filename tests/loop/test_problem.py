@@ -38,7 +38,7 @@ def test_paper_gains_reproduce_table3(problems, paper_gains, key):
 
 @pytest.mark.parametrize("key", PAPER)
 def test_default_step_within_0p1_percent_of_limit(paper_gains, key):
-    from toolkit.cli.commands import convergence_rows
+    from toolkit.analysis.step_accuracy import convergence_rows
     row = convergence_rows(key, paper_gains[key]["ga"])
     print(row)
     assert abs(row["rel_error_at_step"]) < 1e-3

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 import numpy as np
 
+from ..analysis.step_accuracy import convergence_rows
 from ..plants.model import PlantError
 
 __all__ = ["main"]
@@ -60,21 +60,6 @@ def cmd_cost(args):
     for i in range(p.n):
         lines.append(f"  loop {i + 1}: ITSE = {itse[i]:.10g}  ISCO = {isco[i]:.10g}")
     _emit(args, payload, "\n".join(lines))
-
-
-def convergence_rows(plant, gains, step=None, horizon=None):
-    """J at h, h/2, h/4 and the Richardson-extrapolated limit, on CasADi's VM."""
-    from ..loop.problem import Problem
-    base = Problem(plant, step=step, horizon=horizon, backend="vm")
-    h = base.step
-    Js = [base.cost(gains)] + [Problem(plant, step=h / m, horizon=horizon, backend="vm").cost(gains)
-                               for m in (2, 4)]
-    d1, d2 = Js[0] - Js[1], Js[1] - Js[2]
-    order = math.log2(d1 / d2) if d1 * d2 > 0 else float("nan")
-    p_eff = order if math.isfinite(order) and order > 0.5 else 2.0
-    limit = Js[2] + (Js[2] - Js[1]) / (2 ** p_eff - 1)
-    return {"plant": base.plant.key or base.plant.name, "step": h, "J": Js, "order": order,
-            "J_limit": limit, "rel_error_at_step": Js[0] / limit - 1}
 
 
 def cmd_convergence(args):

@@ -24,7 +24,7 @@ They are computed here, from the gains in the result files, and cached in
 ``<results_dir>/checks.json`` (keyed by the plant's digest, the step, the
 horizon and the gains), so regenerating the report recomputes nothing.
 
-* Accuracy of the study step: :func:`toolkit.cli.commands.convergence_rows` at each
+* Accuracy of the study step: :func:`toolkit.analysis.step_accuracy.convergence_rows` at each
   plant's polished optimum (J at ``h``, ``h/2``, ``h/4`` and the Richardson
   limit, CasADi VM).
 * Stability: :func:`toolkit.loop.stability.closed_loop_stable` (sampled-loop
@@ -207,7 +207,7 @@ def _same(a, b) -> bool:
 
 def _task(task: dict) -> dict:
     """One check (top level, so that process pools can pickle it)."""
-    from ..cli.commands import convergence_rows
+    from ..analysis.step_accuracy import convergence_rows
     kind, plant, step, horizon = task["kind"], task["plant"], task["step"], task["horizon"]
     g = np.asarray(task.get("gains", ()), float)
     t0 = time.perf_counter()
