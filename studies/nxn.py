@@ -191,7 +191,7 @@ def resolve_plants(items) -> list[PlantSpec]:
     """Catalogue keys and plant files -> :class:`PlantSpec` (raises PlantError / ValueError)."""
     from toolkit import PlantError, load_plant, plant_names
     from toolkit.plants.nxn import study_horizon
-    from toolkit.plants.registry import _resolve
+    from toolkit.plants.registry import catalogue_key
 
     taken = {k.lower() for k in plant_names()}
     for key in plant_names():
@@ -199,7 +199,7 @@ def resolve_plants(items) -> list[PlantSpec]:
     out: list[PlantSpec] = []
     used: set[str] = set()
     for item in items:
-        key = _resolve(item)
+        key = catalogue_key(item)
         if key is not None:
             spec = PlantSpec(key, None, load_plant(key))
         else:
@@ -208,7 +208,7 @@ def resolve_plants(items) -> list[PlantSpec]:
                 known = ", ".join(plant_names())
                 raise PlantError(f"unknown plant {item!r}; known plants: {known}, or a .toml plant file")
             plant = load_plant(path)  # PlantError with the file, key and problem
-            cat = _resolve(plant.key) if plant.key else None
+            cat = catalogue_key(plant.key) if plant.key else None
             if cat is not None and _same_model(plant, load_plant(cat)):
                 spec = PlantSpec(cat, None, load_plant(cat))
             else:

@@ -11,7 +11,7 @@ from typing import Callable
 
 from .model import Element, Plant, PlantError
 
-__all__ = ["catalogue", "load_plant", "plant_names"]
+__all__ = ["catalogue", "catalogue_key", "load_plant", "plant_names"]
 
 _HUANG = ("Huang, Jeng, Chiang and Pan, 'A direct method for multi-loop PI/PID controller "
           "design', J. Process Control 13 (2003) 769-786 (the paper's ref. [6])")
@@ -70,7 +70,17 @@ def register(key: str, factory: Callable[[], Plant], aliases=()) -> None:
     _FACTORIES[key] = (factory, tuple(aliases))
 
 
-def _resolve(name: str) -> str | None:
+def catalogue_key(name: str) -> str | None:
+    """The catalogue key that ``name`` names (a key or an alias, any case), or None.
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    str or None
+    """
     low = name.strip().lower()
     for key, (_, aliases) in _FACTORIES.items():
         if low == key.lower() or low in (a.lower() for a in aliases):
@@ -99,7 +109,7 @@ def load_plant(spec) -> Plant:
     if isinstance(spec, Plant):
         return spec
     spec = os.fspath(spec)
-    key = _resolve(spec)
+    key = catalogue_key(spec)
     if key is not None:
         factory, aliases = _FACTORIES[key]
         plant = factory()
