@@ -3,7 +3,7 @@
 
 Every (plant, algorithm, run) unit runs the evolutionary algorithm alone (no
 polish) on ``Problem(plant).cost_batch`` for ``--budget`` evaluations, with the
-seed that ``studies/reproduce.py`` gives the same unit (``toolkit.study.runner.unit_seed``
+seed that ``studies/reproduce.py`` gives the same unit (``toolkit.study.unit_seed``
 with ``--seed`` as seed0), so runs 0-4 are exactly the EA runs of the paper
 study. Each evaluation's cost is recorded, so the best cost after ``n``
 evaluations is known exactly for every ``n``. All three algorithms are budget
@@ -37,10 +37,8 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import json
 import math
-import multiprocessing
 import os
 import sys
 import time
@@ -62,21 +60,10 @@ TOL = 0.01
 ALGORITHMS = ("ga", "es", "ca")
 PLANTS = ("WB", "VL", "WW", "OR")
 
-_PROBLEMS: dict = {}
-
-
 def _problem(plant: str):
-    import toolkit
-    if plant not in _PROBLEMS:
-        _PROBLEMS[plant] = toolkit.Problem(plant, workers=1)
-    return _PROBLEMS[plant]
-
-
-def _optimizer(name: str):
-    from toolkit.optimize.cultural import ca
-    from toolkit.optimize.evolution_strategy import es
-    from toolkit.optimize.genetic import ga
-    return {"ga": ga, "es": es, "ca": ca}[name]
+    """The plant's Problem on one CasADi thread (the per-evaluation times are one thread's)."""
+    from toolkit.study import cached_problem
+    return cached_problem(plant, workers=1)
 
 
 def grid(budget: int) -> list[int]:
@@ -86,8 +73,10 @@ def grid(budget: int) -> list[int]:
     return sorted(g | {budget})
 
 
-def run_unit(spec: dict) -> dict:
-    """Run one EA for the whole budget and record the best cost after every evaluation."""
+def run_unit(spec: dict, threads: int = 1) -> dict:
+    """Run one EA for the whole budget and record the best cost after every evaluation
+    (on one CasADi thread whatever ``threads`` the runner offers: the timings are per thread)."""
+    from toolkit import OPTIMIZERS
     from toolkit.optimize.common import clean_costs
 
     problem = _problem(spec["plant"])
@@ -102,7 +91,7 @@ def run_unit(spec: dict) -> dict:
         return J
 
     t0, c0 = time.perf_counter(), time.process_time()
-    res = _optimizer(spec["algorithm"])(fun, problem.bounds, budget=spec["budget"], seed=spec["seed"])
+    res = OPTIMIZERS[spec["algorithm"]](fun, problem.bounds, budget=spec["budget"], seed=spec["seed"])
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     f = np.concatenate(costs)
     X = np.vstack(rows)
@@ -200,7 +189,8 @@ def table(units: list[dict], n: int, runs: int | None = None) -> dict:
 
 def stability(units: list[dict], n: int) -> dict:
     """Sampled spectral radius of every run's best gains after ``n`` evaluations."""
-    from toolkit.loop.stability import STABILITY_TOL, sampled_spectral_radius
+    from toolkit import sampled_spectral_radius
+    from toolkit.loop.stability import STABILITY_TOL
 
     out, cache = {}, {}
     for u in units:
@@ -309,7 +299,7 @@ def report(data: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from toolkit.study.runner import unit_seed
+    from toolkit.study import MemoryStore, Unit, run_units, unit_seed
 
     ap = argparse.ArgumentParser(prog="convergence.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--budget", type=int, default=20000, help="evaluations per run (default 20000)")
@@ -340,17 +330,20 @@ def main(argv=None) -> int:
         # the slow plants first, so that the pool ends together
         order = {"VL": 0, "OR": 1, "WW": 2, "WB": 3}
         specs.sort(key=lambda s: (order.get(s["plant"], 9), s["algorithm"], s["run"]))
-        for p in plants:  # compile (or load) each plant once before forking
+        # compile (or load) each plant's cost here, once, so that the pool's workers load it
+        # from the disk cache instead of compiling it side by side
+        for p in plants:
             _problem(p).cost_batch(np.zeros((1, _problem(p).n_gains)))
-        units, t0 = [], time.perf_counter()
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as ex:
-            futs = [ex.submit(run_unit, s) for s in specs]
-            for k, fu in enumerate(cf.as_completed(futs), 1):
-                u = fu.result()
-                units.append(u)
-                print(f"[{k}/{len(specs)}] {u['plant']} {u['algorithm']} run {u['run']}: "
-                      f"J = {u['J']:.6g} in {u['time']:.1f} s", flush=True)
+        t0 = time.perf_counter()
+
+        def progress(p):
+            u = p.record
+            print(f"[{p.done}/{p.total}] {u['plant']} {u['algorithm']} run {u['run']}: "
+                  f"J = {u['J']:.6g} in {u['time']:.1f} s", flush=True)
+
+        store = MemoryStore()
+        units = run_units([Unit(k, run_unit, s, store, None) for k, s in enumerate(specs)], jobs=args.jobs,
+                          progress=progress)
         wall = time.perf_counter() - t0
         budget = args.budget
         def per_eval(key):

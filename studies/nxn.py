@@ -4,11 +4,12 @@
 Every unit (plant, algorithm, run) runs the evolutionary algorithm with its own
 seed, polishes its best gains with Ipopt and is written to
 ``<out>/<plant>/<algorithm>-<run>.json`` as soon as it finishes
-(:func:`toolkit.study.runner.run_study`: atomic files, resumable; ``--fresh``
-recomputes). Then :mod:`toolkit.report.nxn` checks the results (step accuracy
-and closed-loop stability of the polished controllers, BLT reference) and
-writes ``<report-dir>/nxn/nxn.tex``, its figures and ``summary.json``; the
-report includes that section when the file exists.
+(:func:`toolkit.run_study`: atomic files, resumable; ``--fresh`` recomputes).
+Then the study's check phase (:mod:`toolkit.study.nxn_checks`: step accuracy and
+closed-loop stability of the polished controllers, BLT reference; stored in
+``<out>/checks.json``, resumable) runs, and :mod:`toolkit.report.nxn` writes
+``<report-dir>/nxn/nxn.tex``, its figures and ``summary.json`` from what the study
+stored; the report includes that section when the file exists.
 
 Plants
 ------
@@ -34,27 +35,13 @@ steps, whose generated C takes minutes to compile: the delay lines grow as
 1-2-5 step from 0.05 to 0.2 divides its 0.71 min delay). Even there one cost
 evaluation takes over a millisecond and the VM polish is slow, so the study
 samples TY and A1 at **0.1 min** (6600 and 4800 steps) and OLMR at its
-default 0.05 min. Measured on this repository's 2-core
-machine (shared with other jobs; one thread; CPU ms per cost evaluation):
-
-====  =====  ======  =====  =======================================
-plant  step    N     ms/J   one CA unit (8000 evaluations + polish)
-====  =====  ======  =====  =======================================
-OLMR  0.05    3200   0.36   ~10 s
-TY    0.1     6600   0.66   21 s wall (10 s CPU)
-TY    0.05   13200   1.47   43 s wall (22 s CPU)
-A1    0.1     4800   0.75   27 s wall (14 s CPU)
-A1    0.05    9600   1.63   55 s wall (27 s CPU)
-====  =====  ======  =====  =======================================
-
-so the full default study (18 units on 2 processes) needs a few minutes at
-0.1 and about twice that at 0.05. Off-grid delays make the sampled loop
+default 0.05 min (the measured cost per evaluation and per unit at each step is in the
+README's performance section). Off-grid delays make the sampled loop
 first order in ``h`` (:mod:`toolkit.loop.sampling`), so the step is verified,
 not assumed: for each plant's polished optimum the report lists
-:func:`toolkit.cli.commands.convergence_rows` (J at h, h/2, h/4 and the Richardson
-limit) and the relative error at the study step. At 0.1 min it was -0.07 %
-(TY) and -0.02 % (A1) at the optimum when the step was chosen, below the 0.1 %
-this study aims at. ``--step`` overrides (``--step 0.05`` for every plant, or
+:func:`toolkit.analysis.step_accuracy.convergence_rows` (J at h, h/2, h/4 and the
+Richardson limit) and the relative error at the study step, against the 0.1 % this
+study aims at. ``--step`` overrides (``--step 0.05`` for every plant, or
 ``--step TY=0.05,A1=0.05``); other plants use their default step.
 
 Examples::
@@ -79,7 +66,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit.cli.args import Parser, names, nonneg_int, positive_int, run_with_progress  # noqa: E402
+from toolkit.cli.args import Parser, clock, names, nonneg_int, positive_int, run_with_progress  # noqa: E402
 
 DEFAULT_PLANTS = ("OLMR", "TY", "A1")
 DEFAULT_RUNS = 2
@@ -139,8 +126,8 @@ def _steps(text: str):
 
 
 def parser() -> argparse.ArgumentParser:
-    from toolkit.optimize.common import DEFAULT_BUDGET
-    from toolkit.study.runner import ALGORITHMS
+    from toolkit import DEFAULT_BUDGET
+    from toolkit import PAPER_ALGORITHMS as ALGORITHMS
 
     algs = {a: a for a in ALGORITHMS}
     ap = Parser(prog="nxn.py", description=__doc__.split("\n\n")[0])
@@ -259,9 +246,9 @@ def study_steps(specs, override=None) -> dict[str, float]:
 def main(argv=None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
-    from toolkit import PlantError
-    from toolkit.optimize.common import DEFAULT_BUDGET
-    from toolkit.study.runner import run_study, versions, write_study_meta
+    from toolkit import DEFAULT_BUDGET, PlantError, run_study
+    from toolkit.study import versions, write_study_meta
+    from toolkit.study.nxn_checks import describe, run_checks
 
     try:
         specs = resolve_plants(args.plants)
@@ -313,14 +300,24 @@ def main(argv=None) -> int:
     meta = write_study_meta(meta_path, meta, ("plants", "steps", "algorithms", "runs", "budget", "seed0",
                                               "polish_options", "stability"), state["computed"])
 
+    def check_line(p):
+        if p.skipped:
+            return None
+        return (f"check {p.unit.key[1]}: {describe(p.unit.spec, p.record)} ({p.record['seconds']:.1f} s); "
+                f"elapsed {clock(p.elapsed)}")
+
+    checks = {}
+    rc, _, _ = run_with_progress(None, lambda progress: checks.update(run_checks(
+        out, meta, jobs=jobs, fresh=args.fresh, progress=progress)), line=check_line, what="checks")
+    if rc:
+        return rc
+    print(f"checks: {checks['computed']} computed, the others from {out / 'checks.json'} "
+          f"({checks['seconds']:.1f} s)", flush=True)
+
     if not args.no_report:
         from toolkit.report.nxn import generate
         t1 = time.perf_counter()
-        try:
-            summary = generate(out, args.report_dir, meta=meta, jobs=jobs, log=lambda m: print(m, flush=True))
-        except KeyboardInterrupt:
-            print(f"\nreport interrupted; the study's results are kept in {out}", file=sys.stderr)
-            return 130
+        summary = generate(out, args.report_dir, meta=meta)
         print(f"report: {len(summary['files'])} files in {Path(args.report_dir) / 'nxn'} "
               f"({time.perf_counter() - t1:.1f} s)", flush=True)
     return 0

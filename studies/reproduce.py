@@ -3,10 +3,12 @@
 
 Each unit (plant, algorithm, run) runs the evolutionary algorithm with its own
 seed, polishes its best gains with Ipopt and is written to
-``<out>/<plant>/<algorithm>-<run>.json`` as soon as it finishes. Running the
-command again resumes: finished units are not recomputed (``--fresh`` does).
-Then ``toolkit.report.paper`` writes the tables, figures and ``numbers.tex`` into
-``--report-dir``.
+``<out>/<plant>/<algorithm>-<run>.json`` as soon as it finishes
+(:func:`toolkit.run_study`). Then the robustness phase analyzes every controller the
+report tabulates (:mod:`toolkit.study.tabulated`, stored in
+``<out>/report-robustness.json``). Running the command again resumes both: what is
+finished is not recomputed (``--fresh`` does). Then ``toolkit.report.paper`` writes
+the tables, figures and ``numbers.tex`` into ``--report-dir``; it only reads the study.
 
 Examples::
 
@@ -28,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit.cli.args import (Parser, add_stability_flags, names, nonneg_int, positive_int,  # noqa: E402
+from toolkit.cli.args import (Parser, add_stability_flags, clock, names, nonneg_int, positive_int,  # noqa: E402
                               run_with_progress, stability_mode)
 
 QUICK_BUDGET = 2000
@@ -38,9 +40,8 @@ QUICK_POLISH = {"max_iter": 12}
 
 
 def parser() -> argparse.ArgumentParser:
-    from toolkit import PAPER_PLANTS, plant_names
-    from toolkit.optimize.common import DEFAULT_BUDGET
-    from toolkit.study.runner import ALGORITHMS
+    from toolkit import DEFAULT_BUDGET, PAPER_PLANTS, plant_names
+    from toolkit import PAPER_ALGORITHMS as ALGORITHMS
 
     plant_keys = {k.lower(): k for k in plant_names()}
     algs = {a: a for a in ALGORITHMS}
@@ -71,10 +72,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
-    from toolkit.optimize.common import DEFAULT_BUDGET
-    from toolkit.study.runner import run_study, versions, write_study_meta
-
-    from toolkit import load_plant
+    from toolkit import DEFAULT_BUDGET, load_plant, run_study
+    from toolkit.study import versions, write_study_meta
+    from toolkit.study.tabulated import ROB_CORNERS, ROB_CORNERS_QUICK, run_robustness
     for p in args.plants:
         if load_plant(p).shape != (2, 2):
             ap.error(f"plant {p!r} is not 2x2; the study and its report (Tables I-II) are for 2x2 plants")
@@ -93,16 +93,32 @@ def main(argv=None) -> int:
         stability=stability))
     if rc:
         return rc
+    corners = ROB_CORNERS_QUICK if args.quick else ROB_CORNERS
+    rob = {}
+
+    def robustness_line(p):
+        if p.skipped:
+            return None
+        return (f"[robustness {p.done}/{p.total}] {p.unit.key[1]}: {'stable' if p.record['stable'] else 'UNSTABLE'}, "
+                f"worst J {p.record['J_worst_20pct']:.6g} ({p.record['seconds']:.1f} s); elapsed {clock(p.elapsed)}")
+
+    rc, _, _ = run_with_progress(None, lambda progress: rob.update(run_robustness(
+        out, corners=corners, jobs=jobs, fresh=args.fresh, progress=progress)),
+        line=robustness_line, what="robustness analyses")
+    if rc:
+        return rc
 
     meta_path = out / "study.json"
     meta = {"plants": args.plants, "algorithms": args.algorithms, "runs": runs, "budget": budget,
             "seed0": args.seed, "polish_options": QUICK_POLISH if args.quick else {}, "stability": stability,
             "jobs": min(jobs, total), "quick": bool(args.quick),
             "wall_time": wall, "computed_units": state["computed"], "units": total,
+            "robustness": dict(rob, corners=corners),
             "finished_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "argv": sys.argv[1:] if argv is None else list(argv), "versions": versions()}
     meta = write_study_meta(meta_path, meta, ("plants", "algorithms", "runs", "budget", "seed0",
-                                              "polish_options", "stability"), state["computed"])
+                                              "polish_options", "stability"), state["computed"] + rob["computed"],
+                            timing=("wall_time", "jobs", "computed_units", "finished_at", "robustness"))
 
     if not args.no_report:
         from toolkit.report.paper import generate

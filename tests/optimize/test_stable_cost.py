@@ -69,7 +69,7 @@ def test_astronomical_costs_are_penalized_without_a_verdict(vl):
 def test_guarded_ga_ends_stable_and_is_reproducible(vl):
     """Short runs (budget 1500, the seed whose plain run ends unstable at budget 8000)."""
     from toolkit.optimize.genetic import ga
-    from toolkit.study.runner import unit_seed
+    from toolkit.study import unit_seed
     seed = unit_seed(0, "VL", "ga", 4)
     g = StableCost(vl)
     res = ga(g, vl.bounds, budget=1500, seed=seed)

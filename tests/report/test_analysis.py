@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import re
@@ -14,9 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolkit.report.analysis import decode, encode
-from toolkit.study.runner import SCHEMA as STUDY_SCHEMA
-from toolkit.study.runner import atomic_write_json
+import toolkit.study.analysis_study as mod
+from toolkit.study.store import decode, encode
+from toolkit.study import SCHEMA as STUDY_SCHEMA
+from toolkit.study import atomic_write_json
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "studies" / "analysis.py"
@@ -24,13 +24,6 @@ PY = sys.executable
 PLANT = "WW"   # the cheapest paper plant
 N_STAT = 3 * 5  # --quick: 3 runs x 5 optimizers
 N_ROB = 9       # GA, ES, CA, polished, ZN, BLT, DE, CMA-ES, paper CA
-
-
-def _analysis_module():
-    spec = importlib.util.spec_from_file_location("analysis_study", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _run(args, cwd):
@@ -56,10 +49,10 @@ def quick(tmp_path_factory):
 def test_encode_decode_roundtrip():
     v = {"a": math.inf, "b": [-math.inf, 1.5, np.float64(2.0)], "c": np.array([1.0, np.inf]), "d": "x",
          "e": None, "f": np.bool_(True)}
-    text = json.dumps(encode(v), allow_nan=False)
+    text = json.dumps(encode(v, "string"), allow_nan=False)
     back = decode(json.loads(text))
     assert back == {"a": math.inf, "b": [-math.inf, 1.5, 2.0], "c": [1.0, math.inf], "d": "x", "e": None, "f": True}
-    assert math.isnan(decode(json.loads(json.dumps(encode(float("nan"))))))
+    assert math.isnan(decode(json.loads(json.dumps(encode(float("nan"), "string")))))
 
 
 # ------------------------------------------------------------------ end to end
@@ -147,7 +140,6 @@ def _fake_stat(plant, alg, run, J, gains):
 def test_method_specs_take_paper_study_best_runs_when_present(tmp_path):
     from toolkit import Problem
     from toolkit.plants import paper
-    mod = _analysis_module()
     step = Problem(PLANT).step
     g = paper.gains(PLANT, "ca")
     ours = [_fake_stat(PLANT, a, r, 100.0 + r, g + 0.01 * r) for a in ("ga", "es", "ca", "de", "cmaes")
@@ -172,11 +164,10 @@ def test_method_specs_take_paper_study_best_runs_when_present(tmp_path):
 
 
 def test_robustness_cache_key(tmp_path):
-    mod = _analysis_module()
     spec = dict(out_dir=str(tmp_path), plant=PLANT, method="zn", source="x", gains=[0.1, 0.2, 0.0, -0.1, -0.2, 0.0],
                 polish_start=None, polish_options={}, corners=4, corner_seed=0, threads=1)
     rec = decode(json.loads(json.dumps(encode({"schema": mod.SCHEMA, "kind": "robustness",
-                                               "key": mod.robustness_key(spec)}))))
+                                               "key": mod.robustness_key(spec)}, "string"))))
     assert mod._robustness_finished(rec, spec)
     for change in ({"corners": 8}, {"corners": "all"}, {"corner_seed": 1}, {"gains": [0.1] * 6}):
         assert not mod._robustness_finished(rec, {**spec, **change})

@@ -16,7 +16,8 @@ import pytest
 
 from toolkit import PlantError, Problem, default_step, load_plant
 from toolkit.report.paper import fmt
-from toolkit.study.runner import _finished, load_results, plant_digest
+from toolkit.study import load_results, plant_digest
+from toolkit.study.tuning_study import finished as _finished
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -251,7 +252,7 @@ def test_bad_arguments_one_line_exit_2(args, tmp_path):
 
 def test_capped_frequency_grid_agrees(study):
     """The grid cap used for plants with huge Nyquist grids (A1) changes neither BLT nor a verdict."""
-    from toolkit.report.nxn import blt_reference, nyquist_cap, stability
+    from toolkit.study.nxn_checks import blt_reference, nyquist_cap, stability
     plant = load_plant(study["plant"])
     assert nyquist_cap(plant) is None and nyquist_cap(plant, 8000) is not None
     full, capped = blt_reference(plant), blt_reference(plant, max_points=8000)

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from toolkit.plants import paper
-from toolkit.report.paper import DAGGER, ROB_CORNERS, ROB_CORNERS_QUICK, ROB_FILE, fmt, generate
-from toolkit.study.runner import atomic_write_json, load_results, read_unit, run_study
+from toolkit.report.paper import DAGGER, fmt, generate
+from toolkit.study import atomic_write_json, load_results, run_study
+from toolkit.study.tabulated import ROB_CORNERS_QUICK, ROB_FILE, run_robustness
 
 ROOT = Path(__file__).resolve().parents[2]
 PLANTS = ["WB", "WW"]
@@ -56,6 +57,7 @@ def generated(tmp_path_factory):
     base = tmp_path_factory.mktemp("rep")
     out = base / "results"
     run_study(out, PLANTS, ["ga", "es", "ca"], runs=2, budget=60, seed0=0, polish_options={"max_iter": 3})
+    run_robustness(out, corners=ROB_CORNERS_QUICK)
     gen = base / "generated"
     summary = generate(out, gen, meta={"wall_time": 12.5, "jobs": 1, "quick": True})
     return base, gen, summary
@@ -288,33 +290,14 @@ def test_unstable_runs_marked_and_not_best(generated, tmp_path):
     assert m["StableRunsWW"] == "5" and r"\dagger" not in m["JpolWW"]
 
 
-def test_robustness_cache_reused(generated, tmp_path, monkeypatch):
+def test_report_only_reads_the_robustness_figures(generated, tmp_path, monkeypatch):
+    """The report computes nothing: without the study's robustness store it says what to run."""
     import toolkit.analysis.controller
-    calls = []
-
-    def fake(problem, gains, worst_case="sample", n=32, seed=0):
-        calls.append((problem.plant.key, tuple(gains), n, seed))
-        return {"J": 1.0, "stable": True, "spectral_radius": 0.99, "nyquist_stable": True, "Lcm_db": 1.0,
-                "margins": [{"gain_margin_db": float("inf"), "phase_margin_deg": 60.0}] * 2,
-                "J_worst_20pct": float("inf"), "worst_case_corners": n, "worst_case_unstable": 1}
-
-    monkeypatch.setattr(toolkit.analysis.controller, "analyze", fake)
-    # the fixture's cache: nothing to compute
+    monkeypatch.setattr(toolkit.analysis.controller, "analyze", lambda *a, **k: pytest.fail("the report computed"))
     res = _copy_results(generated, tmp_path / "res")
-    generate(res, tmp_path / "g0", meta={"quick": True}, figures=False, jobs=1)
-    assert calls == []
-    # without the cache every distinct controller is analyzed once, then read back
+    generate(res, tmp_path / "g0", meta={"quick": True}, figures=False)
+    with pytest.raises(FileNotFoundError, match="robustness"):
+        generate(res, tmp_path / "g1", meta={"quick": False}, figures=False)  # the full study's corners
     res = _copy_results(generated, tmp_path / "res2", keep_cache=False)
-    s = generate(res, tmp_path / "g1", meta={"quick": True}, figures=False, jobs=1)
-    n = len(calls)
-    assert 0 < n <= 14 and s["robustness_timing"]["computed"] == n
-    assert {c[2] for c in calls} == {ROB_CORNERS_QUICK} and {c[3] for c in calls} == {0}
-    cache = read_unit(res / ROB_FILE)
-    assert len(cache["entries"]) == n and not list(res.glob(".*.tmp"))
-    s = generate(res, tmp_path / "g2", meta={"quick": True}, figures=False, jobs=1)
-    assert len(calls) == n and s["robustness_timing"]["cached"] == 14
-    assert (tmp_path / "g2" / "robustness.tex").read_text() == (tmp_path / "g1" / "robustness.tex").read_text()
-    assert r"$\infty$" in (tmp_path / "g2" / "robustness.tex").read_text()  # inf survives the cache
-    # other settings (the full study's corners) are other keys
-    generate(res, tmp_path / "g3", meta={"quick": False}, figures=False, jobs=1)
-    assert len(calls) == 2 * n and {c[2] for c in calls[n:]} == {ROB_CORNERS}
+    with pytest.raises(FileNotFoundError, match="run the study again"):
+        generate(res, tmp_path / "g2", meta={"quick": True}, figures=False)

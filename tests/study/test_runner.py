@@ -1,235 +1,152 @@
-"""The study runner: seeds, atomic result files, resume, determinism, interruption, CLI."""
+"""The one study runner: units, stores, resume, executors, the thread decision, interruption."""
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import multiprocessing
+import math
 import os
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from toolkit.study.runner import (SCHEMA, atomic_write_json, load_results, read_unit, run_study, unit_path,
-                            unit_seed)
+from toolkit.study import FileStore, KeyedStore, MemoryStore, Runner, Unit, read_unit, run_units, worker_threads
+from toolkit.study.runner import ORPHAN_POLL
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
-# tiny units: Wardle-Wood (cheapest to load), 60 evaluations, 3 Ipopt iterations
-TINY = dict(plants=["WW"], algorithms=["ga", "ca"], runs=2, budget=60, polish_options={"max_iter": 3})
 
 
-def _strip(rec: dict) -> dict:
-    """A record without what legitimately differs between two identical runs."""
-    rec = dict(rec)
-    rec.pop("wall_time", None)
-    return rec
+def square(spec, threads=1):
+    """A unit: the record of ``spec["x"]`` (non-finite for x < 0), with the threads it got."""
+    x = spec["x"]
+    return {"x": x, "y": x * x if x >= 0 else math.inf, "threads": threads}
 
 
-def _files(out) -> dict[Path, int]:
-    return {p: p.stat().st_mtime_ns for p in sorted(Path(out).glob("*/*.json"))}
+def _units(tmp_path, xs, store=None, matches=None):
+    store = store or FileStore()
+    return [Unit(("u", x), square, {"x": x}, store,
+                 tmp_path / f"{x}.json" if isinstance(store, FileStore) else str(x), matches) for x in xs]
 
 
-# ------------------------------------------------------------------ seeds and files
-def test_unit_seed_depends_only_on_identity():
-    s = unit_seed(0, "WB", "ga", 0)
-    assert s == unit_seed(0, "WB", "ga", 0)
-    assert isinstance(s, int) and 0 <= s < 2**63
-    others = {unit_seed(0, "WB", "ga", 1), unit_seed(0, "WB", "es", 0), unit_seed(0, "VL", "ga", 0),
-              unit_seed(1, "WB", "ga", 0)}
-    assert s not in others and len(others) == 4
-
-
-def test_atomic_write_json_roundtrip_and_no_tmp(tmp_path):
-    path = tmp_path / "a" / "x.json"
-    atomic_write_json(path, {"v": np.float64(1.5), "arr": np.arange(3), "inf": float("inf")})
-    assert json.loads(path.read_text()) == {"v": 1.5, "arr": [0, 1, 2], "inf": None}
-    assert [p.name for p in path.parent.iterdir()] == ["x.json"]
-
-
-def test_atomic_write_json_failure_keeps_old_file(tmp_path, monkeypatch):
-    path = tmp_path / "x.json"
-    atomic_write_json(path, {"v": 1})
-
-    def boom(src, dst):
-        raise OSError("disk full")
-
-    monkeypatch.setattr(os, "replace", boom)
-    with pytest.raises(OSError):
-        atomic_write_json(path, {"v": 2})
-    monkeypatch.undo()
-    assert json.loads(path.read_text()) == {"v": 1}
-    assert [p.name for p in tmp_path.iterdir()] == ["x.json"]
-
-
-def test_read_unit_rejects_garbage(tmp_path):
-    p = tmp_path / "x.json"
-    p.write_text('{"plant": "WW", "J": 1')  # truncated
-    assert read_unit(p) is None
-    assert read_unit(tmp_path / "missing.json") is None
-
-
-def test_bad_arguments(tmp_path):
-    with pytest.raises(ValueError):
-        run_study(tmp_path, ["WW"], ["pso"], runs=1, budget=10)
-    with pytest.raises(ValueError):
-        run_study(tmp_path, ["WW"], ["ga"], runs=0, budget=10)
-    with pytest.raises(ValueError):
-        run_study(tmp_path, ["WW"], ["ga"], runs=1, budget=0)
-    with pytest.raises(Exception):
-        run_study(tmp_path, ["NOPE"], ["ga"], runs=1, budget=10)
-
-
-# ------------------------------------------------------------------ one small study
-@pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("study")
+def test_serial_records_in_unit_order_and_files_written(tmp_path):
     events = []
-    recs = run_study(out, seed0=7, progress=events.append, **TINY)
-    return out, recs, events
+    recs = run_units(_units(tmp_path, [3, 1, 2]), progress=events.append, order=lambda u: u.spec["x"])
+    assert [r["x"] for r in recs] == [3, 1, 2]  # results in unit order
+    assert [e.unit.spec["x"] for e in events] == [1, 2, 3]  # computed in submission order
+    assert [e.done for e in events] == [1, 2, 3] and events[-1].remaining == 0.0
+    assert all(not e.skipped and e.total == 3 for e in events)
+    assert read_unit(tmp_path / "2.json") == {"x": 2, "y": 4, "threads": worker_threads(1)}
 
 
-def test_files_and_fields(study):
-    out, recs, _ = study
-    assert len(recs) == 4
-    assert sorted(p.relative_to(out).as_posix() for p in _files(out)) == [
-        "WW/ca-0.json", "WW/ca-1.json", "WW/ga-0.json", "WW/ga-1.json"]
-    for r in recs:
-        assert r == read_unit(unit_path(out, r["plant"], r["algorithm"], r["run"]))
-        assert r["schema"] == SCHEMA and r["budget"] == 60 and r["nfev"] <= 60
-        assert r["seed"] == unit_seed(7, r["plant"], r["algorithm"], r["run"]) and r["seed0"] == 7
-        assert len(r["gains"]) == 6 and len(r["polished_gains"]) == 6
-        assert r["J_polished"] <= r["J"]
-        assert r["history"][-1][0] == r["nfev"]
-        # the EA's best is J unless nothing stable was found (then it is the guard's penalty)
-        assert r["history"][-1][1] == pytest.approx(r["J"] if r["stable_ea"] else r["history"][-1][1])
-        assert r["stability"] == "require" and isinstance(r["stable"], bool)
-        assert r["guard"]["checks"] >= r["guard"]["rejected"] >= 0
-        assert r["spectral_radius"] > 0
-        assert r["step"] > 0 and r["horizon"] == 500
-        assert {"status", "iterations", "success"} <= set(r["polish"])
-        assert {"ea", "polish", "total"} <= set(r["wall_time"])
-        assert {"python", "numpy", "scipy", "casadi", "toolkit", "platform"} <= set(r["versions"])
-    assert not list(Path(out).glob("*/.*.tmp"))
-
-
-def test_progress(study):
-    _, recs, events = study
-    assert [e.done for e in events] == [1, 2, 3, 4]
-    assert all(e.total == 4 and not e.skipped for e in events)
-    best = np.minimum.accumulate([e.J for e in events])
-    assert [e.best for e in events] == pytest.approx(list(best))
-    assert events[-1].remaining == 0.0
-    assert all(e.elapsed >= 0 for e in events)
-
-
-def test_resume_recomputes_nothing(study):
-    out, recs, _ = study
-    before = _files(out)
+def test_resume_matches_and_fresh(tmp_path):
+    run_units(_units(tmp_path, [1, 2]))
+    before = {p: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
     events = []
-    again = run_study(out, seed0=7, progress=events.append, **TINY)
-    assert _files(out) == before
-    assert all(e.skipped for e in events)
-    assert again == recs
-
-
-def test_changed_budget_or_corrupt_file_is_recomputed(tmp_path):
-    out = tmp_path / "r"
-    run_study(out, seed0=1, **TINY)
-    before = _files(out)
-    bad = unit_path(out, "WW", "ga", 1)
-    bad.write_text(bad.read_text()[:50])  # a torn file (not one we would write, but be safe)
-    stale = bad.parent / ".ga-0.json.999999999.tmp"
-    stale.write_text("{")
+    again = run_units(_units(tmp_path, [1, 2, 3]), progress=events.append)
+    assert [e.skipped for e in events] == [True, True, False] and [r["y"] for r in again] == [1, 4, 9]
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items())
+    # a stored record that does not match the unit's identity is recomputed
     events = []
-    run_study(out, seed0=1, progress=events.append, **TINY)
-    assert [(e.algorithm, e.run) for e in events if not e.skipped] == [("ga", 1)]
-    after = _files(out)
-    assert {p for p in after if after[p] != before[p]} == {bad}
-    assert not stale.exists()
-    # another budget: everything is recomputed
+    run_units(_units(tmp_path, [1, 2], matches=lambda rec: rec["x"] != 2), progress=events.append)
+    assert [e.skipped for e in events] == [True, False]
     events = []
-    run_study(out, seed0=1, progress=events.append, **dict(TINY, budget=61))
+    run_units(_units(tmp_path, [1, 2]), fresh=True, progress=events.append)
     assert not any(e.skipped for e in events)
 
 
-def test_fresh_recomputes_identically(study):
-    out, recs, _ = study
-    before = _files(out)
+def test_stores_and_their_codecs(tmp_path):
+    keyed = KeyedStore(tmp_path / "k.json", "test-1", nonfinite="string")
+    recs = run_units(_units(tmp_path, [-1, 2], keyed))
+    assert recs[0]["y"] == math.inf  # what the store gives back
+    data = json.loads((tmp_path / "k.json").read_text())
+    assert data["schema"] == "test-1" and data["entries"]["-1"]["y"] == "inf"
     events = []
-    again = run_study(out, seed0=7, fresh=True, progress=events.append, **TINY)
-    assert not any(e.skipped for e in events)
-    after = _files(out)
-    assert all(after[p] != before[p] for p in before)
-    assert [_strip(r) for r in again] == [_strip(r) for r in recs]
+    again = run_units(_units(tmp_path, [-1, 2], KeyedStore(tmp_path / "k.json", "test-1", nonfinite="string")),
+                      progress=events.append)
+    assert all(e.skipped for e in events) and again == recs
+    # a file store writes null for inf; a memory store keeps nothing
+    assert run_units(_units(tmp_path, [-1]))[0]["y"] is None
+    mem = MemoryStore()
+    assert run_units(_units(tmp_path, [-2], mem))[0]["y"] == math.inf
+    assert not (tmp_path / "-2.json").exists()
 
 
-def test_same_seed_identical_files_other_dir(study, tmp_path):
-    out, recs, _ = study
-    other = run_study(tmp_path, seed0=7, **TINY)
-    assert [_strip(r) for r in other] == [_strip(r) for r in recs]
-    for p in _files(out):
-        a = json.loads(p.read_text())
-        b = json.loads((tmp_path / p.relative_to(out)).read_text())
-        assert _strip(a) == _strip(b)
-    different = run_study(tmp_path / "s8", seed0=8, **dict(TINY, algorithms=["ga"], runs=1))
-    assert different[0]["seed"] != recs[0]["seed"]
+def test_passed_executor_is_used_and_left_open(tmp_path):
+    with cf.ThreadPoolExecutor(2) as ex:
+        recs = run_units(_units(tmp_path, [1, 2, 3]), executor=ex, jobs=2)
+        assert ex.submit(int, 7).result() == 7
+    assert [r["y"] for r in recs] == [1, 4, 9]
+    # the thread decision: the CPU count of the machine over the workers sharing it
+    assert {r["threads"] for r in recs} == {max(1, (os.cpu_count() or 1) // 2)}
+    assert [read_unit(tmp_path / f"{x}.json")["y"] for x in (1, 2, 3)] == [1, 4, 9]  # the parent wrote them
 
 
-def test_process_pool_executor_matches_serial(study, tmp_path):
-    out, recs, _ = study
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(2, mp_context=ctx) as ex:
-        par = run_study(tmp_path, seed0=7, executor=ex, jobs=2, **TINY)
-    assert all(r["threads"] == max(1, (os.cpu_count() or 1) // 2) for r in par)
-    strip = lambda r: {k: v for k, v in _strip(r).items() if k != "threads"}
-    assert [strip(r) for r in par] == [strip(r) for r in recs]
+def test_worker_threads():
+    cpus = os.cpu_count() or 1
+    assert worker_threads() == cpus and worker_threads(1) == cpus
+    assert worker_threads(2) == max(1, cpus // 2) and worker_threads(10 * cpus) == 1
 
 
-# ------------------------------------------------------------------ interruption
-_SCRIPT = textwrap.dedent("""
-    import sys, time
-    from toolkit.study.runner import run_study
-    if __name__ == "__main__":
-        run_study(sys.argv[1], ["WW"], ["ga"], runs=12, budget=60, seed0=3,
-                  polish_options={"max_iter": 3}, progress=lambda p: time.sleep(0.3))
-""")
+def test_a_failing_unit_stops_the_run_and_keeps_the_finished(tmp_path):
+    units = _units(tmp_path, [1, 2]) + [Unit(("u", "bad"), square, {"x": None}, FileStore(), tmp_path / "bad.json")]
+    with Runner() as runner, pytest.raises(TypeError):
+        runner.run(units)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["1.json", "2.json"]
 
 
-def test_killed_study_keeps_finished_units_and_resumes(tmp_path):
-    out = tmp_path / "killed"
-    script = tmp_path / "run.py"
-    script.write_text(_SCRIPT)
-    proc = subprocess.Popen([PY, str(script), str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_study_stops_its_pool_and_says_how_to_resume(tmp_path, sig):
+    """Ctrl-C or SIGTERM of a study on the default pool: exit 130, one line on how to resume,
+    every finished unit kept whole, the pool's workers gone."""
+    out = tmp_path / "res"
+    cmd = [PY, str(ROOT / "studies" / "reproduce.py"), "--plants", "WW", "--algorithms", "ga", "--runs", "12",
+           "--budget", "60", "--jobs", "2", "--out", str(out), "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.time() + 60
-        while len(list(out.glob("WW/*.json"))) < 2:
-            assert proc.poll() is None, "the study ended before it could be killed"
-            assert time.time() < deadline
-            time.sleep(0.02)
+        deadline = time.time() + 120
+        while not list(out.glob("WW/*.json")):
+            assert proc.poll() is None and time.time() < deadline
+            time.sleep(0.05)
+        workers = [c for c in _children(proc.pid)]
+        assert workers, "the study runs no pool"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1].endswith("run the same command again to resume")
+    assert "Traceback" not in err
+    kept = sorted(out.glob("WW/*.json"))
+    assert 1 <= len(kept) < 12 and all(read_unit(p)["J_polished"] is not None for p in kept)
+    deadline = time.time() + 10
+    while any(_running(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_running(w) for w in workers), "the pool's workers kept running"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_pool_workers_of_a_killed_study_leave(tmp_path, start_study):
+    """SIGKILL of the parent (no chance to stop its pool): the workers notice and exit."""
+    proc = start_study(tmp_path / "orphans", 1, jobs=2)
+    try:
+        workers = [c for c in _children(proc.pid) if _running(c)]
+        assert workers, "the study runs no pool"
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-    kept = _files(out)
-    assert 2 <= len(kept) < 12
-    for p in kept:  # every file there is complete
-        assert read_unit(p)["J_polished"] is not None
-    events = []
-    recs = run_study(out, ["WW"], ["ga"], runs=12, budget=60, seed0=3, polish_options={"max_iter": 3},
-                     progress=events.append)
-    after = _files(out)
-    assert all(after[p] == kept[p] for p in kept), "a finished unit was recomputed"
-    assert sum(e.skipped for e in events) == len(kept)
-    assert len(after) == 12 and not list(out.glob("WW/.*.tmp"))
-    clean = run_study(tmp_path / "clean", ["WW"], ["ga"], runs=12, budget=60, seed0=3,
-                      polish_options={"max_iter": 3})
-    assert [_strip(r) for r in recs] == [_strip(r) for r in clean]
+    deadline = time.time() + 10 * ORPHAN_POLL + 10
+    while any(_running(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_running(w) for w in workers), "orphaned workers kept running"
+
+
 
 
 def _children(pid: int) -> list[int]:
@@ -249,100 +166,3 @@ def _running(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
     except OSError:
         return False
-
-
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
-def test_pool_workers_of_a_killed_study_leave(tmp_path):
-    """SIGKILL of the parent (no chance to stop its pool): the workers notice and exit."""
-    out = tmp_path / "orphans"
-    script = tmp_path / "run.py"
-    script.write_text(_SCRIPT.replace("polish_options=", "jobs=2, polish_options="))
-    proc = subprocess.Popen([PY, str(script), str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 120
-        while not list(out.glob("WW/*.json")):
-            assert proc.poll() is None and time.time() < deadline
-            time.sleep(0.05)
-        workers = [c for c in _children(proc.pid) if _running(c)]
-        assert workers, "the study runs no pool"
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-    import toolkit.study.runner as study_module
-    deadline = time.time() + 10 * getattr(study_module, "ORPHAN_POLL", 1.0) + 10
-    while any(_running(w) for w in workers) and time.time() < deadline:
-        time.sleep(0.1)
-    assert not any(_running(w) for w in workers), "orphaned workers kept running"
-
-
-def test_interrupt_swallowed_inside_polish_writes_nothing(tmp_path, monkeypatch):
-    """CasADi turns a Ctrl-C during Ipopt into a failed solve; the unit must not be recorded."""
-    import toolkit.optimize.ipopt_polish as polish_module
-    real = polish_module.polish
-
-    def interrupted_polish(problem, x0, **kw):
-        try:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(1)
-        except KeyboardInterrupt:
-            pass  # swallowed, as CasADi/Ipopt do
-        return real(problem, x0, **kw)
-
-    monkeypatch.setattr(polish_module, "polish", interrupted_polish)
-    with pytest.raises(KeyboardInterrupt):
-        run_study(tmp_path, ["WW"], ["ga"], runs=2, budget=60, polish_options={"max_iter": 3})
-    assert list(tmp_path.rglob("*.json")) == [] and list(tmp_path.rglob(".*.tmp")) == []
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
-
-
-# ------------------------------------------------------------------ CLI
-@pytest.mark.parametrize("args", [["--runs", "0"], ["--plants", "WB,XX"], ["--algorithms", "ga,pso"],
-                                  ["--nonsense"]])
-def test_cli_bad_arguments_one_line_exit_2(args):
-    r = subprocess.run([PY, str(ROOT / "studies" / "reproduce.py"), *args], capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 2
-    assert len(r.stderr.strip().splitlines()) == 1 and "error" in r.stderr
-    assert r.stdout == ""
-
-
-def test_cli_runs_and_resumes(tmp_path):
-    cmd = [PY, str(ROOT / "studies" / "reproduce.py"), "--plants", "WW", "--algorithms", "ca", "--runs", "1",
-           "--budget", "60", "--jobs", "1", "--out", str(tmp_path / "res"), "--no-report"]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert "[1/1] WW ca run 0: J = " in r.stdout and "total wall time" in r.stdout
-    meta = json.loads((tmp_path / "res" / "study.json").read_text())
-    assert meta["units"] == 1 and meta["computed_units"] == 1 and meta["wall_time"] > 0
-    r2 = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert r2.returncode == 0 and "already done" in r2.stdout
-    meta2 = json.loads((tmp_path / "res" / "study.json").read_text())
-    assert meta2["wall_time"] == meta["wall_time"]  # a pure resume keeps the computing run's time
-    assert len(load_results(tmp_path / "res")) == 1
-
-
-def test_stability_mode_is_recorded_and_part_of_a_finished_unit(study, tmp_path):
-    """The paper's plain cost (stability="ignore") gives records of their own: a study asked in
-    the other mode recomputes them, and a bad mode is refused."""
-    out, recs, _ = study
-    plain = run_study(tmp_path, seed0=7, stability="ignore", **TINY)
-    assert all(r["stability"] == "ignore" and r["guard"] is None for r in plain)
-    assert all(isinstance(r["stable"], bool) and isinstance(r["stable_ea"], bool) for r in plain)
-    again = run_study(tmp_path, seed0=7, **TINY)                       # stability="require"
-    assert all(r["stability"] == "require" for r in again)
-    assert [r["J_polished"] for r in again] == [r["J_polished"] for r in recs]
-    with pytest.raises(ValueError, match="stability"):
-        run_study(tmp_path, seed0=7, stability="maybe", **TINY)
-
-
-def test_write_study_meta_keeps_the_timing_of_the_computing_run(tmp_path):
-    from toolkit.study.runner import write_study_meta
-    path = tmp_path / "study.json"
-    first = write_study_meta(path, {"plants": ["WB"], "wall_time": 120.0, "jobs": 2}, ("plants",), computed=5)
-    assert read_unit(path) == first
-    resumed = write_study_meta(path, {"plants": ["WB"], "wall_time": 0.1, "jobs": 1}, ("plants",), computed=0)
-    assert resumed["wall_time"] == 120.0 and resumed["jobs"] == 2
-    other = write_study_meta(path, {"plants": ["VL"], "wall_time": 0.2, "jobs": 1}, ("plants",), computed=0)
-    assert other["wall_time"] == 0.2                       # a different study: its own timing
-    again = write_study_meta(path, {"plants": ["VL"], "wall_time": 9.0, "jobs": 1}, ("plants",), computed=3)
-    assert again["wall_time"] == 9.0                       # computed something: the new timing

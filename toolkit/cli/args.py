@@ -14,7 +14,7 @@ import signal
 import sys
 import time
 
-__all__ = ["Parser", "names", "positive_int", "nonneg_int", "clock", "raise_interrupt", "run_with_progress",
+__all__ = ["Parser", "names", "positive_int", "nonneg_int", "clock", "raise_interrupt", "run_with_progress", "unit_line",
            "add_stability_flags", "stability_mode"]
 
 
@@ -87,7 +87,7 @@ def add_stability_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def stability_mode(args) -> str:
-    """The ``stability`` of :func:`toolkit.study.runner.run_study` chosen by :func:`add_stability_flags`."""
+    """The ``stability`` of :func:`toolkit.run_study` chosen by :func:`add_stability_flags`."""
     return "ignore" if args.allow_unstable else "settle" if args.settle else "require"
 
 
@@ -96,18 +96,32 @@ def raise_interrupt(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def run_with_progress(total: int, run) -> tuple[int, float, dict]:
-    """Call ``run(progress)`` (a :func:`toolkit.study.runner.run_study` call), printing a line per unit.
+def unit_line(p) -> str:
+    """The progress line of one unit of :func:`toolkit.run_study` (a :class:`toolkit.study.Progress`)."""
+    width = len(str(p.total))
+    what = "already done" if p.skipped else f"J = {p.J:.10g}"
+    return (f"[{p.done:{width}d}/{p.total}] {p.plant} {p.algorithm} run {p.run}: {what}; "
+            f"best {p.plant} J {p.best:.10g}; elapsed {clock(p.elapsed)}, remaining ~{clock(p.remaining)}")
+
+
+def run_with_progress(total: int | None, run, line=unit_line, what: str = "units") -> tuple[int, float, dict]:
+    """Call ``run(progress)`` (a study or one of its phases), printing ``line(p)`` per unit.
 
     SIGTERM stops the study as Ctrl-C does; either way the units already
     finished stay on disk and one line on stderr says how to resume.
 
     Parameters
     ----------
-    total : int
-        Number of units of the study (for the ``[k/total]`` counter).
+    total : int or None
+        Number of units (for the message of an interrupted run), if known.
     run : callable
-        ``run(progress)``; ``progress`` is the callback to pass to ``run_study``.
+        ``run(progress)``; ``progress`` is the callback to pass to the study
+        (:func:`toolkit.run_study`, or the runner of a phase).
+    line : callable
+        ``line(p) -> str or None`` for the progress object ``p`` of a unit (it has
+        ``skipped``; None prints nothing); default :func:`unit_line`.
+    what : str
+        What the units are, in the closing line.
 
     Returns
     -------
@@ -115,27 +129,27 @@ def run_with_progress(total: int, run) -> tuple[int, float, dict]:
         Exit status (0, or 130 when interrupted), wall time in seconds, and the
         counts ``{"computed", "skipped"}`` of units computed now and found finished.
     """
-    width = len(str(total))
     state = {"computed": 0, "skipped": 0}
 
     def progress(p):
         state["skipped" if p.skipped else "computed"] += 1
-        what = "already done" if p.skipped else f"J = {p.J:.10g}"
-        print(f"[{p.done:{width}d}/{p.total}] {p.plant} {p.algorithm} run {p.run}: {what}; "
-              f"best {p.plant} J {p.best:.10g}; elapsed {clock(p.elapsed)}, "
-              f"remaining ~{clock(p.remaining)}", flush=True)
+        text = line(p)
+        if text is not None:
+            print(text, flush=True)
 
     old = signal.signal(signal.SIGTERM, raise_interrupt)
     t0 = time.perf_counter()
     try:
         run(progress)
     except KeyboardInterrupt:
-        print(f"\ninterrupted after {clock(time.perf_counter() - t0)}: {state['computed'] + state['skipped']} "
-              f"of {total} units finished and kept; run the same command again to resume", file=sys.stderr)
+        n = state["computed"] + state["skipped"]
+        print(f"\ninterrupted after {clock(time.perf_counter() - t0)}: {n} "
+              f"{f'of {total} ' if total is not None else ''}{what} finished and kept; run the same command "
+              f"again to resume", file=sys.stderr)
         return 130, time.perf_counter() - t0, state
     finally:
         signal.signal(signal.SIGTERM, old)
     wall = time.perf_counter() - t0
     print(f"total wall time {wall:.1f} s ({clock(wall)}) for {state['computed']} computed and "
-          f"{state['skipped']} already finished units", flush=True)
+          f"{state['skipped']} already finished {what}", flush=True)
     return 0, wall, state

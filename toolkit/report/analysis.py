@@ -33,7 +33,7 @@ and, for the best cost known of each plant, the paper study's results
     The statistics, the controllers and the claims as data.
 
 Non-finite floats are stored in the JSON files as the strings ``"inf"``,
-``"-inf"`` and ``"nan"`` (:func:`encode` / :func:`decode`), so that an
+``"-inf"`` and ``"nan"`` (:func:`toolkit.study.store.encode`), so that an
 infinite gain margin or a diverging run's cost survives the round trip.
 Table helpers, number formatting and the figure style come from
 :mod:`toolkit.report.paper`.
@@ -49,9 +49,10 @@ import numpy as np
 from ..plants import paper as paper
 from .paper import (ALG_LABEL, COLORS, DASH, _drawing, _figure_env, _finish, _j_decimals, _macro_defs,
                       _macro_name, _sci, _style, _table, _write_text, fmt, tex_escape)
+from ..study.store import decode  # the one JSON codec of the study stores
 from ..analysis.statistics import ALPHA, PAPER_EAS, SUCCESS_TOL, best_known, study_statistics
 
-__all__ = ["generate", "encode", "decode", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
+__all__ = ["generate", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
 
 #: Statistics-study optimizers and comparison methods, in report order.
 ALGORITHM_ORDER = ("ga", "es", "ca", "de", "cmaes")
@@ -69,39 +70,6 @@ GRAPHICS_PREFIX = "generated/analysis/"
 
 
 # ====================================================================== JSON with inf
-def encode(v):
-    """``v`` with non-finite floats replaced by ``"inf"``, ``"-inf"``, ``"nan"`` (arrays to lists)."""
-    if isinstance(v, dict):
-        return {str(k): encode(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [encode(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return encode(v.tolist())
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return v
-    return v
-
-
-def decode(v):
-    """Inverse of :func:`encode`."""
-    if isinstance(v, dict):
-        return {k: decode(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [decode(x) for x in v]
-    if isinstance(v, str) and v in ("inf", "-inf", "nan"):
-        return float(v)
-    return v
-
-
 def _f(v) -> float:
     """A float, None and non-numbers as NaN."""
     try:
@@ -113,7 +81,7 @@ def _f(v) -> float:
 # ====================================================================== loading
 def load_analysis(analysis_dir) -> tuple[list[dict], list[dict]]:
     """``(statistics records, robustness records)`` of an analysis results folder."""
-    from ..study.runner import read_unit
+    from ..study import read_unit
     root = Path(analysis_dir)
     stats, rob = [], []
     for path in sorted(root.glob("*/*.json")):
@@ -143,7 +111,7 @@ def _paper_study(paper_results, plants, steps) -> dict:
     out = {p: [] for p in plants}
     if paper_results is None or not Path(paper_results).is_dir():
         return out
-    from ..study.runner import load_results
+    from ..study import load_results
     for r in load_results(paper_results):
         p = r.get("plant")
         if p in out and r.get("step") is not None and abs(float(r["step"]) - steps[p]) <= 1e-12 * steps[p]:
@@ -504,7 +472,7 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     dict
         The summary written to ``analysis-summary.json`` (``files`` lists what was written).
     """
-    from ..study.runner import atomic_write_json, read_unit
+    from ..study import atomic_write_json, read_unit
     analysis_dir, out = Path(analysis_dir), Path(out_dir)
     stat_recs, rob_recs = load_analysis(analysis_dir)
     if not stat_recs:
@@ -875,5 +843,5 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
                           "ca_most_effective": {"confirmed": bool(have_ca and stats["claim_holds"]),
                                                 "holds_on": holds_on}},
                "meta": meta, "files": sorted(written + ["analysis-summary.json"])}
-    atomic_write_json(out / "analysis-summary.json", encode(summary))
+    atomic_write_json(out / "analysis-summary.json", summary, nonfinite="string")
     return summary

@@ -1,7 +1,7 @@
 """The report's n x n section ("Larger plants"), generated from the n x n study's result files.
 
 :func:`generate` reads ``<results_dir>/<plant>/<algorithm>-<run>.json``
-(written by :func:`toolkit.study.runner.run_study` through ``studies/nxn.py``) and
+(written by :func:`toolkit.run_study` through ``studies/nxn.py``) and
 ``<results_dir>/study.json`` (the run's settings and wall time, if present:
 only the units of that study are shown), checks the results and writes into
 ``<report_dir>/nxn/`` (every file there is generated, none is edited by hand):
@@ -20,72 +20,36 @@ only the units of that study are shown), checks the results and writes into
 
 Checks
 ------
-They are computed here, from the gains in the result files, and cached in
-``<results_dir>/checks.json`` (keyed by the plant's digest, the step, the
-horizon and the gains), so regenerating the report recomputes nothing.
-
-* Accuracy of the study step: :func:`toolkit.analysis.step_accuracy.convergence_rows` at each
-  plant's polished optimum (J at ``h``, ``h/2``, ``h/4`` and the Richardson
-  limit, CasADi VM).
-* Stability: :func:`toolkit.loop.stability.closed_loop_stable` (sampled-loop
-  spectral radius and continuous-time Nyquist count) of every unit's polished
-  controller (controllers equal to a relative :data:`SAME_GAINS` share one
-  check), the BLT reference and, when the polished optimum is unstable, the EA
-  point it was polished from. The Nyquist grid of
-  :func:`toolkit.loop.stability.frequency_grid` runs to ``1e3 / t_min`` in steps
-  set by the delays; on Alatiqi's A1 (a 0.01 min delay) that is 13 million
-  frequencies of a 4x4 determinant (>10 GB, many minutes). When the default
-  grid would exceed :data:`MAX_NYQUIST_POINTS` the same two tests are run with
-  the Nyquist contour's radius ``w_max`` capped so that the grid has that many
-  points (the report says so and quotes the cap); the sampled test needs no
-  frequency grid and is the independent check. Checks run on a process pool
-  (one BLAS thread per worker).
-* BLT reference: :func:`toolkit.analysis.classical.blt` (Luyben's biggest log modulus
-  PI tuning), with a grid cap :data:`BLT_MAX_POINTS` (:func:`blt_reference`),
-  and its J.
-* The polished optimum's response (outputs at ``t = T``, ITSE and ISCO) and
-  the steady-state inputs ``G(0)^{-1} r``: whether the optimum tracks.
+Step accuracy, stability of every unit's polished controller, the BLT reference, the
+optimum's response and the cost's timing are computed by the n x n study's check phase
+(:mod:`toolkit.study.nxn_checks`, stored in ``<results_dir>/checks.json``); this module
+only reads them (:func:`toolkit.study.nxn_checks.read_checks`).
 
 Run as ``python -m toolkit.report.nxn RESULTS_DIR REPORT_DIR``.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
 import re
-import time
 from pathlib import Path
 
 import numpy as np
 
 from .paper import (ALG_LABEL, DASH, _convergence_figure, _drawing, _element_tex, _figure_env, _finish,
-                      _float, _j_decimals, _JsonCache, _macro_defs, _main, _plot_loop, _problem, _rel_pct,
-                      _response_curves, _run_pool, _sci, _style, _table, _write_text, fmt, summarize,
+                      _j_decimals, _macro_defs, _main, _plot_loop, _rel_pct,
+                      _response_curves, _sci, _style, _table, _write_text, fmt, summarize,
                       tex_escape)
-from ..study.runner import ALGORITHMS, _jsonable, atomic_write_json, load_results, plant_digest, read_unit
+from ..study import atomic_write_json, load_results, read_unit
+# the checks are computed and stored by the n x n study's check phase
+from ..study.nxn_checks import MAX_NYQUIST_POINTS, read_checks, select_records as _select, study_plant as _load_plant
 
-__all__ = ["generate", "stability", "blt_reference", "nyquist_cap", "macro_suffix",
-           "MAX_NYQUIST_POINTS", "ERR_TARGET"]
+__all__ = ["generate", "macro_suffix", "MAX_NYQUIST_POINTS", "ERR_TARGET"]
 
-#: Largest Nyquist frequency grid used as is; a plant whose default grid is larger gets ``w_max`` capped.
-MAX_NYQUIST_POINTS = 100_000
-#: The same for the BLT tuning, which evaluates ``L_cm`` on the grid some 25 times: a PI loop's
-#: ``L_cm`` peaks near the loops' crossover, orders of magnitude below the capped ``w_max``
-#: (the report shows both).
-BLT_MAX_POINTS = 50_000
 #: An output farther than this from its unit set-point at t = T counts as not tracked.
 TRACK_TOL = 0.5
 #: The relative J error at the study step (percent) this study aims at.
 ERR_TARGET = 0.1
-#: Controllers whose gains agree to this relative tolerance share one stability check (runs that
-#: end at the same optimum agree to ~1e-8; the check of each is then the same to that accuracy).
-SAME_GAINS = 1e-6
-CHECKS_FILE = "checks.json"
-CHECKS_SCHEMA = "nxn-checks-1"
-_N_LOG = 3000  # log-spaced points of toolkit.loop.stability.frequency_grid
 _DIGITS = ("Zero", "One", "Two", "Three", "Four", "Five", "Six", "Seven", "Eight", "Nine")
 
 
@@ -126,295 +90,11 @@ def _inf(v):
     return math.inf if v is None else float(v)
 
 
-# ================================================================== checks
-def _time_scale_grid_size(plant) -> tuple[int, float, float]:
-    """``(points, w_max, theta)`` of :func:`toolkit.loop.stability.frequency_grid`'s default grid, counted
-    without building it."""
-    from ..loop.stability import _delay_rate, default_w_max
-    w_max = default_w_max(plant)
-    theta = _delay_rate(plant)
-    lin = 0
-    if theta > 0 and w_max > 1.0 / theta:
-        lin = int(math.ceil((w_max - 1.0 / theta) / (math.pi / (8.0 * theta))))
-    return _N_LOG + lin, w_max, theta
-
-
-def nyquist_cap(plant, max_points: int = MAX_NYQUIST_POINTS) -> float | None:
-    """None when ``plant``'s default Nyquist grid has at most ``max_points`` points, else the
-    contour radius ``w_max`` at which the grid has about ``max_points`` points."""
-    points, _, theta = _time_scale_grid_size(plant)
-    if points <= max_points:
-        return None
-    return 1.0 / theta + (max_points - _N_LOG) * math.pi / (8.0 * theta)
-
-
-def stability(problem, gains, max_points: int = MAX_NYQUIST_POINTS) -> dict:
-    """:func:`toolkit.loop.stability.closed_loop_stable` as plain numbers, with the Nyquist grid capped
-    (see the module notes) when the plant's default grid exceeds ``max_points``."""
-    from ..loop.stability import STABILITY_TOL, closed_loop_stable, nyquist_stable, sampled_spectral_radius
-    g = problem.check_gains(gains)
-    plant = problem.loop.plant
-    W = nyquist_cap(plant, max_points)
-    t0 = time.perf_counter()
-    if W is None:
-        st = closed_loop_stable(problem, g)
-        rho, nyq, sampled = st["spectral_radius"], st["nyquist"], st["sampled_stable"]
-    else:
-        rho = sampled_spectral_radius(problem, g)
-        nyq = nyquist_stable(plant, g, problem.loop.derivative_filter, w_max=W)
-        sampled = bool(rho < 1.0 - STABILITY_TOL)
-    stable = bool(nyq["stable"])
-    return {"stable": stable, "spectral_radius": float(rho), "sampled_stable": bool(sampled),
-            "agree": bool(sampled) == stable, "encirclements": int(nyq["encirclements"]),
-            "winding": float(nyq["winding"]), "unresolved": int(nyq["unresolved"]),
-            "neutral_stable": bool(nyq["neutral"]["stable"]), "min_abs_F": float(nyq["min_abs_F"]),
-            "w_max": float(nyq["w"][-1]), "grid_points": int(np.size(nyq["w"])),
-            "grid_capped": W is not None, "seconds": time.perf_counter() - t0}
-
-
-def blt_reference(plant, max_points: int = BLT_MAX_POINTS) -> dict:
-    """Luyben's BLT PI gains of ``plant`` (diagonal pairing).
-
-    :func:`toolkit.analysis.classical.blt`, on the grid capped at :func:`nyquist_cap` when the plant's
-    default frequency grid has more than ``max_points`` points. A PI loop's ``L_cm`` peaks near
-    the loops' crossover, far below the cap, so the cap does not move ``F``.
-    """
-    from ..analysis.classical import blt
-    W = nyquist_cap(plant, max_points)
-    r = blt(plant, w_max=W)
-    return {"gains": np.asarray(r["gains"], float).tolist(), "F": float(r["F"]),
-            "Lcm_db": float(r["Lcm_db"]), "w_peak": float(r["w_peak"]), "target_db": float(r["target_db"]),
-            "w_max": None if W is None else float(W)}
-
-
-class _Cache(_JsonCache):
-    """``<results_dir>/checks.json``: check results by (kind, plant digest, step, horizon, gains)."""
-
-    def __init__(self, path: Path):
-        super().__init__(path, CHECKS_SCHEMA, "checks_schema")
-
-    @staticmethod
-    def key(kind, digest, step, horizon, gains=()) -> str:
-        text = json.dumps([kind, digest, repr(float(step)), repr(float(horizon)),
-                           [repr(float(x)) for x in gains]])
-        return hashlib.sha256(text.encode()).hexdigest()[:24]
-
-
-def _same(a, b) -> bool:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= SAME_GAINS * np.abs(b) + 1e-12))
-
-
-def _task(task: dict) -> dict:
-    """One check (top level, so that process pools can pickle it)."""
-    from ..analysis.step_accuracy import convergence_rows
-    kind, plant, step, horizon = task["kind"], task["plant"], task["step"], task["horizon"]
-    g = np.asarray(task.get("gains", ()), float)
-    t0 = time.perf_counter()
-    if kind == "convergence":
-        out = convergence_rows(plant, g, step, horizon)
-    elif kind == "blt":
-        out = blt_reference(plant)
-    elif kind == "stability":
-        out = stability(_problem(plant, step), g)
-    elif kind == "cost":
-        out = {"J": _problem(plant, step).cost(g)}
-    elif kind == "timing":
-        out = _timing(_problem(plant, step), g)
-    elif kind == "response":
-        sim = _problem(plant, step).simulate(g)
-        out = {"y_end": sim.y[:, -1].tolist(), "u_end": sim.u[:, -1].tolist(),
-               "max_err_end": float(np.max(np.abs(sim.e[:, -1]))), "itse": sim.itse.tolist(),
-               "isco": sim.isco.tolist(), "J": sim.J}
-    else:
-        raise ValueError(f"unknown check {kind!r}")
-    out = dict(out)
-    out["seconds"] = time.perf_counter() - t0
-    return _jsonable(out)
-
-
-def _describe(task, res) -> str:
-    if task["kind"] == "stability":
-        return (f"{'stable' if res['stable'] else 'UNSTABLE'} (rho {res['spectral_radius']:.8f}, "
-                f"Z {res['encirclements']})")
-    if task["kind"] == "convergence":
-        return f"J(h) {res['J'][0]:.10g}, limit {_inf(res['J_limit']):.10g}"
-    if task["kind"] == "blt":
-        return f"F {res['F']:.6g}"
-    return ""
-
-
-def _run_tasks(plan, cache: _Cache, jobs: int, log) -> None:
-    """Compute the checks of ``plan`` (``[(cache key, task, label)]``) missing from ``cache``:
-    in a process pool of ``jobs`` workers when there are several, else here. Each result is
-    cached as soon as it arrives, so an interrupted report loses only the checks in flight."""
-    todo, seen = [], set()
-    for k, t, lab in plan:
-        if k not in cache.entries and k not in seen:
-            seen.add(k)
-            todo.append(((k, lab), t))
-
-    def done(tag, t, res):
-        cache.put(tag[0], res)
-        if log is not None:
-            log(f"check {tag[1]}: {_describe(t, res)} ({res['seconds']:.1f} s)")
-
-    _run_pool(todo, _task, jobs, done)
-
-
-def _plan(key, plant, entry, recs, cache: _Cache, blt=None, opt_unstable=False):
-    """The checks of one plant: ``[(cache key, task, label)]`` and its controllers. Without ``blt``
-    (phase 1): accuracy, BLT tuning, stability of every unit's polished controller; with the BLT
-    result (phase 2): its stability, its cost, the timing and, when the polished optimum is
-    unstable (``opt_unstable``), the stability of the EA point it was polished from."""
-    digest = plant_digest(plant)
-    step, horizon = float(entry["step"]), float(entry["horizon"])
-    base = {"plant": plant, "step": step, "horizon": horizon}
-
-    caps = {"blt": f"blt-{BLT_MAX_POINTS}", "stability": f"stability-{MAX_NYQUIST_POINTS}"}
-
-    def item(kind, gains=(), label=""):
-        g = [float(x) for x in gains]
-        return (cache.key(caps.get(kind, kind), digest, step, horizon, g), {**base, "kind": kind, "gains": g},
-                f"{key} {label or kind}")
-
-    opt = entry["optimum"]
-    ctrls = []
-    for r in sorted(recs, key=lambda r: (ALGORITHMS.index(r["algorithm"]), r["run"])):
-        ctrls.append({"kind": "polished", "algorithm": r["algorithm"], "run": int(r["run"]),
-                      "gains": list(r["polished_gains"]), "J": _float(r["J_polished"])})
-    r_opt = next(r for r in recs if r["algorithm"] == opt["algorithm"] and int(r["run"]) == opt["run"])
-    if opt_unstable:  # did the polish make it unstable? check the EA point it started from
-        ctrls.append({"kind": "ea", "algorithm": opt["algorithm"], "run": opt["run"],
-                      "gains": list(r_opt["gains"]), "J": _float(r_opt["J"])})
-    if blt is None:
-        plan = [item("convergence", opt["gains"], "accuracy at the polished optimum"), item("blt", (), "BLT tuning")]
-    else:
-        ctrls.append({"kind": "blt", "algorithm": None, "run": None, "gains": list(blt["gains"]), "J": None})
-        plan = [item("cost", blt["gains"], "BLT cost"), item("timing", opt["gains"], "timing"),
-                item("response", opt["gains"], "response of the polished optimum")]
-    firsts = []
-    for c in ctrls:
-        c["label"] = _ctrl_label(c)
-        prev = next((f for f in firsts if _same(f["gains"], c["gains"])), None)
-        c["check"] = prev["check"] if prev is not None else item("stability", c["gains"], c["label"])[0]
-        c["same_as"] = None if prev is None else prev["label"]
-        if prev is None:
-            firsts.append(c)
-            if blt is None or c["kind"] != "polished":
-                plan.append(item("stability", c["gains"], f"stability of {c['label']}"))
-    return plan, ctrls
-
-
-def _checks(keys, plants, entries, recs_by, cache: _Cache, jobs: int, log) -> dict:
-    """Every plant's checks, computed (in parallel) where the cache lacks them."""
-    t0 = time.perf_counter()
-    before = cache.computed
-    plans = {k: _plan(k, plants[k], entries[k], recs_by[k], cache) for k in keys}
-    # round robin over the plants, so that the workers start on different plants
-    lists = [plans[k][0] for k in keys]
-    order = [lst[i] for i in range(max(map(len, lists))) for lst in lists if i < len(lst)]
-    _run_tasks(order, cache, jobs, log)
-    blts = {k: cache.entries[plans[k][0][1][0]] for k in keys}
-
-    def opt_unstable(k):
-        o = entries[k]["optimum"]
-        c = next(c for c in plans[k][1] if c["algorithm"] == o["algorithm"] and c["run"] == o["run"])
-        return not cache.entries[c["check"]]["stable"]
-
-    plans2 = {k: _plan(k, plants[k], entries[k], recs_by[k], cache, blt=blts[k], opt_unstable=opt_unstable(k))
-              for k in keys}
-    heavy = [x for k in keys for x in plans2[k][0] if x[1]["kind"] == "stability"]
-    _run_tasks(heavy, cache, jobs, log)
-    _run_tasks([x for k in keys for x in plans2[k][0] if x[1]["kind"] != "stability"], cache, 1, log)
-    out = {}
-    for k in keys:
-        plan, ctrls = plans2[k]
-        conv = cache.entries[plans[k][0][0][0]]
-        blt_J = cache.entries[plan[0][0]]["J"]
-        timing = cache.entries[plan[1][0]]
-        response = cache.entries[plan[2][0]]
-        for c in ctrls:
-            c["stability"] = cache.entries[c.pop("check")]
-            if c["kind"] == "blt":
-                c["J"] = _inf(blt_J)
-        prob_plant = plants[k]
-        points, w_max0, _ = _time_scale_grid_size(prob_plant)
-        out[k] = {"convergence": conv, "blt": blts[k], "blt_J": _inf(blt_J), "controllers": ctrls,
-                  "timing": timing, "response": response, "grid_points": points, "grid_w_max": w_max0,
-                  "grid_cap": nyquist_cap(prob_plant)}
-    if log is not None:
-        log(f"checks: {cache.computed - before} computed, the others from {cache.path} "
-            f"({time.perf_counter() - t0:.1f} s)")
-    return out
-
-
-def _timing(prob, gains, n: int = 16, repeats: int = 3) -> dict:
-    """CPU ms per compiled cost evaluation on one thread (best of ``repeats`` batches of ``n``)."""
-    G = np.tile(np.asarray(gains, float), (n, 1))
-    prob.cost_batch(G[:2], workers=1)  # compiled code loaded (disk cache), map built
-    best = math.inf
-    for _ in range(repeats):
-        c0 = time.process_time()
-        prob.cost_batch(G, workers=1)
-        best = min(best, (time.process_time() - c0) / n)
-    return {"ms_per_eval": 1e3 * best, "batch": n, "threads": 1}
-
-
 def _tau(rho, h):
     """Time constant ``h / ln(rho)`` of the sampled loop's slowest mode (None for rho = 1 or unknown)."""
     if rho is None or not math.isfinite(rho) or rho <= 0 or rho == 1.0:
         return None
     return h / math.log(rho)
-
-
-def _ctrl_label(c) -> str:
-    if c["kind"] == "blt":
-        return "BLT PI"
-    a = ALG_LABEL[c["algorithm"]]
-    return f"{a} run {c['run']}, polished" if c["kind"] == "polished" else f"{a} run {c['run']}, EA (before polish)"
-
-
-# ================================================================== selection
-def _select(records, meta) -> list[dict]:
-    """The records of the study described by ``meta`` (all records when ``meta`` says nothing)."""
-    plants = meta.get("plants")
-    algs = meta.get("algorithms")
-    runs = meta.get("runs")
-    budget = meta.get("budget")
-    steps = meta.get("steps") or {}
-    pol = meta.get("polish_options")
-    out = []
-    for r in records:
-        if plants is not None and r["plant"] not in plants:
-            continue
-        if algs is not None and r["algorithm"] not in algs:
-            continue
-        if runs is not None and int(r["run"]) >= int(runs):
-            continue
-        if budget is not None and r.get("budget") != budget:
-            continue
-        if steps.get(r["plant"]) is not None and r.get("step") != steps[r["plant"]]:
-            continue
-        if pol is not None and (r.get("polish_options") or {}) != pol:
-            continue
-        out.append(r)
-    if plants is not None:
-        order = {p: k for k, p in enumerate(plants)}
-        out.sort(key=lambda r: (order[r["plant"]], ALGORITHMS.index(r["algorithm"]), int(r["run"])))
-    return out
-
-
-def _load_plant(key, recs, meta):
-    from ..plants.registry import load_plant
-    src = next((r["plant_source"] for r in recs if r.get("plant_source")), None)
-    src = src or (meta.get("sources") or {}).get(key)
-    plant = load_plant(src if src else key)
-    want = next((r.get("plant_digest") for r in recs if r.get("plant_digest")), None)
-    if want is not None and plant_digest(plant) != want:
-        raise ValueError(f"plant {key!r}: {src} has changed since its units were computed; "
-                         f"run studies/nxn.py again")
-    return plant, src
 
 
 # ================================================================== tables
@@ -977,9 +657,8 @@ def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources
 
 
 # ================================================================== entry point
-def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool = True, log=None,
-             jobs: int | None = None) -> dict:
-    """Check the n x n study in ``results_dir`` and write its report section into ``report_dir/nxn``.
+def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool = True) -> dict:
+    """Write the report section of the n x n study in ``results_dir`` into ``report_dir/nxn``.
 
     Parameters
     ----------
@@ -993,10 +672,6 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         ``results_dir/study.json``. Only the units of that study are reported.
     figures : bool
         Also draw the PDF figures.
-    log : callable, optional
-        ``log(message)`` for progress lines.
-    jobs : int, optional
-        Processes for the checks not yet in ``results_dir/checks.json``; default the CPU count.
 
     Returns
     -------
@@ -1022,8 +697,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         plants[k], src = _load_plant(k, recs_by[k], meta)
         if src:
             sources[k] = src
-    cache = _Cache(results_dir / CHECKS_FILE)
-    checks = _checks(keys, plants, entries, recs_by, cache, max(1, int(jobs or os.cpu_count() or 1)), log)
+    checks = read_checks(results_dir, keys, plants, entries, recs_by)
     adv = {k: _advice(plants[k]) for k in keys}
     tex, macros = _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources)
     written = []
@@ -1043,7 +717,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
 
 
 def main(argv=None) -> int:
-    return _main(argv, "python -m toolkit.report.nxn", __doc__, generate, subdir="nxn", log=print)
+    return _main(argv, "python -m toolkit.report.nxn", __doc__, generate, subdir="nxn")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Tables, figures and numbers of the report, generated from a study's result files.
 
 :func:`generate` reads ``<results_dir>/<plant>/<algorithm>-<run>.json``
-(written by :func:`toolkit.study.runner.run_study`) and ``<results_dir>/study.json``
+(written by :func:`toolkit.run_study`) and ``<results_dir>/study.json``
 (the run's wall time and settings, written by ``studies/reproduce.py``, if
 present) and writes into ``report_dir`` (``report/generated/``; every file
 there is generated, none is edited by hand):
@@ -23,10 +23,9 @@ and is shown only where no run of that algorithm or plant ended stable.
     run, the polished optimum, the paper's gain sets): verdict, spectral radius and
     slowest time constant, ``L_cm``, per-loop margins and the +-20 % worst-case J
     over :data:`ROB_CORNERS` sampled corners (:data:`ROB_CORNERS_QUICK` for a quick
-    study), seed :data:`ROB_SEED` (:func:`toolkit.analyze`). The figures are
-    cached in ``<results_dir>/report-robustness.json`` (keyed by plant digest,
-    step, horizon, gains and those settings; written atomically), so a re-run
-    recomputes nothing.
+    study), seed :data:`ROB_SEED` (:func:`toolkit.analyze`), as the study's
+    robustness phase stored them in ``<results_dir>/report-robustness.json``
+    (:mod:`toolkit.study.tabulated`).
 ``rga.tex``
     Our RGA (``plant.rga()``) against the paper's equations (7)-(10).
 ``fidelity.tex``
@@ -57,19 +56,16 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import hashlib
 import io
-import json
 import math
 import os
 import re
-import time
 from pathlib import Path
 
 import numpy as np
 
 from ..plants import paper as paper
-from ..study.runner import ALGORITHMS, _jsonable, atomic_write_json, load_results, read_unit
+from ..study import ALGORITHMS, atomic_write_json, load_results, read_unit
 
 __all__ = ["generate", "summarize", "fmt", "tex_escape"]
 
@@ -170,16 +166,8 @@ def _plant_order(recs) -> list[str]:
     return [p for p in paper.PLANTS if p in present] + [p for p in present if p not in paper.PLANTS]
 
 
-def _ok(r, key: str = "stable") -> bool:
-    """Whether a run may be a "best" value: its controller is not known to be unstable
-    (``key`` is ``"stable"`` for the polished gains, ``"stable_ea"`` for the EA's)."""
-    return r.get(key) is not False
-
-
-def _best(rs, J, key, stable_best):
-    """Index of the lowest ``J`` among the runs ``rs`` that may be best (all runs when none may)."""
-    ok = [i for i, r in enumerate(rs) if not stable_best or _ok(r, key)] or list(range(len(rs)))
-    return min(ok, key=lambda i: J[i])
+# which runs may be "best": one rule for the tables and the study's robustness phase
+from ..study.tuning_study import best_index as _best, may_be_best as _ok  # noqa: E402
 
 
 def summarize(records: list[dict], *, stable_best: bool = False) -> dict:
@@ -499,100 +487,8 @@ def _opt(v) -> str:
 
 
 # ================================================================== stability and robustness
-#: Every plant gain and delay off by this relative amount in the worst-case J.
-ROB_REL = 0.2
-#: Corners of the worst case sampled (full study, quick study), and their seed.
-ROB_CORNERS = 32
-ROB_CORNERS_QUICK = 8
-ROB_SEED = 0
-#: The cache of the robustness figures, in the results folder.
-ROB_FILE = "report-robustness.json"
-ROB_SCHEMA = "report-robustness-1"
-class _JsonCache:
-    """A JSON file of computed results by key (``{schema_field: schema, "entries": {...}}``),
-    rewritten atomically after each new result, so that an interrupted report loses only the
-    results in flight; a file of another schema is ignored (and replaced)."""
-
-    def __init__(self, path, schema: str, schema_field: str = "schema"):
-        self.path, self.schema, self.field = Path(path), schema, schema_field
-        data = read_unit(self.path) or {}
-        self.entries = data.get("entries", {}) if data.get(schema_field) == schema else {}
-        self.computed = 0
-
-    @staticmethod
-    def key(*parts) -> str:
-        """A short hash of ``parts`` (floats by their ``repr``, so equal keys mean equal inputs)."""
-        def plain(v):
-            if isinstance(v, (list, tuple, np.ndarray)):
-                return [plain(x) for x in v]
-            return repr(float(v)) if isinstance(v, (float, np.floating)) else v
-        return hashlib.sha256(json.dumps(plain(list(parts))).encode()).hexdigest()[:24]
-
-    def put(self, key, value) -> None:
-        self.entries[key] = _jsonable(value)  # what a reload gives: non-finite -> None
-        self.computed += 1
-        atomic_write_json(self.path, {self.field: self.schema, "entries": self.entries})
-
-
-_PROBLEMS: dict = {}
-_BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _problem(plant, step):
-    """One :class:`~toolkit.Problem` per (plant, step) and process (building one compiles the cost)."""
-    from ..loop.problem import Problem
-    from ..study.runner import plant_digest
-    key = (plant_digest(plant), float(step))
-    if key not in _PROBLEMS:
-        _PROBLEMS[key] = Problem(plant, step=step)
-    return _PROBLEMS[key]
-
-
-def _run_pool(todo, fn, jobs: int, done) -> None:
-    """``fn(task)`` for every ``(tag, task)`` of ``todo`` and ``done(tag, task, result)`` as each
-    result arrives: in a process pool of ``jobs`` workers (one BLAS thread each) when there are
-    several tasks, else in this process. ``fn`` must be a module-level function."""
-    import concurrent.futures as cf
-    import multiprocessing
-
-    from ..study.runner import _stop_pool, _worker_init
-    if not todo:
-        return
-    if jobs <= 1 or len(todo) == 1:
-        for tag, t in todo:
-            done(tag, t, fn(t))
-        return
-    pool = cf.ProcessPoolExecutor(min(jobs, len(todo)), initializer=_worker_init,
-                                  mp_context=multiprocessing.get_context("spawn"))
-    # one BLAS thread per worker (the dense eigenvalues): processes x threads <= CPUs
-    env = {k: os.environ.get(k) for k in _BLAS_THREADS}
-    os.environ.update({k: "1" for k in _BLAS_THREADS})
-    try:
-        futures = {pool.submit(fn, t): (tag, t) for tag, t in todo}
-    finally:
-        for k, v in env.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    try:
-        for fut in cf.as_completed(futures):
-            done(*futures[fut], fut.result())
-    except BaseException:
-        _stop_pool(pool)
-        raise
-    pool.shutdown(wait=True)
-
-
-def _robustness_task(task: dict) -> dict:
-    """:func:`toolkit.analyze` of one controller (module level, so that a pool can pickle it)."""
-    from ..analysis.controller import analyze
-    from .analysis import encode
-    t0 = time.perf_counter()
-    r = analyze(_problem(task["plant"], task["step"]), np.asarray(task["gains"], dtype=float),
-                     worst_case="sample", n=task["n"], seed=task["seed"])
-    r = dict(r, seconds=time.perf_counter() - t0)
-    return encode(r)  # inf margins and worst J survive the JSON cache
+# computed and stored by the reproduce study's robustness phase (toolkit.study.tabulated)
+from ..study.tabulated import ROB_CORNERS, ROB_CORNERS_QUICK, ROB_REL, ROB_SEED  # noqa: E402
 
 
 def _controllers(summary) -> dict:
@@ -614,49 +510,35 @@ def _controllers(summary) -> dict:
     return out
 
 
-def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEED, jobs: int = 1,
-                log=None) -> tuple[dict, dict]:
-    """Stability and robustness figures (:func:`toolkit.analyze`) of every controller of
-    :func:`_controllers`, from the cache ``results_dir/ROB_FILE`` where present (keyed by plant
-    digest, step, horizon, gains and the worst-case settings), else computed and cached.
+def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEED,
+                meta: dict | None = None) -> tuple[dict, dict]:
+    """Stability and robustness figures of every controller of :func:`_controllers`, read from
+    the study's store ``results_dir/ROB_FILE`` (:func:`toolkit.study.tabulated.run_robustness`).
 
     Returns ``(rows by plant, timing)``; each row is a controller of :func:`_controllers` with
     ``analysis`` (analyze's dict) and ``verdict`` (the record's verdict, analyze's Nyquist verdict for
-    the paper's gains); ``timing`` has ``seconds``, ``computed``, ``cached``, ``corners``, ``seed``.
+    the paper's gains); ``timing`` has ``seconds``, ``computed``, ``cached``, ``corners``, ``seed``
+    (``seconds`` and ``computed``: of the study run that last computed the phase, ``meta["robustness"]``).
+    Raises FileNotFoundError when a controller's figures are not stored.
     """
-    from .analysis import decode
-    from ..study.runner import plant_digest
-    t0 = time.perf_counter()
-    cache = _JsonCache(results_dir / ROB_FILE, ROB_SCHEMA)
+    from ..study.tabulated import robustness_key, robustness_store
+    store = robustness_store(results_dir)
     ctrls = _controllers(summary)
-    todo, seen, keys = [], set(), {}
-    for p, rows in ctrls.items():
-        e = summary["plants"][p]
-        digest = plant_digest(p)
-        for i, c in enumerate(rows):
-            k = _JsonCache.key("analyze", digest, float(e["step"]), float(e["horizon"]), c["gains"],
-                               "sample", int(corners), int(seed), ROB_REL)
-            keys[p, i] = k
-            if k not in cache.entries and k not in seen:
-                seen.add(k)
-                todo.append(((k, f"{p} {c['label']}"), {"plant": p, "step": float(e["step"]), "gains": c["gains"],
-                                                        "n": int(corners), "seed": int(seed)}))
-
-    def done(tag, task, res):
-        cache.put(tag[0], res)
-        if log is not None:
-            log(f"robustness {tag[1]}: {'stable' if res['stable'] else 'UNSTABLE'} ({res['seconds']:.1f} s)")
-
-    _run_pool(todo, _robustness_task, jobs, done)
     out = {}
     for p, rows in ctrls.items():
+        e = summary["plants"][p]
         out[p] = []
-        for i, c in enumerate(rows):
-            a = decode(cache.entries[keys[p, i]])
+        for c in rows:
+            a = store.read(robustness_key(p, e["step"], e["horizon"], c["gains"], corners, seed))
+            if a is None:
+                raise FileNotFoundError(f"{p} {c['label']}: no robustness figures in {store.file.path} "
+                                        f"({corners} corners, seed {seed}); run the study again to compute them")
             verdict = c["stable"] if c["stable"] is not None else bool(a["stable"])
             out[p].append(dict(c, analysis=a, verdict=verdict))
     n_ctrl = sum(len(r) for r in ctrls.values())
-    timing = {"seconds": time.perf_counter() - t0, "computed": cache.computed, "cached": n_ctrl - cache.computed,
+    phase = (meta or {}).get("robustness") or {}
+    computed = int(phase.get("computed", 0))
+    timing = {"seconds": float(phase.get("seconds", 0.0)), "computed": computed, "cached": n_ctrl - computed,
               "controllers": n_ctrl, "corners": int(corners), "seed": int(seed), "rel": ROB_REL}
     return out, timing
 
@@ -1161,7 +1043,7 @@ def _write_text(path: Path, text: str) -> None:
 
 # ================================================================== entry point
 def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool = True,
-             robustness: bool = True, jobs: int | None = None, log=None) -> dict:
+             robustness: bool = True) -> dict:
     """Write every generated report file for the study in ``results_dir`` into ``report_dir``.
 
     Parameters
@@ -1177,12 +1059,9 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         Also draw the PDF figures.
     robustness : bool
         Also write ``robustness.tex``: stability and robustness figures of the tabulated
-        controllers (:func:`toolkit.analyze`, :data:`ROB_CORNERS` sampled corners,
-        :data:`ROB_CORNERS_QUICK` when ``meta["quick"]``), cached in ``results_dir/ROB_FILE``.
-    jobs : int, optional
-        Processes for the robustness figures not yet cached; default the CPU count.
-    log : callable, optional
-        ``log(message)`` for a line per computed controller.
+        controllers (:data:`ROB_CORNERS` sampled corners, :data:`ROB_CORNERS_QUICK` when
+        ``meta["quick"]``), as the study stored them in ``results_dir/ROB_FILE``
+        (:func:`toolkit.study.tabulated.run_robustness`).
 
     Returns
     -------
@@ -1203,8 +1082,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     rob, timing = {}, None
     if robustness:
         corners = ROB_CORNERS_QUICK if meta.get("quick") else ROB_CORNERS
-        rob, timing = _robustness(summary, results_dir, corners=corners, jobs=max(1, int(jobs or os.cpu_count() or 1)),
-                                  log=log)
+        rob, timing = _robustness(summary, results_dir, corners=corners, meta=meta)
     files = {
         "table1.tex": _gain_table(summary, 1),
         "table2.tex": _gain_table(summary, 2),
@@ -1258,7 +1136,7 @@ def _main(argv, prog: str, doc: str, generate_fn, subdir: str = "", **kw) -> int
 
 
 def main(argv=None) -> int:
-    return _main(argv, "python -m toolkit.report.paper", __doc__, generate, log=print)
+    return _main(argv, "python -m toolkit.report.paper", __doc__, generate)
 
 
 if __name__ == "__main__":
