@@ -44,9 +44,8 @@ from typing import Callable
 import numpy as np
 
 from ..plants import paper
-from .runner import KeyedStore, Runner, Unit, UnitProgress, cached_problem
+from .runner import ONE_BLAS_THREAD, KeyedStore, Runner, Unit, UnitProgress, cached_problem
 from .store import as_float, read_unit
-from .tabulated import ONE_BLAS_THREAD
 from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest
 
 __all__ = ["run_checks", "read_checks", "check_unit", "check_key", "describe", "select_records", "study_plant",

@@ -58,10 +58,13 @@ from typing import Any, Callable, Hashable, NamedTuple, Sequence
 from .store import KeyedFile, atomic_write_json, decode, read_unit, roundtrip
 
 __all__ = ["Unit", "UnitProgress", "FileStore", "KeyedStore", "MemoryStore", "Runner", "run_units", "worker_threads",
-           "cached_problem", "ORPHAN_POLL"]
+           "cached_problem", "ORPHAN_POLL", "ONE_BLAS_THREAD"]
 
 #: Seconds between a default-pool worker's checks that the process that started it is alive.
 ORPHAN_POLL = 1.0
+#: ``env`` of a default pool whose units use dense linear algebra: one BLAS thread per worker,
+#: so that processes x threads <= CPUs.
+ONE_BLAS_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 # ------------------------------------------------------------------ stores

@@ -15,6 +15,7 @@ recomputes nothing and the report only reads the file.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import math
 import time
 from pathlib import Path
 from typing import Callable
@@ -22,8 +23,8 @@ from typing import Callable
 import numpy as np
 
 from ..plants import paper
-from .runner import KeyedStore, Unit, UnitProgress, cached_problem, run_units
-from .store import KeyedFile
+from .runner import ONE_BLAS_THREAD, KeyedStore, Unit, UnitProgress, cached_problem, run_units
+from .store import KeyedFile, as_float
 from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest
 
 __all__ = ["ROB_REL", "ROB_CORNERS", "ROB_CORNERS_QUICK", "ROB_SEED", "ROB_FILE", "ROB_SCHEMA",
@@ -38,14 +39,6 @@ ROB_SEED = 0
 #: The store of the robustness figures, in the results folder.
 ROB_FILE = "report-robustness.json"
 ROB_SCHEMA = "report-robustness-1"
-#: Threads of the dense linear algebra in a pool worker: processes x threads <= CPUs.
-ONE_BLAS_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
-def _float(v) -> float:
-    return float("inf") if v is None else float(v)
-
-
 def tabulated_controllers(records: list[dict]) -> dict:
     """The controllers of Tables I-II, per plant, from the study's records.
 
@@ -68,8 +61,8 @@ def tabulated_controllers(records: list[dict]) -> dict:
         gains = []
         for a in [a for a in ALGORITHMS if any(r["algorithm"] == a for r in recs_p)]:
             rs = sorted((r for r in recs_p if r["algorithm"] == a), key=lambda r: r["run"])
-            gains.append(list(rs[best_index(rs, [_float(r["J"]) for r in rs], "stable_ea", True)]["gains"]))
-        ipol = best_index(recs_p, [_float(r["J_polished"]) for r in recs_p], "stable", True)
+            gains.append(list(rs[best_index(rs, [as_float(r["J"], math.inf) for r in rs], "stable_ea", True)]["gains"]))
+        ipol = best_index(recs_p, [as_float(r["J_polished"], math.inf) for r in recs_p], "stable", True)
         gains.append(list(recs_p[ipol]["polished_gains"]))
         gains += [paper.gains(p, a).tolist() for a in (paper.ALGORITHMS if p in paper.GAINS else ())]
         out[p] = {"step": recs_p[0]["step"], "horizon": recs_p[0]["horizon"], "gains": gains}
