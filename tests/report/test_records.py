@@ -1,10 +1,10 @@
-"""toolkit.report.records: the inf codec and the run statistics, on small hand-written records."""
+"""toolkit.report.records: float coercion and the run statistics, on small hand-written records."""
 
 from __future__ import annotations
 
 import math
 
-from toolkit.report.records import decode, encode, rel_pct, run_statistics, slowest_tau
+from toolkit.report.records import as_float, rel_pct, run_statistics, slowest_tau
 
 
 def _rec(alg, run, J, Jp, stable=True, stable_ea=True, plant="WB"):
@@ -13,15 +13,8 @@ def _rec(alg, run, J, Jp, stable=True, stable_ea=True, plant="WB"):
             "horizon": 100.0, "polish": {"success": True}}
 
 
-def test_encode_decode_roundtrip():
-    v = {"a": [1.0, math.inf, -math.inf], "b": math.nan}
-    e = encode(v)
-    assert e == {"a": [1.0, "inf", "-inf"], "b": "nan"}
-    d = decode(e)
-    assert d["a"] == [1.0, math.inf, -math.inf] and math.isnan(d["b"])
-
-
 def test_numbers():
+    assert as_float(None) == math.inf and as_float(2) == 2.0
     assert rel_pct(11.0, 10.0) == 10.0 and rel_pct(1.0, None) is None and rel_pct(1.0, 0.0) is None
     assert slowest_tau(1.0, 0.1) is None and abs(slowest_tau(math.exp(-0.1), 0.1) - 1.0) < 1e-12
 

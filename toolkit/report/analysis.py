@@ -36,7 +36,7 @@ The prose, the two claim verdicts included, is LaTeX: ``report/analysis-section.
 ``report/report.tex`` inputs after ``macros.tex`` when the study has run.
 
 Non-finite floats are stored in the JSON files as the strings ``"inf"``,
-``"-inf"`` and ``"nan"`` (:func:`encode` / :func:`decode`), so that an
+``"-inf"`` and ``"nan"`` (:func:`toolkit.study.store.encode`), so that an
 infinite gain margin or a diverging run's cost survives the round trip.
 Table helpers and number formatting come from :mod:`toolkit.report.latex`, the figure style
 from :mod:`toolkit.report.figures`, the JSON codec from :mod:`toolkit.report.records`.
@@ -53,10 +53,11 @@ from ..plants import paper as paper
 from .figures import COLORS, drawing, figure_env, finish, style, write_text
 from .latex import (ALG_LABEL, DASH, Macros, fmt, fmt_g, fmt_p, fmt_sig, fmt_text, j_decimals, macro_name, sci,
                     table, tex_escape)
-from .records import corner_parameters, decode, encode
+from .records import corner_parameters
+from ..study.store import decode  # the one JSON codec of the study stores
 from ..analysis.statistics import ALPHA, PAPER_EAS, SUCCESS_TOL, best_known, study_statistics
 
-__all__ = ["generate", "summarize", "render", "encode", "decode", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
+__all__ = ["generate", "summarize", "render", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
 
 #: Statistics-study optimizers and comparison methods, in report order.
 ALGORITHM_ORDER = ("ga", "es", "ca", "de", "cmaes")
@@ -84,7 +85,7 @@ def _f(v) -> float:
 # ====================================================================== loading
 def load_analysis(analysis_dir) -> tuple[list[dict], list[dict]]:
     """``(statistics records, robustness records)`` of an analysis results folder."""
-    from ..study.runner import read_unit
+    from ..study import read_unit
     root = Path(analysis_dir)
     stats, rob = [], []
     for path in sorted(root.glob("*/*.json")):
@@ -114,7 +115,7 @@ def _paper_study(paper_results, plants, steps) -> dict:
     out = {p: [] for p in plants}
     if paper_results is None or not Path(paper_results).is_dir():
         return out
-    from ..study.runner import load_results
+    from ..study import load_results
     for r in load_results(paper_results):
         p = r.get("plant")
         if p in out and r.get("step") is not None and abs(float(r["step"]) - steps[p]) <= 1e-12 * steps[p]:
@@ -755,7 +756,7 @@ def render(s: dict, stat_recs: list[dict], rob_recs: list[dict], out, *, figures
     dict
         The summary written to ``analysis-summary.json`` (``files`` lists what was written).
     """
-    from ..study.runner import atomic_write_json
+    from ..study import atomic_write_json
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plants, rob_by_plant = s["plants"], s["rob_by_plant"]
@@ -783,7 +784,7 @@ def render(s: dict, stat_recs: list[dict], rob_recs: list[dict], out, *, figures
     for name, text in files.items():
         write_text(out / name, text)
     summary = _summary_json(s, rob_recs, written + list(files) + ["analysis-summary.json"])
-    atomic_write_json(out / "analysis-summary.json", encode(summary))
+    atomic_write_json(out / "analysis-summary.json", summary, nonfinite="string")
     return summary
 
 
@@ -811,7 +812,7 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     dict
         :func:`render`'s result.
     """
-    from ..study.runner import read_unit
+    from ..study import read_unit
     analysis_dir = Path(analysis_dir)
     stat_recs, rob_recs = load_analysis(analysis_dir)
     if not stat_recs:

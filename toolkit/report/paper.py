@@ -7,7 +7,7 @@ the records and stores: plain data out) and :func:`render` (that data to LaTeX t
 it quotes the macros of ``numbers.tex`` and branches on its conditionals.
 
 :func:`generate` reads ``<results_dir>/<plant>/<algorithm>-<run>.json``
-(written by :func:`toolkit.study.runner.run_study`) and ``<results_dir>/study.json``
+(written by :func:`toolkit.run_study`) and ``<results_dir>/study.json``
 (the run's wall time and settings, written by ``studies/reproduce.py``, if
 present) and writes into ``report_dir`` (``report/generated/``; every file
 there is generated, none is edited by hand):
@@ -29,10 +29,9 @@ and is shown only where no run of that algorithm or plant ended stable.
     run, the polished optimum, the paper's gain sets): verdict, spectral radius and
     slowest time constant, ``L_cm``, per-loop margins and the +-20 % worst-case J
     over :data:`ROB_CORNERS` sampled corners (:data:`ROB_CORNERS_QUICK` for a quick
-    study), seed :data:`ROB_SEED` (:func:`toolkit.analyze`). The figures are
-    cached in ``<results_dir>/report-robustness.json`` (keyed by plant digest,
-    step, horizon, gains and those settings; written atomically), so a re-run
-    recomputes nothing.
+    study), seed :data:`ROB_SEED` (:func:`toolkit.analyze`), as the study's
+    robustness phase stored them in ``<results_dir>/report-robustness.json``
+    (:mod:`toolkit.study.tabulated`).
 ``rga.tex``
     Our RGA (``plant.rga()``) against the paper's equations (7)-(10).
 ``fidelity.tex``
@@ -63,17 +62,13 @@ needed. Run as ``python -m toolkit.report.paper RESULTS_DIR REPORT_DIR``.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
-import json
-import os
-import time
 from pathlib import Path
 
 import numpy as np
 
 from ..plants import paper as paper
-from ..study.runner import ALGORITHMS, _jsonable, atomic_write_json, load_results, read_unit
+from ..study import ALGORITHMS, atomic_write_json, load_results, read_unit
 from .command import section_main
 from .figures import convergence_figure, drawing, figure_env, finish, plot_loop, response_curves, style, write_text
 from .latex import (ALG_LABEL, DASH, Macros, dagger, element_tex, fmt, fmt_exact, fmt_text, j_decimals, table,
@@ -88,104 +83,11 @@ _DAGGER_NOTE = (" $^\\dagger$: closed loop unstable (no run of that algorithm or
                 "lowest $J$ of all its runs is shown).")
 
 
-# ================================================================== the report's own computations
-# (the robustness figures of the tabulated controllers, the paper's gains by our cost, the RGAs;
-# they enter summarize() as inputs and will be read from the studies' stores)
-# ================================================================== stability and robustness
-#: Every plant gain and delay off by this relative amount in the worst-case J.
-ROB_REL = 0.2
-#: Corners of the worst case sampled (full study, quick study), and their seed.
-ROB_CORNERS = 32
-ROB_CORNERS_QUICK = 8
-ROB_SEED = 0
-#: The cache of the robustness figures, in the results folder.
-ROB_FILE = "report-robustness.json"
-ROB_SCHEMA = "report-robustness-1"
-class _JsonCache:
-    """A JSON file of computed results by key (``{schema_field: schema, "entries": {...}}``),
-    rewritten atomically after each new result, so that an interrupted report loses only the
-    results in flight; a file of another schema is ignored (and replaced)."""
-
-    def __init__(self, path, schema: str, schema_field: str = "schema"):
-        self.path, self.schema, self.field = Path(path), schema, schema_field
-        data = read_unit(self.path) or {}
-        self.entries = data.get("entries", {}) if data.get(schema_field) == schema else {}
-        self.computed = 0
-
-    @staticmethod
-    def key(*parts) -> str:
-        """A short hash of ``parts`` (floats by their ``repr``, so equal keys mean equal inputs)."""
-        def plain(v):
-            if isinstance(v, (list, tuple, np.ndarray)):
-                return [plain(x) for x in v]
-            return repr(float(v)) if isinstance(v, (float, np.floating)) else v
-        return hashlib.sha256(json.dumps(plain(list(parts))).encode()).hexdigest()[:24]
-
-    def put(self, key, value) -> None:
-        self.entries[key] = _jsonable(value)  # what a reload gives: non-finite -> None
-        self.computed += 1
-        atomic_write_json(self.path, {self.field: self.schema, "entries": self.entries})
-
-
-_PROBLEMS: dict = {}
-_BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _problem(plant, step):
-    """One :class:`~toolkit.Problem` per (plant, step) and process (building one compiles the cost)."""
-    from ..loop.problem import Problem
-    from ..study.runner import plant_digest
-    key = (plant_digest(plant), float(step))
-    if key not in _PROBLEMS:
-        _PROBLEMS[key] = Problem(plant, step=step)
-    return _PROBLEMS[key]
-
-
-def _run_pool(todo, fn, jobs: int, done) -> None:
-    """``fn(task)`` for every ``(tag, task)`` of ``todo`` and ``done(tag, task, result)`` as each
-    result arrives: in a process pool of ``jobs`` workers (one BLAS thread each) when there are
-    several tasks, else in this process. ``fn`` must be a module-level function."""
-    import concurrent.futures as cf
-    import multiprocessing
-
-    from ..study.runner import _stop_pool, _worker_init
-    if not todo:
-        return
-    if jobs <= 1 or len(todo) == 1:
-        for tag, t in todo:
-            done(tag, t, fn(t))
-        return
-    pool = cf.ProcessPoolExecutor(min(jobs, len(todo)), initializer=_worker_init,
-                                  mp_context=multiprocessing.get_context("spawn"))
-    # one BLAS thread per worker (the dense eigenvalues): processes x threads <= CPUs
-    env = {k: os.environ.get(k) for k in _BLAS_THREADS}
-    os.environ.update({k: "1" for k in _BLAS_THREADS})
-    try:
-        futures = {pool.submit(fn, t): (tag, t) for tag, t in todo}
-    finally:
-        for k, v in env.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    try:
-        for fut in cf.as_completed(futures):
-            done(*futures[fut], fut.result())
-    except BaseException:
-        _stop_pool(pool)
-        raise
-    pool.shutdown(wait=True)
-
-
-def _robustness_task(task: dict) -> dict:
-    """:func:`toolkit.analyze` of one controller (module level, so that a pool can pickle it)."""
-    from ..analysis.controller import analyze
-    from .records import encode
-    t0 = time.perf_counter()
-    r = analyze(_problem(task["plant"], task["step"]), np.asarray(task["gains"], dtype=float),
-                     worst_case="sample", n=task["n"], seed=task["seed"])
-    r = dict(r, seconds=time.perf_counter() - t0)
-    return encode(r)  # inf margins and worst J survive the JSON cache
+# ================================================================== the report's inputs
+# (the robustness figures of the tabulated controllers are computed and stored by the reproduce
+# study's robustness phase, toolkit.study.tabulated; the paper's gains by our cost and the RGAs
+# enter summarize() as inputs)
+from ..study.tabulated import ROB_CORNERS, ROB_CORNERS_QUICK, ROB_FILE, ROB_REL, ROB_SEED  # noqa: E402
 
 
 def _controllers(summary) -> dict:
@@ -207,49 +109,35 @@ def _controllers(summary) -> dict:
     return out
 
 
-def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEED, jobs: int = 1,
-                log=None) -> tuple[dict, dict]:
-    """Stability and robustness figures (:func:`toolkit.analyze`) of every controller of
-    :func:`_controllers`, from the cache ``results_dir/ROB_FILE`` where present (keyed by plant
-    digest, step, horizon, gains and the worst-case settings), else computed and cached.
+def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEED,
+                meta: dict | None = None) -> tuple[dict, dict]:
+    """Stability and robustness figures of every controller of :func:`_controllers`, read from
+    the study's store ``results_dir/ROB_FILE`` (:func:`toolkit.study.tabulated.run_robustness`).
 
     Returns ``(rows by plant, timing)``; each row is a controller of :func:`_controllers` with
     ``analysis`` (analyze's dict) and ``verdict`` (the record's verdict, analyze's Nyquist verdict for
-    the paper's gains); ``timing`` has ``seconds``, ``computed``, ``cached``, ``corners``, ``seed``.
+    the paper's gains); ``timing`` has ``seconds``, ``computed``, ``cached``, ``corners``, ``seed``
+    (``seconds`` and ``computed``: of the study run that last computed the phase, ``meta["robustness"]``).
+    Raises FileNotFoundError when a controller's figures are not stored.
     """
-    from .records import decode
-    from ..study.runner import plant_digest
-    t0 = time.perf_counter()
-    cache = _JsonCache(results_dir / ROB_FILE, ROB_SCHEMA)
+    from ..study.tabulated import robustness_key, robustness_store
+    store = robustness_store(results_dir)
     ctrls = _controllers(summary)
-    todo, seen, keys = [], set(), {}
-    for p, rows in ctrls.items():
-        e = summary["plants"][p]
-        digest = plant_digest(p)
-        for i, c in enumerate(rows):
-            k = _JsonCache.key("analyze", digest, float(e["step"]), float(e["horizon"]), c["gains"],
-                               "sample", int(corners), int(seed), ROB_REL)
-            keys[p, i] = k
-            if k not in cache.entries and k not in seen:
-                seen.add(k)
-                todo.append(((k, f"{p} {c['label']}"), {"plant": p, "step": float(e["step"]), "gains": c["gains"],
-                                                        "n": int(corners), "seed": int(seed)}))
-
-    def done(tag, task, res):
-        cache.put(tag[0], res)
-        if log is not None:
-            log(f"robustness {tag[1]}: {'stable' if res['stable'] else 'UNSTABLE'} ({res['seconds']:.1f} s)")
-
-    _run_pool(todo, _robustness_task, jobs, done)
     out = {}
     for p, rows in ctrls.items():
+        e = summary["plants"][p]
         out[p] = []
-        for i, c in enumerate(rows):
-            a = decode(cache.entries[keys[p, i]])
+        for c in rows:
+            a = store.read(robustness_key(p, e["step"], e["horizon"], c["gains"], corners, seed))
+            if a is None:
+                raise FileNotFoundError(f"{p} {c['label']}: no robustness figures in {store.file.path} "
+                                        f"({corners} corners, seed {seed}); run the study again to compute them")
             verdict = c["stable"] if c["stable"] is not None else bool(a["stable"])
             out[p].append(dict(c, analysis=a, verdict=verdict))
     n_ctrl = sum(len(r) for r in ctrls.values())
-    timing = {"seconds": time.perf_counter() - t0, "computed": cache.computed, "cached": n_ctrl - cache.computed,
+    phase = (meta or {}).get("robustness") or {}
+    computed = int(phase.get("computed", 0))
+    timing = {"seconds": float(phase.get("seconds", 0.0)), "computed": computed, "cached": n_ctrl - computed,
               "controllers": n_ctrl, "corners": int(corners), "seed": int(seed), "rel": ROB_REL}
     return out, timing
 
@@ -896,7 +784,7 @@ def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = T
 
 # ================================================================== entry point
 def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool = True,
-             robustness: bool = True, jobs: int | None = None, log=None) -> dict:
+             robustness: bool = True) -> dict:
     """Write every generated file of the paper section for the study in ``results_dir`` into
     ``report_dir``: read the stores, :func:`summarize`, :func:`render`.
 
@@ -913,12 +801,9 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         Also draw the PDF figures.
     robustness : bool
         Also write ``robustness.tex``: stability and robustness figures of the tabulated
-        controllers (:func:`toolkit.analyze`, :data:`ROB_CORNERS` sampled corners,
-        :data:`ROB_CORNERS_QUICK` when ``meta["quick"]``), cached in ``results_dir/ROB_FILE``.
-    jobs : int, optional
-        Processes for the robustness figures not yet cached; default the CPU count.
-    log : callable, optional
-        ``log(message)`` for a line per computed controller.
+        controllers (:data:`ROB_CORNERS` sampled corners, :data:`ROB_CORNERS_QUICK` when
+        ``meta["quick"]``), as the study stored them in ``results_dir/ROB_FILE``
+        (:func:`toolkit.study.tabulated.run_robustness`).
 
     Returns
     -------
@@ -939,8 +824,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     rob, timing = {}, None
     if robustness:
         corners = ROB_CORNERS_QUICK if meta.get("quick") else ROB_CORNERS
-        rob, timing = _robustness(stats, results_dir, corners=corners, jobs=max(1, int(jobs or os.cpu_count() or 1)),
-                                  log=log)
+        rob, timing = _robustness(stats, results_dir, corners=corners, meta=meta)
     plants = {p: load_plant(p) for p in stats["order"]}
     s = summarize(records, meta=meta, fidelity=fid, rga=rgas, robustness=rob, timing=timing,
                   corner_params={p: corner_parameters(pl) for p, pl in plants.items()})
@@ -948,7 +832,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
 
 
 def main(argv=None) -> int:
-    return section_main(argv, "python -m toolkit.report.paper", __doc__, generate, log=print)
+    return section_main(argv, "python -m toolkit.report.paper", __doc__, generate)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,4 @@
-"""What the report sections share about study records: the JSON codec of non-finite floats,
-float coercion, relative differences and the run statistics per plant and algorithm
+"""What the report sections share about study records: float coercion, relative differences and the run statistics per plant and algorithm
 (:func:`run_statistics`) that the paper and the n x n sections both tabulate.
 
 Pure functions (records in, plain data out); imports only :mod:`toolkit.plants` and
@@ -13,53 +12,23 @@ import math
 import numpy as np
 
 from ..plants import paper as paper
-from ..study.runner import ALGORITHMS
+from ..plants.paper import ALGORITHMS
+from ..study.store import as_float as _as_float
+# which runs may be "best": one rule for the tables and the study's robustness phase
+from ..study.tuning_study import best_index as _best, may_be_best as _ok
 
-__all__ = ["NEAR", "encode", "decode", "as_float", "rel_pct", "slowest_tau", "corner_parameters", "plant_order",
+__all__ = ["NEAR", "as_float", "rel_pct", "slowest_tau", "corner_parameters", "plant_order",
            "run_statistics"]
 
 #: A run "reaches" the optimum when its J is within this relative distance.
 NEAR = 0.01
 
 
-# ================================================================== JSON with inf
-def encode(v):
-    """``v`` with non-finite floats replaced by ``"inf"``, ``"-inf"``, ``"nan"`` (arrays to lists)."""
-    if isinstance(v, dict):
-        return {str(k): encode(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [encode(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return encode(v.tolist())
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return v
-    return v
-
-
-def decode(v):
-    """Inverse of :func:`encode`."""
-    if isinstance(v, dict):
-        return {k: decode(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [decode(x) for x in v]
-    if isinstance(v, str) and v in ("inf", "-inf", "nan"):
-        return float(v)
-    return v
-
-
 # ================================================================== numbers
 def as_float(v) -> float:
-    """A record's cost as a float: None (JSON null, a non-finite value) as ``inf``."""
-    return math.inf if v is None else float(v)
+    """A record's cost as a float: None (JSON null, a non-finite value) as ``inf``
+    (:func:`toolkit.study.store.as_float` with that default)."""
+    return _as_float(v, math.inf)
 
 
 def rel_pct(a, b):
@@ -88,18 +57,6 @@ def plant_order(recs) -> list[str]:
     """The plants of ``recs``: the paper's in the paper's order, then the others as they come."""
     present = list(dict.fromkeys(r["plant"] for r in recs))
     return [p for p in paper.PLANTS if p in present] + [p for p in present if p not in paper.PLANTS]
-
-
-def _ok(r, key: str = "stable") -> bool:
-    """Whether a run may be a "best" value: its controller is not known to be unstable
-    (``key`` is ``"stable"`` for the polished gains, ``"stable_ea"`` for the EA's)."""
-    return r.get(key) is not False
-
-
-def _best(rs, J, key, stable_best):
-    """Index of the lowest ``J`` among the runs ``rs`` that may be best (all runs when none may)."""
-    ok = [i for i, r in enumerate(rs) if not stable_best or _ok(r, key)] or list(range(len(rs)))
-    return min(ok, key=lambda i: J[i])
 
 
 def run_statistics(records: list[dict], *, stable_best: bool = False) -> dict:
