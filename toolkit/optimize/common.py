@@ -402,6 +402,7 @@ class BudgetedCost:
 
     def __init__(self, run: Run):
         self.run = run
+        self.calls = 0
 
     def __call__(self, X) -> np.ndarray:
         """Costs of the rows of ``X`` (shape ``(m, d)``): ``(m,)``, ``inf`` beyond the budget."""
@@ -409,6 +410,11 @@ class BudgetedCost:
         f = np.full(X.shape[0], np.inf)
         _, fe = self.run.evaluate(X)
         if fe.size:
+            if self.calls == 0 and not np.isfinite(self.run.f):
+                # no finite cost yet: the best so far is the first point evaluated (not the box
+                # centre, which the run has never evaluated)
+                self.run.x = X[0].copy()
+            self.calls += 1
             f[: fe.size] = fe
             self.run.end_generation()
         return f
