@@ -11,7 +11,7 @@ from typing import Callable
 
 from .model import Element, Plant, PlantError
 
-__all__ = ["catalogue", "catalogue_key", "load_plant", "plant_names"]
+__all__ = ["catalogue", "catalogue_key", "load_plant", "plant_names", "plant_digest"]
 
 _HUANG = ("Huang, Jeng, Chiang and Pan, 'A direct method for multi-loop PI/PID controller "
           "design', J. Process Control 13 (2003) 769-786 (the paper's ref. [6])")
@@ -141,3 +141,21 @@ def load_plant(spec) -> Plant:
         return read_plant_file(spec)
     known = ", ".join(f"{k} ({a[0]})" if a else k for k, (_, a) in _FACTORIES.items())
     raise PlantError(f"unknown plant {spec!r}; known plants: {known}, or a .toml plant file")
+
+
+def plant_digest(plant) -> str:
+    """Hash (sha256, 16 hex digits) of a plant's canonical TOML text: equal plants, equal digests.
+
+    Parameters
+    ----------
+    plant : str, path or Plant
+        Anything :func:`toolkit.load_plant` takes.
+
+    Returns
+    -------
+    str
+    """
+    import hashlib
+
+    from .files import plant_to_toml
+    return hashlib.sha256(plant_to_toml(load_plant(plant)).encode()).hexdigest()[:16]

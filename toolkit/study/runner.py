@@ -255,7 +255,7 @@ def cached_problem(plant, *, step=None, workers: int | None = None):
     if isinstance(plant, (str, os.PathLike)):
         name = os.fspath(plant)
     else:
-        from .tuning_study import plant_digest
+        from ..plants.registry import plant_digest
         name = ("digest", plant_digest(plant))
     key = (name, None if step is None else float(step), None if workers is None else int(workers))
     if key not in _PROBLEMS:

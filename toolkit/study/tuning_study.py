@@ -72,12 +72,16 @@ import numpy as np
 
 from ..optimize.stable_cost import STABILITY_MODES  # the values of run_study(stability=...)
 from ..plants.paper import ALGORITHMS
+from ..plants.registry import plant_digest
 from .runner import FileStore, Unit, cached_problem, run_units
 from .store import as_float, atomic_write_json, read_unit, remove_stale_tmp
 
 __all__ = ["run_study", "unit_seed", "unit_path", "load_results", "finished", "tuning_unit", "tuning_record",
            "Progress", "ALGORITHMS", "SCHEMA", "STABILITY_MODES", "versions", "plant_digest",
            "write_study_meta", "may_be_best", "best_index"]
+
+#: The distribution that installs the ``toolkit`` package (its version is recorded).
+DISTRIBUTION = "multiloop-pid"
 
 #: Version of the result-file layout (bump when fields change meaning).
 #: 2: stability guard (``stability``, ``stable``, ``stable_ea``, ``spectral_radius``, ``guard``).
@@ -126,25 +130,6 @@ def unit_path(out_dir, plant: str, algorithm: str, run: int) -> Path:
     return Path(out_dir) / plant / f"{algorithm}-{int(run)}.json"
 
 
-def plant_digest(plant) -> str:
-    """Hash (sha256, 16 hex digits) of a plant's canonical TOML text: equal plants, equal digests.
-
-    Parameters
-    ----------
-    plant : str, path or Plant
-        Anything :func:`toolkit.load_plant` takes.
-
-    Returns
-    -------
-    str
-    """
-    import hashlib
-
-    from ..plants.files import plant_to_toml
-    from ..plants.registry import load_plant
-    return hashlib.sha256(plant_to_toml(load_plant(plant)).encode()).hexdigest()[:16]
-
-
 def versions() -> dict:
     """Versions of the interpreter, the numerical libraries, toolkit and the platform.
 
@@ -153,13 +138,16 @@ def versions() -> dict:
     dict
         ``python``, ``numpy``, ``scipy``, ``casadi``, ``toolkit``, ``platform``.
     """
+    from importlib import metadata
+
     import casadi
     import scipy
-
-    import toolkit
+    try:
+        own = metadata.version(DISTRIBUTION)
+    except metadata.PackageNotFoundError:  # run from a checkout that was never installed
+        own = "unknown"
     return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-            "casadi": casadi.__version__, "toolkit": getattr(toolkit, "__version__", "unknown"),
-            "platform": platform.platform()}
+            "casadi": casadi.__version__, "toolkit": own, "platform": platform.platform()}
 
 
 # ------------------------------------------------------------------ files
