@@ -69,7 +69,7 @@ def test_imports_only_go_downstream():
                 bad.append(f"{mod} imports {d}")
             if t == "testing" and s not in ("testing", "bench"):
                 bad.append(f"{mod} imports the test reference {d}")
-            if d == "toolkit" and mod != "toolkit":
+            if d == "toolkit" and s != "cli":  # the CLI is a user of the public API
                 bad.append(f"{mod} imports the top-level toolkit namespace (import the stage instead)")
     assert not bad, "\n".join(sorted(bad))
 

@@ -25,7 +25,8 @@ from .loop import (GAIN_BOUNDS, Problem, Simulation, default_step, is_stable, ny
                    sampled_spectral_radius)
 from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
                        ca, cmaes, de, es, ga, polish, tune)
-from .analysis import Analysis, analyze, blt, loop_margins, luyben_lcm, worst_case_cost, ziegler_nichols
+from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, worst_case_cost,
+                       ziegler_nichols)
 from .study import load_results, run_study
 
 __all__ = [
@@ -39,7 +40,8 @@ __all__ = [
     "ga", "es", "ca", "de", "cmaes", "OPTIMIZERS", "PAPER_ALGORITHMS", "DEFAULT_BUDGET", "StableCost",
     "STABILITY_MODES", "polish", "tune", "TuneResult",
     # analysis
-    "analyze", "Analysis", "loop_margins", "luyben_lcm", "worst_case_cost", "ziegler_nichols", "blt",
+    "analyze", "Analysis", "loop_margins", "luyben_lcm", "worst_case_cost", "convergence_rows",
+    "ziegler_nichols", "blt",
     # studies
     "run_study", "load_results",
 ]

@@ -7,5 +7,7 @@ Imports only upstream stages (plants, loop, optimize).
 from .controller import Analysis, analyze
 from .classical import blt, ziegler_nichols
 from .robustness import loop_margins, luyben_lcm, worst_case_cost
+from .step_accuracy import convergence_rows
 
-__all__ = ["Analysis", "analyze", "blt", "ziegler_nichols", "loop_margins", "luyben_lcm", "worst_case_cost"]
+__all__ = ["Analysis", "analyze", "blt", "ziegler_nichols", "loop_margins", "luyben_lcm", "worst_case_cost",
+           "convergence_rows"]

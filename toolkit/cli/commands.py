@@ -1,5 +1,8 @@
 """``python -m toolkit``: cost, convergence, fidelity, bench, tune, analyze and baseline commands.
 
+A user of the public API like any other: it imports the names of :mod:`toolkit` (and the paper's
+numbers, :mod:`toolkit.plants.paper`, and the benchmark, :mod:`toolkit.bench`).
+
 Every user error (unknown plant, bad gains, bad horizon or step, malformed plant
 file) ends with one line on stderr naming the problem and exit status 2.
 """
@@ -12,8 +15,7 @@ import sys
 
 import numpy as np
 
-from ..analysis.step_accuracy import convergence_rows
-from ..plants.model import PlantError
+from .. import PlantError, convergence_rows
 
 __all__ = ["main"]
 
@@ -38,7 +40,7 @@ def _floats(text: str, what: str) -> np.ndarray:
 
 
 def _problem(args, **kw):
-    from ..loop.problem import Problem
+    from .. import Problem
     return Problem(args.plant, step=args.step, horizon=args.horizon, **kw)
 
 
@@ -63,7 +65,7 @@ def cmd_cost(args):
 
 
 def cmd_convergence(args):
-    from ..plants.registry import PAPER_PLANTS
+    from .. import PAPER_PLANTS
     from ..plants.paper import GAINS
     plants = [args.plant] if args.plant else list(PAPER_PLANTS)
     rows = []
@@ -85,8 +87,8 @@ def cmd_convergence(args):
 
 def fidelity_rows(step=None):
     """The paper's Table I/II gains evaluated by our cost against its Table III means."""
+    from .. import Problem
     from ..plants.paper import GAINS, TABLE3
-    from ..loop.problem import Problem
     rows = []
     for key, algos in GAINS.items():
         p = Problem(key, step=step)
@@ -116,7 +118,7 @@ def cmd_bench(args):
 
 
 def cmd_tune(args):
-    from ..optimize.tuning import tune
+    from .. import tune
     from .args import stability_mode
     p = _problem(args)
     res = tune(p, args.algorithm, seed=args.seed, budget=args.budget, polish=args.polish,
@@ -169,7 +171,7 @@ def format_tune(r: dict) -> str:
 
 
 def cmd_analyze(args):
-    from ..analysis.controller import analyze
+    from .. import analyze
     p = _problem(args)
     r = analyze(p, _floats(args.gains, "gains"), "corners" if args.all_corners else "sample", args.samples)
     lines = [f"{p.plant.name}: J = {r['J']:.8g}; closed loop {'STABLE' if r['stable'] else 'UNSTABLE'} "
@@ -186,8 +188,7 @@ def cmd_analyze(args):
 
 
 def cmd_baseline(args):
-    from ..analysis.classical import blt, ziegler_nichols
-    from ..plants.registry import load_plant
+    from .. import blt, load_plant, ziegler_nichols
     plant = load_plant(args.plant)
     r = ziegler_nichols(plant) if args.method == "zn" else blt(plant)
     out = {"plant": plant.key or plant.name, "method": args.method,

@@ -246,7 +246,7 @@ def _accuracy_table(keys, entries, checks) -> str:
         body.append(" & ".join(cells) + r" \\")
     header = [r"Plant & $h$ & $J(h)$ & $J(h/2)$ & $J(h/4)$ & order & $J$ limit & err.\ $h$ (\%) & "
               r"err.\ $h/2$ (\%) \\"]
-    cap = ("Accuracy of the study step at each plant's polished optimum (\\texttt{toolkit.cli.commands.convergence\\_rows}, "
+    cap = ("Accuracy of the study step at each plant's polished optimum (\\texttt{toolkit.convergence\\_rows}, "
            "CasADi VM): $J$ at the study step $h$, $h/2$ and $h/4$, the observed order "
            "$\\log_2\\frac{J(h)-J(h/2)}{J(h/2)-J(h/4)}$ (a dash where the differences change sign), the "
            "Richardson limit (with that order, else 2) and the relative error of $J(h)$ and $J(h/2)$ from it.")
