@@ -50,6 +50,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
+import toolkit  # noqa: E402
+
 #: Candidate values of DEFAULT_BUDGET.
 ROUND_BUDGETS = (1000, 1500, 2000, 2500, 3000, 4000, 5000, 6000, 7000, 8000, 9000, 10000,
                  12000, 15000, 20000, 25000, 30000, 40000, 50000)
@@ -57,8 +59,8 @@ ROUND_BUDGETS = (1000, 1500, 2000, 2500, 3000, 4000, 5000, 6000, 7000, 8000, 900
 GRID_STEP = 250
 #: Relative tolerance of the criterion: best J <= (1 + TOL) * paper mean.
 TOL = 0.01
-ALGORITHMS = ("ga", "es", "ca")
-PLANTS = ("WB", "VL", "WW", "OR")
+ALGORITHMS = toolkit.PAPER_ALGORITHMS
+PLANTS = toolkit.PAPER_PLANTS
 
 def _problem(plant: str):
     """The plant's Problem on one CasADi thread (the per-evaluation times are one thread's)."""
