@@ -6,8 +6,10 @@ seed, polishes its best gains with Ipopt and is written to
 ``<out>/<plant>/<algorithm>-<run>.json`` as soon as it finishes
 (:func:`toolkit.run_study`). Then the robustness phase analyzes every controller the
 report tabulates (:mod:`toolkit.study.tabulated`, stored in
-``<out>/report-robustness.json``). Running the command again resumes both: what is
-finished is not recomputed (``--fresh`` does). Then ``toolkit.report.paper`` writes
+``<out>/report-robustness.json``), and the report-inputs phase computes the paper's gain
+sets by our cost, the RGAs (``<out>/report-inputs.json``) and the step responses the
+figures draw (``<out>/responses.json``; :mod:`toolkit.study.paper_inputs`). Running the
+command again resumes every phase: what is finished is not recomputed (``--fresh`` does). Then ``toolkit.report.paper`` writes
 the tables, figures and ``numbers.tex`` into ``--report-dir``; it only reads the study.
 
 Examples::
@@ -74,6 +76,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from toolkit import DEFAULT_BUDGET, load_plant, run_study
     from toolkit.study import versions, write_study_meta
+    from toolkit.study.paper_inputs import run_paper_inputs
     from toolkit.study.tabulated import ROB_CORNERS, ROB_CORNERS_QUICK, run_robustness
     for p in args.plants:
         if load_plant(p).shape != (2, 2):
@@ -105,6 +108,17 @@ def main(argv=None) -> int:
     rc, _, _ = run_with_progress(None, lambda progress: rob.update(run_robustness(
         out, corners=corners, jobs=jobs, fresh=args.fresh, progress=progress)),
         line=robustness_line, what="robustness analyses")
+    if rc:
+        return rc
+
+    def inputs_line(p):
+        if p.skipped:
+            return None
+        return (f"[report inputs {p.done}/{p.total}] {p.unit.key[1]} {p.unit.spec['kind']} "
+                f"({p.record['seconds']:.1f} s); elapsed {clock(p.elapsed)}")
+
+    rc, _, _ = run_with_progress(None, lambda progress: run_paper_inputs(
+        out, jobs=jobs, fresh=args.fresh, progress=progress), line=inputs_line, what="report inputs")
     if rc:
         return rc
 

@@ -16,6 +16,8 @@ from toolkit.plants import paper
 from toolkit.report.latex import DAGGER, fmt
 from toolkit.report.paper import generate
 from toolkit.study import atomic_write_json, load_results, run_study
+from toolkit.study.paper_inputs import INPUTS_FILE, run_paper_inputs
+from toolkit.study.responses import RESPONSES_FILE
 from toolkit.study.tabulated import ROB_CORNERS_QUICK, ROB_FILE, run_robustness
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -50,6 +52,7 @@ def generated(tmp_path_factory):
     out = base / "results"
     run_study(out, PLANTS, ["ga", "es", "ca"], runs=2, budget=60, seed0=0, polish_options={"max_iter": 3})
     run_robustness(out, corners=ROB_CORNERS_QUICK)
+    run_paper_inputs(out)
     gen = base / "generated"
     summary = generate(out, gen, meta={"wall_time": 12.5, "jobs": 1, "quick": True})
     return base, gen, summary
@@ -320,6 +323,23 @@ def test_report_only_reads_the_robustness_figures(generated, tmp_path, monkeypat
     res = _copy_results(generated, tmp_path / "res2", keep_cache=False)
     with pytest.raises(FileNotFoundError, match="run the study again"):
         generate(res, tmp_path / "g2", meta={"quick": True}, figures=False)
+
+
+def test_generate_computes_nothing(generated, tmp_path, forbid_computing):
+    """The report only reads the stores: no cost, simulation or stability check; without the
+    report-inputs or the response store it says what to run."""
+    base, gen, _ = generated
+    again = tmp_path / "g"
+    generate(base / "results", again, meta={"wall_time": 12.5, "jobs": 1, "quick": True})
+    for name in ("fidelity.tex", "rga.tex", "numbers.tex"):
+        assert (again / name).read_text() == (gen / name).read_text(), name
+    for p in PLANTS:
+        assert (again / f"{p}-response.pdf").read_bytes() == (gen / f"{p}-response.pdf").read_bytes()
+    for store in (INPUTS_FILE, RESPONSES_FILE):
+        res = _copy_results(generated, tmp_path / f"res-{store}")
+        (res / store).unlink()
+        with pytest.raises(FileNotFoundError, match="run the study again"):
+            generate(res, tmp_path / f"g-{store}", meta={"quick": True})
 
 
 # ------------------------------------------------------------------ summarize, on hand-written records

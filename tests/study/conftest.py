@@ -5,6 +5,9 @@ import time
 
 import pytest
 
+#: A tiny reproduce study (one plant, two algorithms, two runs): the input of the phase tests.
+TINY = dict(plants=["WW"], algorithms=["ga", "ca"], runs=2, budget=60, polish_options={"max_iter": 3})
+
 
 @pytest.fixture
 def start_study(tmp_path):
@@ -36,3 +39,12 @@ def start_study(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.fixture(scope="session")
+def tiny_results(tmp_path_factory):
+    """The results folder of the tiny study (seed0 5); copy it before writing to it."""
+    from toolkit.study import run_study
+    out = tmp_path_factory.mktemp("tiny") / "res"
+    run_study(out, seed0=5, **TINY)
+    return out

@@ -6,18 +6,14 @@ import shutil
 
 import pytest
 
-from toolkit.study import load_results, read_unit, run_study
+from toolkit.study import load_results, read_unit
 from toolkit.study.tabulated import (ROB_CORNERS, ROB_CORNERS_QUICK, ROB_FILE, robustness_key, run_robustness,
                                      tabulated_controllers)
 
-TINY = dict(plants=["WW"], algorithms=["ga", "ca"], runs=2, budget=60, polish_options={"max_iter": 3})
 
-
-@pytest.fixture(scope="module")
-def results(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tab") / "res"
-    run_study(out, seed0=5, **TINY)
-    return out
+@pytest.fixture
+def results(tiny_results):
+    return tiny_results
 
 
 @pytest.fixture

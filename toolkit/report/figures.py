@@ -4,7 +4,7 @@ and the two figures that more than one section draws (step responses of the best
 versus evaluations).
 
 Imports :mod:`toolkit.report.latex`, :mod:`toolkit.report.records` and, when drawing,
-matplotlib and :mod:`toolkit.loop` (a response figure simulates its controllers).
+matplotlib (a response figure draws trajectories the study stored).
 """
 
 from __future__ import annotations
@@ -93,12 +93,15 @@ def figure_env(graphics, caption: str, label: str, *, half: bool = False, hfill_
 
 
 # ================================================================== figures of more than one section
-def response_curves(prob, entry) -> list[tuple]:
-    """``(algorithm, simulation, J)`` of each algorithm's best run and of the polished optimum
-    (last), for a plant's entry of :func:`toolkit.report.records.run_statistics`. A best run whose
-    J is far above the optimum (more than :data:`POOR` times) is a poor, often unstable,
-    controller: its response would only flatten the axes, so it is not simulated (``None``) and
-    :func:`plot_loop` only names it in the legend."""
+def response_curves(entry, response) -> list[tuple]:
+    """``(algorithm, trajectory, J)`` of each algorithm's best run and of the polished optimum
+    (last), for a plant's entry of :func:`toolkit.report.records.run_statistics`.
+
+    ``response(gains)`` gives the stored trajectory of a controller (``t``, ``y``, ``u``,
+    ``setpoints``; :func:`toolkit.study.responses.read_response`). A best run whose J is far
+    above the optimum (more than :data:`POOR` times) is a poor, often unstable, controller: its
+    response would only flatten the axes, so it is not drawn (``None``) and :func:`plot_loop`
+    only names it in the legend."""
     curves = [(a, s["best_gains"], s["min"]) for a, s in entry["algorithms"].items()]
     curves.append(("polished", entry["optimum"]["gains"], entry["optimum"]["J"]))
     Jopt = entry["optimum"]["J"]
@@ -106,13 +109,14 @@ def response_curves(prob, entry) -> list[tuple]:
     def poor(a, J):
         return a != "polished" and not (math.isfinite(J) and J <= POOR * Jopt)
 
-    return [(a, None if poor(a, J) else prob.simulate(np.asarray(g, dtype=float)), J) for a, g, J in curves]
+    return [(a, None if poor(a, J) else response(g), J) for a, g, J in curves]
 
 
-def plot_loop(ay, au, prob, sims, i: int, pol_label: str = "polished optimum") -> None:
+def plot_loop(ay, au, sims, i: int, pol_label: str = "polished optimum") -> None:
     """Loop ``i`` of the :func:`response_curves` ``sims``: ``y_i`` with its set-point on ``ay``, ``u_i`` on ``au``."""
-    t = sims[-1][1].t
-    ay.plot(t, np.full_like(t, prob.setpoints[i]), color="0.5", ls=":", lw=1.0, label="set-point")
+    opt = sims[-1][1]
+    t = opt["t"]
+    ay.plot(t, np.full_like(t, opt["setpoints"][i]), color="0.5", ls=":", lw=1.0, label="set-point")
     for a, s, J in sims:
         lab = ALG_LABEL[a] if a != "polished" else pol_label
         kw = dict(color=COLORS[a], ls="--" if a == "polished" else "-", lw=0.9 if a == "polished" else 1.1)
@@ -120,8 +124,8 @@ def plot_loop(ay, au, prob, sims, i: int, pol_label: str = "polished optimum") -
             jt = sci(J, 2) if math.isfinite(J) else r"\infty"
             ay.plot([], [], label=f"{lab} (best $J = {jt}$, not drawn)", **kw)
             continue
-        ay.plot(s.t, s.y[i], label=lab, **kw)
-        au.plot(s.t, s.u[i], **kw)
+        ay.plot(s["t"], s["y"][i], label=lab, **kw)
+        au.plot(s["t"], s["u"][i], **kw)
 
 
 def step_curve(hist, grid):

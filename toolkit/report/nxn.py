@@ -323,7 +323,11 @@ def _response_figure(key, plant, entry, out: Path) -> Path:
 
     from ..loop.problem import Problem
     prob = Problem(plant, step=entry["step"])
-    sims = response_curves(prob, entry)
+    def simulated(g):
+        sim = prob.simulate(np.asarray(g, dtype=float))
+        return {"t": sim.t, "y": sim.y, "u": sim.u, "setpoints": prob.setpoints}
+
+    sims = response_curves(entry, simulated)
     n = prob.n
     unit = plant.time_unit
     clean = lambda s: str(s).replace("$", "")  # noqa: E731
@@ -331,7 +335,7 @@ def _response_figure(key, plant, entry, out: Path) -> Path:
         fig, axes = plt.subplots(n, 2, figsize=(6.3, 1.35 * n + 0.9), sharex=True, squeeze=False)
         for i in range(n):
             ay, au = axes[i, 0], axes[i, 1]
-            plot_loop(ay, au, prob, sims, i)
+            plot_loop(ay, au, sims, i)
             ay.set_xlim(0, prob.horizon)
             yn, un = clean(plant.outputs[i]), clean(plant.inputs[i])
             ay.set_ylabel(f"$y_{{{i + 1}}}$" + ("" if yn == f"y{i + 1}" else f" ({yn})"))

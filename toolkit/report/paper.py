@@ -84,9 +84,11 @@ _DAGGER_NOTE = (" $^\\dagger$: closed loop unstable (no run of that algorithm or
 
 
 # ================================================================== the report's inputs
-# (the robustness figures of the tabulated controllers are computed and stored by the reproduce
-# study's robustness phase, toolkit.study.tabulated; the paper's gains by our cost and the RGAs
-# enter summarize() as inputs)
+# (every figure is computed and stored by a phase of the reproduce study: the robustness figures of
+# the tabulated controllers by toolkit.study.tabulated; the paper's gains by our cost, the RGAs and
+# the step responses by toolkit.study.paper_inputs; they enter summarize() and render() as inputs)
+from ..study.paper_inputs import read_paper_inputs  # noqa: E402
+from ..study.responses import read_response, responses_store  # noqa: E402
 from ..study.tabulated import ROB_CORNERS, ROB_CORNERS_QUICK, ROB_FILE, ROB_REL, ROB_SEED  # noqa: E402
 
 
@@ -140,24 +142,6 @@ def _robustness(summary, results_dir: Path, *, corners: int, seed: int = ROB_SEE
     timing = {"seconds": float(phase.get("seconds", 0.0)), "computed": computed, "cached": n_ctrl - computed,
               "controllers": n_ctrl, "corners": int(corners), "seed": int(seed), "rel": ROB_REL}
     return out, timing
-
-
-def _fidelity(plants, steps) -> dict:
-    """J of the paper's 12 gain sets by our cost (for the paper plants among ``plants``)."""
-    from ..loop.problem import Problem
-    out = {}
-    for p in plants:
-        if p not in paper.GAINS:
-            continue
-        prob = Problem(p, step=steps.get(p))
-        out[p] = {a: float(prob.cost(paper.gains(p, a))) for a in paper.ALGORITHMS}
-    return out
-
-
-def _rga(plants) -> dict:
-    from ..plants.registry import load_plant
-    return {p: np.asarray(load_plant(p).rga(), dtype=float).tolist() for p in plants}
-
 
 
 # ================================================================== summarize
@@ -642,24 +626,21 @@ def _robustness_table(summary, rob, timing, corner_params) -> str:
 
 
 
-def _response_figure(p: str, entry: dict, out: Path) -> Path:
+def _response_figure(p: str, plant, entry: dict, out: Path, response) -> Path:
     """y_i(t) with set-points (top row) and u_i(t) (bottom row), best run of each algorithm
-    and the polished optimum."""
+    and the polished optimum, from the stored trajectories (``response(gains)``)."""
     import matplotlib.pyplot as plt
-    from ..loop.problem import Problem
 
-    prob = Problem(p, step=entry["step"])
-    plant = prob.plant
     pol_label = "polished optimum" if entry["optimum"].get("stable") is not False else "polished (unstable)"
-    sims = response_curves(prob, entry)
-    n = prob.n
+    sims = response_curves(entry, response)
+    n = plant.shape[0]
     unit = plant.time_unit
     with style():
         fig, axes = plt.subplots(2, n, figsize=(6.3, 4.2), sharex=True, squeeze=False)
         for i in range(n):
             ay, au = axes[0, i], axes[1, i]
-            plot_loop(ay, au, prob, sims, i, pol_label)
-            ay.set_xlim(0, prob.horizon)
+            plot_loop(ay, au, sims, i, pol_label)
+            ay.set_xlim(0, sims[-1][1]["horizon"])
             ay.set_ylabel(f"$y_{i + 1}$ ({plant.outputs[i]})")
             au.set_ylabel(f"$u_{i + 1}$ ({plant.inputs[i]})")
             au.set_xlabel(f"time $t$ ({unit})")
@@ -725,7 +706,7 @@ def _summary_json(s: dict, files: list[str]) -> dict:
 
 
 # ================================================================== render
-def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = True) -> dict:
+def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = True, responses=None) -> dict:
     """Write the paper section's files into ``out`` from :func:`summarize`'s data.
 
     Parameters
@@ -740,6 +721,9 @@ def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = T
         The generated folder (created if needed; its files are overwritten).
     figures : bool
         Also draw the PDF figures.
+    responses : callable, optional
+        ``responses(plant, gains)``: the stored step response of a controller
+        (:func:`toolkit.study.responses.read_response`), needed with ``figures``.
 
     Returns
     -------
@@ -771,7 +755,7 @@ def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = T
             for p in stats["order"]:
                 e = stats["plants"][p]
                 paper_best = min(m for m, _ in paper.TABLE3[p].values()) if p in paper.TABLE3 else None
-                written.append(_response_figure(p, e, out).name)
+                written.append(_response_figure(p, plants[p], e, out, lambda g, p=p: responses(p, g)).name)
                 written.append(convergence_figure(p, e, records, out, paper_best).name)
                 have_conv.add(p)
     files["figures.tex"] = _figures_tex(stats, have_conv) if figures else "% generated: no figures\n"
@@ -819,8 +803,8 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         meta = read_unit(results_dir / "study.json") or {}
     stats = run_statistics(records, stable_best=True)
     steps = {p: stats["plants"][p]["step"] for p in stats["order"]}
-    fid = _fidelity(stats["order"], steps)
-    rgas = _rga(stats["order"])
+    horizons = {p: stats["plants"][p]["horizon"] for p in stats["order"]}
+    fid, rgas = read_paper_inputs(results_dir, stats["order"], steps, horizons)
     rob, timing = {}, None
     if robustness:
         corners = ROB_CORNERS_QUICK if meta.get("quick") else ROB_CORNERS
@@ -828,7 +812,9 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     plants = {p: load_plant(p) for p in stats["order"]}
     s = summarize(records, meta=meta, fidelity=fid, rga=rgas, robustness=rob, timing=timing,
                   corner_params={p: corner_parameters(pl) for p, pl in plants.items()})
-    return render(s, records, plants, report_dir, figures=figures)
+    store = responses_store(results_dir)
+    return render(s, records, plants, report_dir, figures=figures,
+                  responses=lambda p, g: read_response(results_dir, p, steps[p], horizons[p], g, store=store))
 
 
 def main(argv=None) -> int:

@@ -6,6 +6,8 @@ interruption) and the study definitions that run on it.
 :mod:`toolkit.study.runner`            :class:`Runner`, :class:`Unit`, the default process pool
 :mod:`toolkit.study.tuning_study`      :func:`run_study`: (plant, algorithm, run) -> :func:`toolkit.tune`
 :mod:`toolkit.study.tabulated`         the reproduce study's robustness phase
+:mod:`toolkit.study.paper_inputs`      the reproduce study's report-inputs phase (fidelity, RGA, responses)
+:mod:`toolkit.study.responses`         stored step responses (any study's response figures)
 :mod:`toolkit.study.nxn_checks`        the n x n study's check phase
 :mod:`toolkit.study.analysis_study`    the analysis study's statistics and robustness units
 =====================================  ==========================================================

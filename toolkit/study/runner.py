@@ -58,7 +58,7 @@ from typing import Any, Callable, Hashable, NamedTuple, Sequence
 from .store import KeyedFile, atomic_write_json, decode, read_unit, roundtrip
 
 __all__ = ["Unit", "UnitProgress", "FileStore", "KeyedStore", "MemoryStore", "Runner", "run_units", "worker_threads",
-           "cached_problem", "ORPHAN_POLL", "ONE_BLAS_THREAD"]
+           "cached_problem", "run_phase", "ORPHAN_POLL", "ONE_BLAS_THREAD"]
 
 #: Seconds between a default-pool worker's checks that the process that started it is alive.
 ORPHAN_POLL = 1.0
@@ -435,3 +435,29 @@ def run_units(units: Sequence[Unit], *, executor: cf.Executor | None = None, job
     """
     with Runner(executor, jobs, env) as runner:
         return runner.run(units, fresh=fresh, progress=progress, order=order)
+
+
+def run_phase(units: Sequence[Unit], *, executor: cf.Executor | None = None, jobs: int = 1, fresh: bool = False,
+              progress: Callable[[UnitProgress], None] | None = None, env: dict | None = None) -> int:
+    """A stored phase of a study: :func:`run_units`, counting the units computed now.
+
+    Parameters
+    ----------
+    units, executor, jobs, fresh, progress, env
+        As :func:`run_units`.
+
+    Returns
+    -------
+    int
+        How many units were computed (not found stored).
+    """
+    computed = 0
+
+    def report(u):
+        nonlocal computed
+        computed += not u.skipped
+        if progress is not None:
+            progress(u)
+
+    run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, env=env)
+    return computed

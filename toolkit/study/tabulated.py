@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from ..plants import paper
-from .runner import ONE_BLAS_THREAD, KeyedStore, Unit, UnitProgress, cached_problem, run_units
+from .runner import ONE_BLAS_THREAD, KeyedStore, Unit, UnitProgress, cached_problem, run_phase
 from .store import KeyedFile, as_float
 from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest
 
@@ -39,13 +39,17 @@ ROB_SEED = 0
 #: The store of the robustness figures, in the results folder.
 ROB_FILE = "report-robustness.json"
 ROB_SCHEMA = "report-robustness-1"
-def tabulated_controllers(records: list[dict]) -> dict:
+def tabulated_controllers(records: list[dict], *, stable_best: bool = True, paper_sets: bool = True) -> dict:
     """The controllers of Tables I-II, per plant, from the study's records.
 
     Parameters
     ----------
     records : list of dict
         :func:`toolkit.load_results` of the study (its order breaks ties).
+    stable_best : bool
+        "Best" over the runs not known to be unstable (:func:`toolkit.study.tuning_study.best_index`).
+    paper_sets : bool
+        Include the paper's gain sets (paper plants).
 
     Returns
     -------
@@ -61,10 +65,11 @@ def tabulated_controllers(records: list[dict]) -> dict:
         gains = []
         for a in [a for a in ALGORITHMS if any(r["algorithm"] == a for r in recs_p)]:
             rs = sorted((r for r in recs_p if r["algorithm"] == a), key=lambda r: r["run"])
-            gains.append(list(rs[best_index(rs, [as_float(r["J"], math.inf) for r in rs], "stable_ea", True)]["gains"]))
-        ipol = best_index(recs_p, [as_float(r["J_polished"], math.inf) for r in recs_p], "stable", True)
+            J = [as_float(r["J"], math.inf) for r in rs]
+            gains.append(list(rs[best_index(rs, J, "stable_ea", stable_best)]["gains"]))
+        ipol = best_index(recs_p, [as_float(r["J_polished"], math.inf) for r in recs_p], "stable", stable_best)
         gains.append(list(recs_p[ipol]["polished_gains"]))
-        gains += [paper.gains(p, a).tolist() for a in (paper.ALGORITHMS if p in paper.GAINS else ())]
+        gains += [paper.gains(p, a).tolist() for a in (paper.ALGORITHMS if paper_sets and p in paper.GAINS else ())]
         out[p] = {"step": recs_p[0]["step"], "horizon": recs_p[0]["horizon"], "gains": gains}
     return out
 
@@ -163,12 +168,5 @@ def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, executor:
                 seen.add(k)
                 spec = {"plant": p, "step": float(c["step"]), "gains": g, "n": int(corners), "seed": int(seed)}
                 units.append(Unit((k, p), robustness_unit, spec, store, k))
-    computed = [0]
-
-    def report(u):
-        computed[0] += not u.skipped
-        if progress is not None:
-            progress(u)
-
-    run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, env=ONE_BLAS_THREAD)
-    return {"computed": computed[0], "controllers": len(units), "seconds": time.perf_counter() - t0}
+    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, env=ONE_BLAS_THREAD)
+    return {"computed": computed, "controllers": len(units), "seconds": time.perf_counter() - t0}
