@@ -7,7 +7,8 @@ seed, polishes its best gains with Ipopt and is written to
 (:func:`toolkit.run_study`: atomic files, resumable; ``--fresh`` recomputes).
 Then the study's check phase (:mod:`toolkit.study.nxn_checks`: step accuracy and
 closed-loop stability of the polished controllers, BLT reference; stored in
-``<out>/checks.json``, resumable) runs, and :mod:`toolkit.report.nxn` writes
+``<out>/checks.json``; and the step responses the figures draw, in ``<out>/responses.json``;
+resumable) runs, and :mod:`toolkit.report.nxn` writes
 ``<report-dir>/nxn/nxn.tex``, its figures and ``summary.json`` from what the study
 stored; the report includes that section when the file exists.
 
@@ -311,7 +312,8 @@ def main(argv=None) -> int:
         out, meta, jobs=jobs, fresh=args.fresh, progress=progress)), line=check_line, what="checks")
     if rc:
         return rc
-    print(f"checks: {checks['computed']} computed, the others from {out / 'checks.json'} "
+    print(f"checks: {checks['computed']} computed, the others from {out / 'checks.json'} and "
+          f"{out / 'responses.json'} "
           f"({checks['seconds']:.1f} s)", flush=True)
 
     if not args.no_report:

@@ -262,3 +262,17 @@ def test_capped_frequency_grid_agrees(study):
     a, b = stability(prob, full["gains"]), stability(prob, full["gains"], max_points=8000)
     assert a["stable"] and b["stable"] and b["grid_capped"] and not a["grid_capped"]
     assert a["spectral_radius"] == b["spectral_radius"] and a["encirclements"] == b["encirclements"] == 0
+
+
+def test_report_computes_nothing(study, tmp_path, forbid_computing):
+    """generate() draws the response figure from the stored trajectories; without them it says what to run."""
+    from toolkit.report.nxn import generate
+    from toolkit.study.responses import RESPONSES_FILE
+    generate(study["out"], tmp_path / "g")
+    for name in ("nxn.tex", f"{KEY}-response.pdf", f"{KEY}-convergence.pdf"):
+        assert (tmp_path / "g" / "nxn" / name).read_bytes() == (study["gen"] / "nxn" / name).read_bytes(), name
+    res = tmp_path / "res"
+    shutil.copytree(study["out"], res)
+    (res / RESPONSES_FILE).unlink()
+    with pytest.raises(FileNotFoundError, match="run the study again"):
+        generate(res, tmp_path / "g2")

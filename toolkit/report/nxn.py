@@ -44,6 +44,7 @@ from .records import rel_pct, run_statistics
 from ..study import atomic_write_json, load_results, read_unit
 # the checks are computed and stored by the n x n study's check phase
 from ..study.nxn_checks import MAX_NYQUIST_POINTS, read_checks, select_records as _select, study_plant as _load_plant
+from ..study.responses import read_response, responses_store
 
 __all__ = ["generate", "macro_suffix", "MAX_NYQUIST_POINTS", "ERR_TARGET"]
 
@@ -316,19 +317,14 @@ def _stability_table(keys, entries, checks) -> str:
 
 
 # ================================================================== figures
-def _response_figure(key, plant, entry, out: Path) -> Path:
+def _response_figure(key, plant, entry, out: Path, response) -> Path:
     """One row per loop: ``y_i`` with its set-point (left), ``u_i`` (right); best run of each
-    algorithm and the polished optimum (a best run above POOR x the optimum is named, not drawn)."""
+    algorithm and the polished optimum (a best run above POOR x the optimum is named, not drawn),
+    from the trajectories the study stored (``response(gains)``)."""
     import matplotlib.pyplot as plt
 
-    from ..loop.problem import Problem
-    prob = Problem(plant, step=entry["step"])
-    def simulated(g):
-        sim = prob.simulate(np.asarray(g, dtype=float))
-        return {"t": sim.t, "y": sim.y, "u": sim.u, "setpoints": prob.setpoints}
-
-    sims = response_curves(entry, simulated)
-    n = prob.n
+    sims = response_curves(entry, response)
+    n = plant.shape[0]
     unit = plant.time_unit
     clean = lambda s: str(s).replace("$", "")  # noqa: E731
     with style():
@@ -336,7 +332,7 @@ def _response_figure(key, plant, entry, out: Path) -> Path:
         for i in range(n):
             ay, au = axes[i, 0], axes[i, 1]
             plot_loop(ay, au, sims, i)
-            ay.set_xlim(0, prob.horizon)
+            ay.set_xlim(0, sims[-1][1]["horizon"])
             yn, un = clean(plant.outputs[i]), clean(plant.inputs[i])
             ay.set_ylabel(f"$y_{{{i + 1}}}$" + ("" if yn == f"y{i + 1}" else f" ({yn})"))
             au.set_ylabel(f"$u_{{{i + 1}}}$" + ("" if un == f"u{i + 1}" else f" ({un})"))
@@ -713,9 +709,13 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     tex, macros = _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources)
     written = []
     if figures:
+        store = responses_store(results_dir)
         with drawing():
             for k in keys:
-                written.append(_response_figure(k, plants[k], entries[k], out).name)
+                def response(g, k=k):
+                    return read_response(results_dir, plants[k], entries[k]["step"], entries[k]["horizon"], g,
+                                         store=store)
+                written.append(_response_figure(k, plants[k], entries[k], out, response).name)
                 written.append(convergence_figure(k, entries[k], records, out).name)
         tex += "\n" + _figures_tex(keys, entries, macros)
     tex += "\n\\clearpage  % keep the section's floats in the section\n"

@@ -26,6 +26,9 @@ and the report only reads them (:func:`read_checks`):
   and its J.
 * The polished optimum's response (outputs at ``t = T``, ITSE and ISCO) and the CPU
   time of one cost evaluation (one thread, in the study's own process).
+* The trajectories of the response figures (each algorithm's best run and the polished
+  optimum, :func:`response_controllers`), in the response store
+  (:mod:`toolkit.study.responses`).
 
 The checks run on the one study runner (:mod:`toolkit.study.runner`; pool workers use
 one BLAS thread each).
@@ -45,12 +48,14 @@ import numpy as np
 
 from ..plants import paper
 from .runner import ONE_BLAS_THREAD, KeyedStore, Runner, Unit, UnitProgress, cached_problem
+from .responses import run_responses
 from .store import as_float, read_unit
+from .tabulated import tabulated_controllers
 from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest
 
 __all__ = ["run_checks", "read_checks", "check_unit", "check_key", "describe", "select_records", "study_plant",
-           "study_entries", "stability", "blt_reference", "nyquist_cap", "grid_size", "MAX_NYQUIST_POINTS",
-           "BLT_MAX_POINTS", "SAME_GAINS", "CHECKS_FILE", "CHECKS_SCHEMA"]
+           "study_entries", "response_controllers", "stability", "blt_reference", "nyquist_cap", "grid_size",
+           "MAX_NYQUIST_POINTS", "BLT_MAX_POINTS", "SAME_GAINS", "CHECKS_FILE", "CHECKS_SCHEMA"]
 
 #: Largest Nyquist frequency grid used as is; a plant whose default grid is larger gets ``w_max`` capped.
 MAX_NYQUIST_POINTS = 100_000
@@ -214,6 +219,8 @@ def describe(spec: dict, rec: dict) -> str:
         return f"J(h) {rec['J'][0]:.10g}, limit {as_float(rec['J_limit'], math.inf):.10g}"
     if spec["kind"] == "blt":
         return f"F {rec['F']:.6g}"
+    if spec["kind"] == "trajectory":
+        return f"step response stored (J {as_float(rec['J'], math.inf):.10g})"
     return ""
 
 
@@ -328,6 +335,24 @@ def study_entries(results_dir, meta: dict | None = None):
     return keys, plants, entries, recs_by, records
 
 
+def response_controllers(keys, plants, records) -> list[tuple]:
+    """The controllers of the n x n response figures: per plant, each algorithm's best run (EA
+    gains) and the polished optimum, over all runs (as the section's tables pick them).
+
+    Parameters
+    ----------
+    keys, plants, records
+        As :func:`study_entries` returns them.
+
+    Returns
+    -------
+    list of tuple
+        ``(label, plant, step, horizon, gains)`` for :func:`toolkit.study.responses.run_responses`.
+    """
+    ctrls = tabulated_controllers(records, stable_best=False, paper_sets=False)
+    return [(k, plants[k], ctrls[k]["step"], ctrls[k]["horizon"], g) for k in keys for g in ctrls[k]["gains"]]
+
+
 def _todo(plan) -> list:
     """``[(key, spec, label)]`` without repeated keys."""
     seen, out = set(), []
@@ -373,10 +398,11 @@ def run_checks(results_dir, meta: dict | None = None, *, executor: cf.Executor |
     Returns
     -------
     dict
-        ``computed`` (checks computed now), ``checks`` (distinct checks), ``seconds``.
+        ``computed`` (checks and responses computed now), ``checks`` (distinct checks and
+        responses), ``seconds``, ``responses`` (distinct responses).
     """
     t0 = time.perf_counter()
-    keys, plants, entries, recs_by, _ = study_entries(results_dir, meta)
+    keys, plants, entries, recs_by, records = study_entries(results_dir, meta)
     store = checks_store(results_dir)
     count = {"computed": 0, "checks": 0}
 
@@ -399,7 +425,8 @@ def run_checks(results_dir, meta: dict | None = None, *, executor: cf.Executor |
         run(runner, [x for k in keys for x in plans2[k][0] if x[1]["kind"] == "stability"])
     with Runner() as here:
         run(here, [x for k in keys for x in plans2[k][0] if x[1]["kind"] != "stability"])
-    return dict(count, seconds=time.perf_counter() - t0)
+    resp = run_responses(results_dir, response_controllers(keys, plants, records), progress=report)
+    return dict(count, seconds=time.perf_counter() - t0, responses=resp["controllers"])
 
 
 def read_checks(results_dir, keys, plants, entries, recs_by) -> dict:

@@ -9,7 +9,8 @@ so a diverging response survives the round trip), so that a resumed study recomp
 nothing and the report only reads them (:func:`read_response`).
 
 :func:`run_responses` is the phase's runner call for any study; the study says which
-controllers (the reproduce study: :func:`toolkit.study.paper_inputs.run_paper_inputs`).
+controllers (the reproduce study: :func:`toolkit.study.paper_inputs.run_paper_inputs`; the
+n x n study: :func:`toolkit.study.nxn_checks.run_checks`).
 """
 
 from __future__ import annotations
