@@ -30,7 +30,11 @@ Both parts run on the one study runner (:mod:`toolkit.study.analysis_study`).
     corner. Stored in ``<out>/robustness/<plant>-<method>.json``, recomputed only
     when the gains or the settings change.
 
-Running the command again resumes both parts (``--fresh`` recomputes).
+(c) Report inputs (:mod:`toolkit.study.analysis_inputs`): the Nyquist verdicts of the
+    paper's gain sets, the best Nyquist-stable J of the paper study's runs and the corners
+    that flip the sign of det G(0), in ``<out>/report-inputs.json``.
+
+Running the command again resumes every part (``--fresh`` recomputes).
 
 Measured wall and CPU times of the default and quick runs are in the README's performance section.
 
@@ -54,7 +58,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit.cli.args import Parser, clock, names, nonneg_int, positive_int, run_with_progress  # noqa: E402
+from toolkit.cli.args import Parser, clock, names, nonneg_int, phase_line, positive_int, run_with_progress  # noqa: E402
 from toolkit.study.analysis_study import ALGORITHMS, REL  # noqa: E402
 
 QUICK_RUNS = 3
@@ -112,6 +116,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from toolkit import DEFAULT_BUDGET, load_plant
     from toolkit.study import Runner, versions, write_study_meta
+    from toolkit.study.analysis_inputs import run_analysis_inputs
     from toolkit.study.analysis_study import method_specs, run_robustness, run_statistics
     for p in args.plants:
         if load_plant(p).shape != (2, 2):
@@ -160,6 +165,12 @@ def main(argv=None) -> int:
             times["robustness"] = time.perf_counter() - t1
 
     rc, wall, _ = run_with_progress(None, study, line=line)
+    if rc:
+        return rc
+
+    rc, _, _ = run_with_progress(None, lambda progress: run_analysis_inputs(
+        out, args.paper_results, REL, jobs=jobs, fresh=args.fresh, progress=progress),
+        line=phase_line("report inputs"), what="report inputs")
     if rc:
         return rc
     t_stat, t_rob = times["statistics"], times["robustness"]

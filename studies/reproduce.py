@@ -9,8 +9,9 @@ report tabulates (:mod:`toolkit.study.tabulated`, stored in
 ``<out>/report-robustness.json``), and the report-inputs phase computes the paper's gain
 sets by our cost, the RGAs (``<out>/report-inputs.json``) and the step responses the
 figures draw (``<out>/responses.json``; :mod:`toolkit.study.paper_inputs`). Running the
-command again resumes every phase: what is finished is not recomputed (``--fresh`` does). Then ``toolkit.report.paper`` writes
-the tables, figures and ``numbers.tex`` into ``--report-dir``; it only reads the study.
+command again resumes every phase: what is finished is not recomputed (``--fresh`` does).
+Then ``toolkit.report.paper`` writes the tables, figures and ``numbers.tex`` into
+``--report-dir``; it only reads the study.
 
 Examples::
 
@@ -32,8 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit.cli.args import (Parser, add_stability_flags, clock, names, nonneg_int, positive_int,  # noqa: E402
-                              run_with_progress, stability_mode)
+from toolkit.cli.args import (Parser, add_stability_flags, clock, names, nonneg_int, phase_line,  # noqa: E402
+                              positive_int, run_with_progress, stability_mode)
 
 QUICK_BUDGET = 2000
 QUICK_RUNS = 2
@@ -111,14 +112,8 @@ def main(argv=None) -> int:
     if rc:
         return rc
 
-    def inputs_line(p):
-        if p.skipped:
-            return None
-        return (f"[report inputs {p.done}/{p.total}] {p.unit.key[1]} {p.unit.spec['kind']} "
-                f"({p.record['seconds']:.1f} s); elapsed {clock(p.elapsed)}")
-
     rc, _, _ = run_with_progress(None, lambda progress: run_paper_inputs(
-        out, jobs=jobs, fresh=args.fresh, progress=progress), line=inputs_line, what="report inputs")
+        out, jobs=jobs, fresh=args.fresh, progress=progress), line=phase_line("report inputs"), what="report inputs")
     if rc:
         return rc
 

@@ -271,3 +271,17 @@ def test_render_defines_every_macro_the_template_quotes(tmp_path):
     assert not re.search(r"\\renewcommand\{\\An[A-Za-z]+\}\{[^}]*\b(the|of|and|is)\b", macros_tex)  # no prose
     assert summary["claims"]["all_stable"] == {"confirmed": False, "unstable_paper_ea_runs": 1, "paper_ea_runs": 9,
                                                "fragile_controllers": 1, "unstable_controllers": 1}
+
+
+def test_report_computes_nothing(quick, tmp_path, forbid_computing):
+    """generate() only reads the stores (the report-inputs phase included); without them it says what to run."""
+    from toolkit.report.analysis import generate
+    from toolkit.study.analysis_inputs import INPUTS_FILE
+    generate(quick["res"], tmp_path / "g", paper_results=quick["tmp"] / "no-paper-study")
+    for name in ("macros.tex", "controllers.tex", f"{PLANT}-box.pdf"):
+        assert (tmp_path / "g" / name).read_bytes() == (quick["gen"] / name).read_bytes(), name
+    res = tmp_path / "res"
+    shutil.copytree(quick["res"], res)
+    (res / INPUTS_FILE).unlink()
+    with pytest.raises(FileNotFoundError, match="run the study again"):
+        generate(res, tmp_path / "g2", paper_results=quick["tmp"] / "no-paper-study", figures=False)

@@ -14,7 +14,7 @@ import signal
 import sys
 import time
 
-__all__ = ["Parser", "names", "positive_int", "nonneg_int", "clock", "raise_interrupt", "run_with_progress", "unit_line",
+__all__ = ["Parser", "names", "positive_int", "nonneg_int", "clock", "raise_interrupt", "run_with_progress", "unit_line", "phase_line",
            "add_stability_flags", "stability_mode"]
 
 
@@ -102,6 +102,18 @@ def unit_line(p) -> str:
     what = "already done" if p.skipped else f"J = {p.J:.10g}"
     return (f"[{p.done:{width}d}/{p.total}] {p.plant} {p.algorithm} run {p.run}: {what}; "
             f"best {p.plant} J {p.best:.10g}; elapsed {clock(p.elapsed)}, remaining ~{clock(p.remaining)}")
+
+
+def phase_line(what: str):
+    """The progress line of a stored phase's units (``p.unit.key[1]`` names the plant,
+    ``p.unit.spec["kind"]`` the computation): a ``line`` for :func:`run_with_progress` that
+    prints nothing for a unit found stored."""
+    def line(p):
+        if p.skipped:
+            return None
+        return (f"[{what} {p.done}/{p.total}] {p.unit.key[1]} {p.unit.spec['kind']} ({p.record['seconds']:.1f} s); "
+                f"elapsed {clock(p.elapsed)}")
+    return line
 
 
 def run_with_progress(total: int | None, run, line=unit_line, what: str = "units") -> tuple[int, float, dict]:

@@ -11,9 +11,13 @@
     under +-20 % plant errors.
 ``analysis.json``
     The run's settings and wall times.
+``report-inputs.json``
+    The study's report-inputs phase (:mod:`toolkit.study.analysis_inputs`): the Nyquist
+    verdicts of the paper's gain sets, the best Nyquist-stable J of the paper study's runs
+    (``results/``, polished costs included: part of the best cost known of each plant) and
+    the corners that flip the sign of ``det G(0)``.
 
-and, for the best cost known of each plant, the paper study's results
-(``results/``, polished costs included); :func:`summarize` turns them into plain data and
+:func:`summarize` turns them into plain data and
 :func:`render` writes into ``out_dir`` (``report/generated/analysis/``, every file generated):
 
 ``macros.tex``
@@ -55,6 +59,7 @@ from .latex import (ALG_LABEL, DASH, Macros, fmt, fmt_g, fmt_p, fmt_sig, fmt_tex
                     table, tex_escape)
 from .records import corner_parameters
 from ..study.store import decode  # the one JSON codec of the study stores
+from ..study.analysis_inputs import read_inputs  # the checks the analysis study's report-inputs phase stored
 from ..analysis.statistics import ALPHA, PAPER_EAS, SUCCESS_TOL, best_known, study_statistics
 
 __all__ = ["generate", "summarize", "render", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
@@ -110,82 +115,10 @@ def _aorder(a):
     return ALGORITHM_ORDER.index(a) if a in ALGORITHM_ORDER else len(ALGORITHM_ORDER)
 
 
-def _paper_study(paper_results, plants, steps) -> dict:
-    """The paper study's records per plant (matching step only)."""
-    out = {p: [] for p in plants}
-    if paper_results is None or not Path(paper_results).is_dir():
-        return out
-    from ..study import load_results
-    for r in load_results(paper_results):
-        p = r.get("plant")
-        if p in out and r.get("step") is not None and abs(float(r["step"]) - steps[p]) <= 1e-12 * steps[p]:
-            out[p].append(decode(r))
-    return out
-
-
-def _best_stable_paper_study(p, recs) -> float:
-    """Lowest J (EA or polished) of the paper study's runs of ``p`` whose controller is stable
-    (Nyquist; checked in increasing order of J until one is)."""
-    if not recs:
-        return math.inf
-    from ..loop.problem import Problem
-    from ..loop.stability import nyquist_stable
-    cands = sorted(((_f(r.get(kj)), r.get(kg)) for r in recs for kj, kg in (("J", "gains"),
-                                                                             ("J_polished", "polished_gains"))
-                    if r.get(kg) is not None and math.isfinite(_f(r.get(kj)))), key=lambda c: c[0])
-    if not cands:
-        return math.inf
-    prob = Problem(p)
-    for J, g in cands:
-        if nyquist_stable(prob.loop.plant, np.asarray(g, dtype=float), prob.loop.derivative_filter)["stable"]:
-            return J
-    return math.inf
-
-
 def _corner_parameters(plant_key) -> int:
     """:func:`toolkit.report.records.corner_parameters` of a catalogue plant."""
     from ..plants.registry import load_plant
     return corner_parameters(load_plant(plant_key))
-
-
-def _det_flip_corners(plant_key, rel: float) -> tuple[int, int]:
-    """``(corners where det G(0) changes sign, all corners)`` of the +-rel perturbations.
-
-    At such a corner a decentralized controller with integral action in every
-    loop (and the nominal signs) cannot be stable (Niederlinski's condition,
-    see :func:`toolkit.analysis.robustness.worst_case_cost`), whatever its gains.
-    Delays do not change ``G(0)``, so only the gains' signs are enumerated.
-    """
-    import itertools
-
-    from ..plants.registry import load_plant
-    pl = load_plant(plant_key)
-    n_par = _corner_parameters(plant_key)
-    idx = [(i, j) for i, row in enumerate(pl.elements) for j, el in enumerate(row) if not el.is_zero]
-    n_delay = n_par - len(idx)
-    G0 = np.array([[el.dcgain for el in row] for row in pl.elements], dtype=float)
-    s0 = np.sign(np.linalg.det(G0))
-    flips = 0
-    for signs in itertools.product((-1, 1), repeat=len(idx)):
-        G = G0.copy()
-        for (i, j), sg in zip(idx, signs):
-            G[i, j] *= 1 + rel * sg
-        flips += int(np.sign(np.linalg.det(G)) != s0)
-    return flips * 2 ** n_delay, 2 ** n_par
-
-
-def _paper_sets_stability(plants) -> dict:
-    """Nyquist verdict of each of the paper's gain sets (``{plant: {alg: bool}}``)."""
-    from ..loop.problem import Problem
-    from ..loop.stability import nyquist_stable
-    out = {}
-    for p in plants:
-        if p not in paper.GAINS:
-            continue
-        prob = Problem(p)
-        out[p] = {a: bool(nyquist_stable(prob.loop.plant, paper.gains(p, a), prob.loop.derivative_filter)["stable"])
-                  for a in paper.ALGORITHMS}
-    return out
 
 
 # ====================================================================== formatting
@@ -800,8 +733,8 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
     out_dir : path
         Created if needed (``report/generated/analysis``).
     paper_results : path, optional
-        The paper study's results folder; its costs (polished included) enter
-        the best known J of each plant.
+        The paper study's results folder the analysis study was run with; its best stable
+        cost, as the study stored it, enters the best known J of each plant.
     meta : dict, optional
         The run's settings and wall times; default ``analysis_dir/analysis.json``.
     figures : bool
@@ -821,11 +754,8 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
         meta = read_unit(analysis_dir / "analysis.json") or {}
     plants = sorted({r["plant"] for r in stat_recs}, key=_porder)
     steps = {p: float(next(r["step"] for r in stat_recs if r["plant"] == p)) for p in plants}
-    theirs = _paper_study(paper_results, plants, steps)
     rel = _f(meta.get("rel", 0.2))
-    s = summarize(stat_recs, rob_recs, meta=meta,
-                  paper_best={p: _best_stable_paper_study(p, theirs[p]) for p in plants},
-                  paper_sets=_paper_sets_stability(plants),
-                  det_flips={p: _det_flip_corners(p, rel) for p in plants},
-                  corner_params={p: _corner_parameters(p) for p in plants})
+    checks = read_inputs(analysis_dir, plants, steps, paper_results, rel)
+    s = summarize(stat_recs, rob_recs, meta=meta, paper_best=checks["paper_best"], paper_sets=checks["paper_sets"],
+                  det_flips=checks["det_flips"], corner_params={p: _corner_parameters(p) for p in plants})
     return render(s, stat_recs, rob_recs, out_dir, figures=figures)
