@@ -6,9 +6,12 @@ seed, polishes its best gains with Ipopt and is written to
 ``<out>/<plant>/<algorithm>-<run>.json`` as soon as it finishes
 (:func:`toolkit.run_study`). Then the robustness phase analyzes every controller the
 report tabulates (:mod:`toolkit.study.tabulated`, stored in
-``<out>/report-robustness.json``). Running the command again resumes both: what is
-finished is not recomputed (``--fresh`` does). Then ``toolkit.report.paper`` writes
-the tables, figures and ``numbers.tex`` into ``--report-dir``; it only reads the study.
+``<out>/report-robustness.json``), and the report-inputs phase computes the paper's gain
+sets by our cost, the RGAs (``<out>/report-inputs.json``) and the step responses the
+figures draw (``<out>/responses.json``; :mod:`toolkit.study.paper_inputs`). Running the
+command again resumes every phase: what is finished is not recomputed (``--fresh`` does).
+Then ``toolkit.report.paper`` writes the tables, figures and ``numbers.tex`` into
+``--report-dir``; it only reads the study.
 
 Examples::
 
@@ -30,8 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
-from toolkit.cli.args import (Parser, add_stability_flags, clock, names, nonneg_int, positive_int,  # noqa: E402
-                              run_with_progress, stability_mode)
+from toolkit.cli.args import (Parser, add_stability_flags, clock, names, nonneg_int, phase_line,  # noqa: E402
+                              positive_int, run_with_progress, stability_mode)
 
 QUICK_BUDGET = 2000
 QUICK_RUNS = 2
@@ -74,6 +77,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from toolkit import DEFAULT_BUDGET, load_plant, run_study
     from toolkit.study import versions, write_study_meta
+    from toolkit.study.paper_inputs import run_paper_inputs
     from toolkit.study.tabulated import ROB_CORNERS, ROB_CORNERS_QUICK, run_robustness
     for p in args.plants:
         if load_plant(p).shape != (2, 2):
@@ -105,6 +109,11 @@ def main(argv=None) -> int:
     rc, _, _ = run_with_progress(None, lambda progress: rob.update(run_robustness(
         out, corners=corners, jobs=jobs, fresh=args.fresh, progress=progress)),
         line=robustness_line, what="robustness analyses")
+    if rc:
+        return rc
+
+    rc, _, _ = run_with_progress(None, lambda progress: run_paper_inputs(
+        out, jobs=jobs, fresh=args.fresh, progress=progress), line=phase_line("report inputs"), what="report inputs")
     if rc:
         return rc
 
