@@ -8,8 +8,9 @@ seed, polishes its best gains with Ipopt and is written to
 Then the study's check phase (:mod:`toolkit.study.nxn_checks`: step accuracy and
 closed-loop stability of the polished controllers, BLT reference; stored in
 ``<out>/checks.json``, resumable) runs, and :mod:`toolkit.report.nxn` writes
-``<report-dir>/nxn/nxn.tex``, its figures and ``summary.json`` from what the study
-stored; the report includes that section when the file exists.
+``<report-dir>/nxn/`` (``macros.tex``, the tables, the figures and ``summary.json``) from
+what the study stored; the report includes its section (``report/nxn-section.tex``) when
+``macros.tex`` exists.
 
 Plants
 ------

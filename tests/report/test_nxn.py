@@ -20,6 +20,9 @@ from toolkit.study import load_results, plant_digest
 from toolkit.study.tuning_study import finished as _finished
 
 ROOT = Path(__file__).resolve().parents[2]
+SECTION = ROOT / "report" / "nxn-section.tex"
+#: The generated tables and figure environments, in the order the section inputs them.
+TABLES = ("plants", "rga", "pairing", "steps", "accuracy", "steady", "costs", "gains", "stability", "figures")
 
 #: A plant that is in no catalogue: three loops, delays that are no catalogue plant's, one second-order
 #: element per row, a positive-definite-ish interaction (all pairings but one acceptable).
@@ -108,10 +111,22 @@ def _table_rows(tex: str, label: str) -> list[list[str]]:
             for line in body.splitlines() if line.strip().endswith(r"\\")]
 
 
+def _generated(gen: Path) -> str:
+    """The tables and figure environments the section inputs (everything but the macros)."""
+    return "\n".join((gen / f"{name}.tex").read_text() for name in TABLES)
+
+
+def _section() -> str:
+    """``report/nxn-section.tex`` without its comments."""
+    return re.sub(r"(?<!\\)%.*", "", SECTION.read_text())
+
+
 def test_section_tables_and_figures(study):
     gen = study["gen"] / "nxn"
-    tex = (gen / "nxn.tex").read_text()
-    assert r"\section{Larger plants}" in tex
+    tex = _generated(gen)
+    assert r"\section{Larger plants}" in SECTION.read_text()
+    for name in TABLES:
+        assert rf"\input{{generated/nxn/{name}.tex}}" in SECTION.read_text(), name
     for label in ("tab:nxn-plants", "tab:nxn-rga", "tab:nxn-pairing", "tab:nxn-steps", "tab:nxn-accuracy",
                   "tab:nxn-j", f"tab:nxn-gains-{KEY}", "tab:nxn-stability", f"fig:nxn-response-{KEY}",
                   "fig:nxn-convergence"):
@@ -150,16 +165,39 @@ def test_section_tables_and_figures(study):
     assert pr[0] == KEY and pr[4] == "yes" and pr[5] == "diagonal"
 
 
-def test_text_quotes_numbers_by_macro_only(study):
-    tex = (study["gen"] / "nxn" / "nxn.tex").read_text()
-    defined = set(re.findall(r"\\providecommand\{\\(Nxn[A-Za-z]+)\}", tex))
-    used = set(re.findall(r"\\(Nxn[A-Za-z]+)", tex))
+def _defined(macros_tex: str, section_tex: str) -> set[str]:
+    """The \\Nxn... names the generated macros and the template define (\\newif: \\ifNxn...)."""
+    return (set(re.findall(r"\\providecommand\{\\(Nxn[A-Za-z]+)\}", macros_tex))
+            | set(re.findall(r"\\newif\\if(Nxn[A-Za-z]+)", macros_tex))
+            | set(re.findall(r"\\newcommand\{\\(Nxn[A-Za-z]+)\}", section_tex)) | {"NxnP"})
+
+
+def _used(tex: str, suffixes) -> set[str]:
+    """The \\Nxn... names ``tex`` quotes, ``\\NxnOf{Name}{\\NxnP}`` as ``Name`` + every plant's suffix."""
+    names = {n[2:] if n.startswith("ifNxn") else n for n in re.findall(r"\\((?:if)?Nxn[A-Za-z]+)", tex)}
+    return names | {f"Nxn{n}{p}" for n in re.findall(r"\\NxnOf\{([A-Za-z]+)\}", tex) for p in suffixes}
+
+
+def _check_macros(gen: Path):
+    """Every macro the template and the generated files quote is defined; no macro holds prose."""
+    macros_tex = (gen / "macros.tex").read_text()
+    suffixes = re.search(r"\\renewcommand\{\\NxnPlantList\}\{([A-Za-z,]*)\}", macros_tex).group(1).split(",")
+    section = _section()
+    used = _used(section, suffixes) | _used(_generated(gen), suffixes)
+    defined = _defined(macros_tex, section)
     assert used <= defined, sorted(used - defined)
-    # prose: outside the definitions and the table/figure environments, no digit is typed by hand
-    prose = re.sub(r"\\begin\{(table|figure|center)\}.*?\\end\{\1\}", "", tex, flags=re.S)
-    prose = "\n".join(line for line in prose.splitlines()
-                      if line.strip() and not line.startswith(("%", r"\providecommand")))
-    prose = re.sub(r"\\(ref|label|includegraphics)(\[[^]]*\])?\{[^}]*\}", "", prose).replace(KEY, "")
+    assert not re.search(r"\\renewcommand\{\\Nxn[A-Za-z]+\}\{[^}]*\b(the|of|and|is|none)\b", macros_tex)
+    return macros_tex
+
+
+def test_text_quotes_numbers_by_macro_only(study):
+    _check_macros(study["gen"] / "nxn")
+    # prose: outside the loops' machinery and the center box, no digit is typed by hand
+    prose = re.sub(r"\\makeatletter.*?\\makeatother|\\begin\{center\}.*?\\end\{center\}", "", _section(),
+                   flags=re.S)
+    prose = re.sub(r"\\(ref|label|input)(\[[^]]*\])?\{[^}]*\}", "", prose)
+    prose = re.sub(r"\\(ifnum|ifcase)\\Nxn(Of\{[A-Za-z]+\}\{\\NxnP\}|[A-Za-z]+)[=>]?\d?", "", prose)
+    prose = re.sub(r"#\d", "", prose)
     allowed = ("$t = 0$", "$L_{cm} = 2n$", "1-2-5", "$10^3/t_{\\min}", "$1/h$", "[0, T]", "(0)", "> 0", "^2",
                "$\\pi/8$")
     for a in allowed:
@@ -170,10 +208,11 @@ def test_text_quotes_numbers_by_macro_only(study):
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_section_compiles(study, tmp_path):
     shutil.copytree(study["gen"], tmp_path / "generated")
+    shutil.copy(SECTION, tmp_path / SECTION.name)
     doc = "\n".join([r"\documentclass{article}", r"\usepackage[margin=2cm]{geometry}",
                      r"\usepackage{amsmath,amssymb,booktabs,array,longtable,graphicx,caption}",
-                     r"\begin{document}", r"\IfFileExists{generated/nxn/nxn.tex}{\input{generated/nxn/nxn.tex}}{}",
-                     r"\end{document}", ""])
+                     r"\begin{document}", r"\IfFileExists{generated/nxn/macros.tex}{\input{generated/nxn/macros.tex}"
+                     r"\input{nxn-section.tex}}{}", r"\end{document}", ""])
     (tmp_path / "t.tex").write_text(doc)
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
@@ -206,7 +245,7 @@ def test_resume_recomputes_nothing(study):
     out = study["out"]
     files = sorted(out.rglob("*.json"))
     before = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in files}
-    tex_before = (study["gen"] / "nxn" / "nxn.tex").read_text()
+    gen_before = {p.name: p.read_bytes() for p in (study["gen"] / "nxn").glob("*.tex")}
     rc, stdout, stderr = _run(study["argv"])
     assert rc == 0, stderr
     assert stdout.count("already done") == 3 and "0 computed and 3 already finished" in stdout
@@ -217,7 +256,7 @@ def test_resume_recomputes_nothing(study):
         assert (p.stat().st_mtime_ns, p.read_bytes()) == before[p], p  # units and checks.json untouched
     meta = json.loads((out / "study.json").read_text())
     assert meta["wall_time"] == json.loads(before[out / "study.json"][1])["wall_time"]
-    assert (study["gen"] / "nxn" / "nxn.tex").read_text() == tex_before
+    assert {p.name: p.read_bytes() for p in (study["gen"] / "nxn").glob("*.tex")} == gen_before
 
 
 # ------------------------------------------------------------------ plants and arguments

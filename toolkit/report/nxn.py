@@ -3,20 +3,28 @@
 :func:`generate` reads ``<results_dir>/<plant>/<algorithm>-<run>.json``
 (written by :func:`toolkit.run_study` through ``studies/nxn.py``) and
 ``<results_dir>/study.json`` (the run's settings and wall time, if present:
-only the units of that study are shown), checks the results and writes into
+only the units of that study are shown) and writes into
 ``<report_dir>/nxn/`` (every file there is generated, none is edited by hand):
 
-``nxn.tex``
-    ``\\section{Larger plants}``: the ``\\Nxn...`` macros of every number its
-    text quotes, the text, the tables (plants, steps, RGA, Niederlinski index
-    and pairing advice, J per algorithm with the BLT reference, gains per loop,
-    step accuracy, stability) and the figure environments.
+``macros.tex``
+    The ``\\Nxn...`` macros of every number, label and list the section's text quotes, and the
+    0/1 per-plant states of its variants (optimum unstable, BLT grid capped, output not
+    tracked, ...).
+``<table>.tex``, ``figures.tex``
+    The tables: ``plants.tex`` (transfer matrices), ``rga.tex``, ``pairing.tex`` (Niederlinski
+    index and pairing advice), ``steps.tex``, ``accuracy.tex`` (step accuracy), ``steady.tex``
+    (tracking cost), ``costs.tex`` (J per algorithm with the BLT reference), ``gains.tex`` (gains
+    per loop), ``stability.tex``; and the figure environments.
 ``<plant>-response.pdf``, ``<plant>-convergence.pdf``
     ``y_i(t)`` with set-points and ``u_i(t)`` of each algorithm's best run and
     of the polished optimum (one row per loop); best J versus evaluations
     (:func:`toolkit.report.figures.convergence_figure`).
 ``summary.json``
     The statistics (:func:`toolkit.report.records.run_statistics`) and every check.
+
+:func:`generate` reads the stores, :func:`summarize` turns them into plain data and
+:func:`render` writes the files. The prose is LaTeX: ``report/nxn-section.tex``, which
+``report/report.tex`` inputs after ``macros.tex`` when the study has run.
 
 Checks
 ------
@@ -31,7 +39,6 @@ Run as ``python -m toolkit.report.nxn RESULTS_DIR REPORT_DIR``.
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +52,7 @@ from ..study import atomic_write_json, load_results, read_unit
 # the checks are computed and stored by the n x n study's check phase
 from ..study.nxn_checks import MAX_NYQUIST_POINTS, read_checks, select_records as _select, study_plant as _load_plant
 
-__all__ = ["generate", "macro_suffix", "MAX_NYQUIST_POINTS", "ERR_TARGET"]
+__all__ = ["generate", "summarize", "render", "macro_suffix", "MAX_NYQUIST_POINTS", "ERR_TARGET"]
 
 #: An output farther than this from its unit set-point at t = T counts as not tracked.
 TRACK_TOL = 0.5
@@ -348,34 +355,23 @@ def _response_figure(key, plant, entry, out: Path) -> Path:
         return finish(fig, out / f"{key}-response.pdf", rect=(0, 0.6 / (1.35 * n + 0.9), 1, 0.98))
 
 
-def _figures_tex(keys, entries, macros) -> str:
+def _figures_tex(keys, macros) -> str:
     lines = []
     for key in keys:
         P = macros[key]
         lines += figure_env([f"generated/nxn/{key}-response.pdf"],
-                             rf"\NxnName{P} ({tex_escape(key)}): process variables $y_i(t)$ with their set-points "
-                             rf"(left) and manipulated variables $u_i(t)$ (right), one row per loop, for the best run of "
+                             rf"\NxnName{P}{{}} ({tex_escape(key)}): process variables $y_i(t)$ with their "
+                             rf"set-points (left) and manipulated variables $u_i(t)$ (right), one row per loop, for the best run of "
                              rf"each algorithm and the polished optimum; time in \NxnTimeUnit{P}.",
                              f"fig:nxn-response-{key}")
     lines += figure_env([f"generated/nxn/{key}-convergence.pdf" for key in keys],
                          r"Convergence on the larger plants: best $J$ found versus cost evaluations, median "
                          r"(line) and min--max band (shaded) over the runs of each algorithm; dashed, the polished "
                          r"optimum. Log scale.", "fig:nxn-convergence", half=True, hfill_last=True)
-    return _space_macros("\n".join(lines))
+    return "\n".join(lines)
 
 
-# ================================================================== the section
-def _refs(word, prefix, keys) -> str:
-    if len(keys) == 1:
-        return rf"{word}~\ref{{{prefix}{keys[0]}}}"
-    return rf"{word}s~\ref{{{prefix}{keys[0]}}}--\ref{{{prefix}{keys[-1]}}}"
-
-
-def _space_macros(text: str) -> str:
-    """``\\NxnX word`` -> ``\\NxnX{} word``: a macro in running text keeps the space after it."""
-    return re.sub(r"(\\Nxn[A-Za-z]+)(?=[ (])", r"\1{}", text)
-
-
+# ================================================================== summarize
 def _advice(plant) -> dict:
     from ..plants.pairing import niederlinski, pairing_advice
     adv = pairing_advice(plant)
@@ -392,285 +388,304 @@ def _advice(plant) -> dict:
             "feasible": int(sum(o.feasible for o in adv.options)), "explain": adv.explain()}
 
 
-def _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources) -> tuple[str, dict]:
-    from ..loop.problem import MAX_DEFAULT_STEPS, default_step
-    from ..loop.stability import dynamic_time_scale
-    macros = {}
-    used = set()
+def _entries(records) -> tuple[list[str], dict]:
+    """The plants in study order and :func:`toolkit.report.records.run_statistics`'s entries, with
+    each plant's search box (``bounds``)."""
+    entries = run_statistics(records)["plants"]
+    keys = list(dict.fromkeys(r["plant"] for r in records))
+    for k in keys:
+        entries[k]["bounds"] = next(r for r in records if r["plant"] == k)["bounds"]
+    return keys, entries
+
+
+def _suffixes(keys) -> dict:
+    """Plant key -> letters-only suffix of its macros (distinct: a clash gets ``X`` appended)."""
+    out, used = {}, set()
     for key in keys:
         P = macro_suffix(key) or "Plant"
         while P in used:
             P += "X"
         used.add(P)
-        macros[key] = P
+        out[key] = P
+    return out
+
+
+def _plant_facts(pl, e, c, a) -> dict:
+    """What the section says about one plant, as plain numbers, flags and lists."""
+    from ..loop.problem import default_step
+    from ..loop.stability import dynamic_time_scale
+    h0 = default_step(pl)
+    lo, hi = e["bounds"]
+    gopt = np.asarray(e["optimum"]["gains"], float)
+    conv = c["convergence"]
+    lim = _inf(conv["J_limit"])
+    pol = [x for x in c["controllers"] if x["kind"] == "polished"]
+    opt_ctrl = next((x for x in pol if x["algorithm"] == e["optimum"]["algorithm"]
+                     and x["run"] == e["optimum"]["run"]), pol[0])
+    rho = opt_ctrl["stability"]["spectral_radius"]
+    tau = _tau(rho, e["step"])
+    K0 = np.diag(pl.dcgain())
+    g3 = gopt.reshape(-1, 3)
+    uss, isco_ss = _steady_state(pl, e["horizon"])
+    y_end = np.asarray(c["response"]["y_end"], float)
+    dg, rec = a["diagonal"], a["recommended"]
+    return {
+        "name": pl.name, "shape": list(pl.shape), "default_step": h0, "default_steps": round(e["horizon"] / h0),
+        "steps": round(e["horizon"] / e["step"]), "step_ratio": e["step"] / h0,
+        "coarse": bool(e["step"] > h0 * (1 + 1e-9)),
+        "num_at_bound": int(np.sum((np.abs(gopt - lo) <= 1e-9 * (hi - lo)) | (np.abs(gopt - hi) <= 1e-9 * (hi - lo)))),
+        "num_gains": int(gopt.size),
+        "polish_gain": rel_pct(e["ea_best"], e["optimum"]["J"]),
+        "blt_ratio": c["blt_J"] / e["optimum"]["J"] if math.isfinite(c["blt_J"]) else None,
+        "blt_capped": bool(c["blt"].get("w_max")),
+        "err": rel_pct(_inf(conv["J"][0]), lim), "err_half": rel_pct(_inf(conv["J"][1]), lim), "J_limit": lim,
+        "diag_ok": bool(dg["feasible"]),
+        # 0: no acceptable pairing, 1: the diagonal, 2: another pairing
+        "recommended": 0 if rec is None else 1 if rec["pairing"] == dg["pairing"] else 2,
+        "num_polished": len(pol),
+        "num_polished_stable": int(sum(x["stability"]["stable"] for x in pol)),
+        "num_polished_unstable": int(sum(not x["stability"]["stable"] for x in pol)),
+        "max_rho_polished": max(x["stability"]["spectral_radius"] for x in pol),
+        "num_checked": len(c["controllers"]),
+        "num_agree": int(sum(x["stability"]["agree"] for x in c["controllers"])),
+        "opt_stable": bool(opt_ctrl["stability"]["stable"]),
+        "opt_growing": bool(not opt_ctrl["stability"]["stable"] and rho > 1),
+        "rho_opt": rho, "tau_opt": tau, "tau_ratio": tau / e["horizon"] if tau is not None else None,
+        "wrong_sign_loops": [i + 1 for i in range(pl.shape[0]) if g3[i, 1] * K0[i] < 0],
+        "blt_stable": bool(c["controllers"][-1]["stability"]["stable"]),
+        "grid_capped": c["grid_cap"] is not None,
+        "tmin": dynamic_time_scale(pl),
+        "uss": [float(x) for x in uss], "isco_ss": isco_ss, "isco_ratio": isco_ss / e["optimum"]["J"],
+        "uss_max": float(np.max(np.abs(uss))),
+        "untracked": [i + 1 for i in range(y_end.size) if abs(1.0 - y_end[i]) > TRACK_TOL],
+        "tracks": not c["response"]["max_err_end"] > TRACK_TOL,
+    }
+
+
+def summarize(records: list[dict], meta: dict | None = None, *, plants: dict, checks: dict, advice: dict,
+              sources: dict | None = None) -> dict:
+    """Everything the n x n section shows, as plain data (no I/O, no LaTeX).
+
+    Parameters
+    ----------
+    records : list of dict
+        The study's unit records (at least one).
+    meta : dict, optional
+        The study's settings (``study.json``: ``jobs``, ``wall_time``, ``quick``, ...).
+    plants : dict
+        ``{key: toolkit.Plant}`` of every plant of ``records``.
+    checks : dict
+        ``{key: the plant's stored checks}`` (:func:`toolkit.study.nxn_checks.read_checks`).
+    advice : dict
+        ``{key: pairing advice}`` (the diagonal pairing and the recommended one).
+    sources : dict, optional
+        ``{key: plant file}`` of the plants read from a file.
+
+    Returns
+    -------
+    dict
+        ``keys`` (study order), ``macros`` (key -> macro suffix), ``entries`` (run statistics per
+        plant with ``bounds``), ``checks``, ``advice``, ``sources``, ``meta``, ``facts`` (per plant:
+        steps, flags and counts the text quotes), the study's settings and totals, and the worst
+        relative J error at the study step (``max_err``, ``max_err_plant``).
+    """
+    meta = meta or {}
+    keys, entries = _entries(records)
+    facts = {k: _plant_facts(plants[k], entries[k], checks[k], advice[k]) for k in keys}
+    worst = max((abs(facts[k]["err"]) if facts[k]["err"] is not None else math.inf, k) for k in keys)
+    total = {n: sum(facts[k][n] for k in keys) for n in ("num_polished", "num_polished_stable", "num_checked",
+                                                          "num_agree")}
+    wall = meta.get("wall_time")
+    return {
+        "keys": keys, "macros": _suffixes(keys), "entries": entries, "checks": checks, "advice": advice,
+        "sources": dict(sources or {}), "meta": meta, "facts": facts, "quick": bool(meta.get("quick")),
+        "runs": sorted({int(r["run"]) for r in records}), "budgets": sorted({int(r["budget"]) for r in records}),
+        "seeds0": sorted({r.get("seed0") for r in records if r.get("seed0") is not None}),
+        "num_units": len(records), "jobs": meta.get("jobs"), "wall_time": wall,
+        "unit_time": sum(float(r.get("wall_time", {}).get("total", 0.0)) for r in records),
+        "bounds": list(records[0]["bounds"]),
+        "polish_converged": sum(bool(r.get("polish", {}).get("success")) for r in records),
+        "max_err": worst[0], "max_err_plant": worst[1], "err_below": bool(worst[0] <= ERR_TARGET),
+        "coarse": [k for k in keys if facts[k]["coarse"]], **total,
+    }
+
+
+# ================================================================== render
+def _macros(s: dict) -> Macros:
+    """The macros that ``report/nxn-section.tex`` quotes: numbers, short labels, lists, and the
+    0/1 (or 0/1/2) per-plant states its loops test with ``\\ifnum`` / ``\\ifcase``."""
+    from ..loop.problem import MAX_DEFAULT_STEPS
+    keys, M = s["keys"], s["macros"]
     m = Macros("Nxn")
     d = m.define
-
-    runs = sorted({int(r["run"]) for r in records})
-    budgets = sorted({int(r["budget"]) for r in records})
+    d("PlantList", ",".join(M[k] for k in keys))
+    d("FirstLabel", keys[0])
+    d("LastLabel", keys[-1])
     d("NumPlants", str(len(keys)))
-    d("Runs", str(len(runs)))
-    d("Budget", ", ".join(str(b) for b in budgets))
-    d("NumUnits", str(len(records)))
-    d("SeedZero", ", ".join(str(s) for s in sorted({r.get("seed0") for r in records if r.get("seed0") is not None})))
-    d("Jobs", str(meta.get("jobs", DASH)))
-    wall = meta.get("wall_time")
+    d("Runs", str(len(s["runs"])))
+    d("Budget", ", ".join(str(b) for b in s["budgets"]))
+    d("NumUnits", str(s["num_units"]))
+    d("SeedZero", ", ".join(str(v) for v in s["seeds0"]))
+    d("Jobs", str(s["jobs"] if s["jobs"] is not None else DASH))
+    wall = s["wall_time"]
     d("WallTime", fmt_text(wall, 1) if wall is not None else DASH)
     d("WallTimeMin", fmt_text(wall / 60, 1) if wall is not None else DASH)
-    d("UnitTime", fmt_text(sum(float(r.get("wall_time", {}).get("total", 0.0)) for r in records), 1))
-    d("GainLo", fmt_text(records[0]["bounds"][0], 0))
-    d("GainHi", fmt_text(records[0]["bounds"][1], 0))
+    d("UnitTime", fmt_text(s["unit_time"], 1))
+    d("GainLo", fmt_text(s["bounds"][0], 0))
+    d("GainHi", fmt_text(s["bounds"][1], 0))
     d("ErrTarget", fmt_text(ERR_TARGET, 1))
     d("MaxPoints", str(MAX_NYQUIST_POINTS))
     d("MaxDefaultSteps", f"{MAX_DEFAULT_STEPS:,}".replace(",", r"\,"))
     d("TrackTol", fmt_text(TRACK_TOL, 1))
-    d("StudyKind", "quick" if meta.get("quick") else "full")
-    d("PolishConverged", str(sum(bool(r.get("polish", {}).get("success")) for r in records)))
-    errs, n_pol, n_pol_st, n_chk, n_agree = [], 0, 0, 0, 0
+    d("PolishConverged", str(s["polish_converged"]))
+    d("NumCoarse", str(len(s["coarse"])))
+    d("CoarseList", ", ".join(tex_escape(k) for k in s["coarse"]) or DASH)
     for key in keys:
-        P, pl, e, c, a = macros[key], plants[key], entries[key], checks[key], adv[key]
-        h0 = default_step(pl)
-        dec = j_decimals([s["mean"] for s in e["algorithms"].values()] + [e["optimum"]["J"]])
-        d("Name" + P, tex_escape(pl.name))
-        d("Size" + P, rf"\ensuremath{{{pl.shape[0]}\times {pl.shape[1]}}}")
+        P, f, e, c, a = M[key], s["facts"][key], s["entries"][key], s["checks"][key], s["advice"][key]
+        dec = j_decimals([x["mean"] for x in e["algorithms"].values()] + [e["optimum"]["J"]])
+        d("Key" + P, tex_escape(key))
+        d("Name" + P, tex_escape(f["name"]))
+        d("Size" + P, rf"\ensuremath{{{f['shape'][0]}\times {f['shape'][1]}}}")
         d("Horizon" + P, f"{e['horizon']:g}")
         d("TimeUnit" + P, tex_escape(e["time_unit"]))
         d("Step" + P, f"{e['step']:g}")
-        d("Steps" + P, str(round(e["horizon"] / e["step"])))
-        d("DefaultStep" + P, f"{h0:g}")
-        d("DefaultSteps" + P, str(round(e["horizon"] / h0)))
-        d("StepRatio" + P, f"{e['step'] / h0:g}")
+        d("Steps" + P, str(f["steps"]))
+        d("DefaultStep" + P, f"{f['default_step']:g}")
+        d("DefaultSteps" + P, str(f["default_steps"]))
+        d("StepRatio" + P, f"{f['step_ratio']:g}")
         d("MsPerEval" + P, fmt_text(c["timing"]["ms_per_eval"], 2))
         d("Jpol" + P, fmt_text(e["optimum"]["J"], dec))
         d("JpolAlg" + P, ALG_LABEL[e["optimum"]["algorithm"]])
         d("JpolRun" + P, str(e["optimum"]["run"]))
-        lo, hi = e["bounds"]
-        gopt_ = np.asarray(e["optimum"]["gains"], float)
-        d("NumAtBound" + P, str(int(np.sum((np.abs(gopt_ - lo) <= 1e-9 * (hi - lo))
-                                           | (np.abs(gopt_ - hi) <= 1e-9 * (hi - lo))))))
-        d("NumGains" + P, str(gopt_.size))
+        d("NumAtBound" + P, str(f["num_at_bound"]))
+        d("NumGains" + P, str(f["num_gains"]))
         d("JeaBest" + P, fmt_text(e["ea_best"], dec))
-        d("PolishGain" + P, fmt_text(rel_pct(e["ea_best"], e["optimum"]["J"]), 4))
+        d("PolishGain" + P, fmt_text(f["polish_gain"], 4))
         d("Jblt" + P, fmt_text(c["blt_J"], dec))
-        d("BltRatio" + P, fmt_sig(c["blt_J"] / e["optimum"]["J"], 3, **_SIG) if math.isfinite(c["blt_J"]) else DASH)
+        d("BltRatio" + P, fmt_sig(f["blt_ratio"], 3, **_SIG) if f["blt_ratio"] is not None else DASH)
         d("BltF" + P, fmt_sig(c["blt"]["F"], 4, **_SIG))
         d("BltWpeak" + P, fmt_sig(c["blt"].get("w_peak"), 3, **_SIG))
-        d("BltCap" + P, fmt_sig(c["blt"]["w_max"], 3, **_SIG) if c["blt"].get("w_max") else DASH)
+        d("BltCap" + P, fmt_sig(c["blt"]["w_max"], 3, **_SIG) if f["blt_capped"] else DASH)
+        d("BltCapped" + P, int(f["blt_capped"]))
         d("LowestMeanAlg" + P, ALG_LABEL[e["lowest_mean"]] if e.get("lowest_mean") else DASH)
         conv = c["convergence"]
-        lim = _inf(conv["J_limit"])
-        err = rel_pct(_inf(conv["J"][0]), lim)
-        errs.append((abs(err) if err is not None else math.inf, key))
-        d("Err" + P, fmt_text(err, 4))
-        d("ErrHalf" + P, fmt_text(rel_pct(_inf(conv["J"][1]), lim), 4))
-        d("Jlimit" + P, fmt_text(lim, dec))
+        d("Err" + P, fmt_text(f["err"], 4))
+        d("ErrHalf" + P, fmt_text(f["err_half"], 4))
+        d("Jlimit" + P, fmt_text(f["J_limit"], dec))
         d("Order" + P, fmt_text(conv["order"], 2) if conv.get("order") is not None else DASH)
         dg, rec = a["diagonal"], a["recommended"]
         d("NI" + P, fmt_sig(dg["niederlinski"], 4, **_SIG))
         d("DiagScore" + P, fmt_sig(dg["score"], 3, **_SIG))
         d("DiagLambda" + P, ", ".join(fmt_sig(x, 3, **_SIG) for x in dg["rga"]))
-        d("DiagOK" + P, "acceptable" if dg["feasible"] else "not acceptable")
+        d("DiagOK" + P, int(f["diag_ok"]))
         d("NumPairings" + P, str(a["options"]))
         d("NumFeasible" + P, str(a["feasible"]))
-        if rec is None:
-            d("RecPairing" + P, "no pairing")
-            d("RecScore" + P, DASH)
-            d("RecNI" + P, DASH)
-        else:
-            d("RecPairing" + P, "the diagonal" if rec["pairing"] == dg["pairing"] else _pairing_tex(rec["pairing"]))
-            d("RecScore" + P, fmt_sig(rec["score"], 3, **_SIG))
-            d("RecNI" + P, fmt_sig(rec["niederlinski"], 4, **_SIG))
-        pol = [x for x in c["controllers"] if x["kind"] == "polished"]
-        st = [x["stability"] for x in c["controllers"]]
-        n_pol += len(pol)
-        n_pol_st += sum(x["stability"]["stable"] for x in pol)
-        n_chk += len(st)
-        n_agree += sum(s["agree"] for s in st)
-        d("NumPolished" + P, str(len(pol)))
-        d("NumPolishedStable" + P, str(sum(x["stability"]["stable"] for x in pol)))
-        d("MaxRhoPolished" + P, fmt_text(max(x["stability"]["spectral_radius"] for x in pol), 6))
-        opt_ctrl = next((x for x in pol if x["algorithm"] == e["optimum"]["algorithm"]
-                         and x["run"] == e["optimum"]["run"]), pol[0])
-        d("OptStable" + P, "stable" if opt_ctrl["stability"]["stable"] else "unstable")
-        d("NumPolishedUnstable" + P, str(sum(not x["stability"]["stable"] for x in pol)))
-        rho = opt_ctrl["stability"]["spectral_radius"]
-        tau = _tau(rho, e["step"])
-        d("RhoOpt" + P, fmt_text(rho, 8))
-        d("TauOpt" + P, fmt_sig(tau, 3, **_SIG) if tau is not None else DASH)
-        d("TauRatio" + P, fmt_sig(tau / e["horizon"], 2, **_SIG) if tau is not None else DASH)
-        K0 = np.diag(pl.dcgain())
-        gopt = np.asarray(e["optimum"]["gains"], float).reshape(-1, 3)
-        wrong = [i for i in range(pl.shape[0]) if gopt[i, 1] * K0[i] < 0]
-        d("WrongSignLoops" + P, ", ".join(str(i + 1) for i in wrong) if wrong else "none")
-        d("NumWrongSign" + P, str(len(wrong)))
-        d("BltStable" + P, "stable" if c["controllers"][-1]["stability"]["stable"] else "unstable")
+        d("RecState" + P, f["recommended"])
+        d("RecPairing" + P, _pairing_tex(rec["pairing"]) if rec is not None else DASH)
+        d("RecScore" + P, fmt_sig(rec["score"], 3, **_SIG) if rec is not None else DASH)
+        d("RecNI" + P, fmt_sig(rec["niederlinski"], 4, **_SIG) if rec is not None else DASH)
+        d("NumPolished" + P, str(f["num_polished"]))
+        d("NumPolishedStable" + P, str(f["num_polished_stable"]))
+        d("MaxRhoPolished" + P, fmt_text(f["max_rho_polished"], 6))
+        d("OptStable" + P, int(f["opt_stable"]))
+        d("OptGrowing" + P, int(f["opt_growing"]))
+        d("NumPolishedUnstable" + P, str(f["num_polished_unstable"]))
+        d("RhoOpt" + P, fmt_text(f["rho_opt"], 8))
+        d("TauOpt" + P, fmt_sig(f["tau_opt"], 3, **_SIG) if f["tau_opt"] is not None else DASH)
+        d("TauRatio" + P, fmt_sig(f["tau_ratio"], 2, **_SIG) if f["tau_ratio"] is not None else DASH)
+        d("WrongSignLoops" + P, ", ".join(str(i) for i in f["wrong_sign_loops"]) or DASH)
+        d("NumWrongSign" + P, str(len(f["wrong_sign_loops"])))
+        d("BltStable" + P, int(f["blt_stable"]))
         d("GridPoints" + P, fmt_sig(c["grid_points"], 3, **_SIG))
         d("GridWmax" + P, fmt_sig(c["grid_w_max"], 3, **_SIG))
-        d("GridCap" + P, fmt_sig(c["grid_cap"], 3, **_SIG) if c["grid_cap"] is not None else DASH)
-        d("Tmin" + P, f"{dynamic_time_scale(pl):g}")
-        uss, isco_ss = _steady_state(pl, e["horizon"])
-        d("IscoSS" + P, fmt_text(isco_ss, dec))
-        d("IscoRatio" + P, fmt_sig(isco_ss / e["optimum"]["J"], 3, **_SIG))
-        d("UssMax" + P, fmt_sig(float(np.max(np.abs(uss))), 3, **_SIG))
+        d("GridCap" + P, fmt_sig(c["grid_cap"], 3, **_SIG) if f["grid_capped"] else DASH)
+        d("GridCapped" + P, int(f["grid_capped"]))
+        d("Tmin" + P, f"{f['tmin']:g}")
+        d("IscoSS" + P, fmt_text(f["isco_ss"], dec))
+        d("IscoRatio" + P, fmt_sig(f["isco_ratio"], 3, **_SIG))
+        d("UssMax" + P, fmt_sig(f["uss_max"], 3, **_SIG))
         d("EndErr" + P, fmt_sig(c["response"]["max_err_end"], 3, **_SIG))
-        y_end = np.asarray(c["response"]["y_end"], float)
-        d("Untracked" + P, ", ".join(f"$y_{{{i + 1}}}$" for i in range(y_end.size) if abs(1.0 - y_end[i]) > TRACK_TOL)
-          or "none")
-    worst = max(errs)
-    d("MaxErr", fmt_text(worst[0], 4))
-    d("MaxErrPlant", tex_escape(worst[1]))
-    d("ErrVerdict", "below" if worst[0] <= ERR_TARGET else "above")
-    d("NumPolished", str(n_pol))
-    d("NumPolishedStable", str(n_pol_st))
-    d("NumChecked", str(n_chk))
-    d("NumAgree", str(n_agree))
+        d("Untracked" + P, ", ".join(f"$y_{{{i}}}$" for i in f["untracked"]) or DASH)
+        d("Tracks" + P, int(f["tracks"]))
+    d("MaxErr", fmt_text(s["max_err"], 4))
+    d("MaxErrPlant", tex_escape(s["max_err_plant"]))
+    d("NumPolished", str(s["num_polished"]))
+    d("NumPolishedStable", str(s["num_polished_stable"]))
+    d("NumChecked", str(s["num_checked"]))
+    d("NumAgree", str(s["num_agree"]))
+    m.flag("Quick", s["quick"])
+    m.flag("ErrBelow", s["err_below"])
+    return m
 
-    M = macros
-    L = [r"% generated by toolkit.report.nxn -- do not edit",
-         r"% the n x n study (studies/nxn.py); every number of the text is a macro defined here",
-         *m.lines()]
-    n_defs = len(L)
-    plist = ", ".join(rf"\NxnName{M[k]} ({tex_escape(k)}, \NxnSize{M[k]})" for k in keys)
-    L += ["", r"\section{Larger plants}\label{sec:nxn}"]
-    if meta.get("quick"):
-        L += [r"\begin{center}", r"\fbox{\parbox{0.9\linewidth}{\textbf{Quick study.} These results come from "
-              r"the smoke-test configuration (\texttt{nxn.py --quick}: \NxnRuns{} run(s) of \NxnBudget{} "
-              r"evaluations, Ipopt iterations capped). They check the pipeline, not the plants: run "
-              r"\texttt{studies/nxn.py} without \texttt{--quick} for the full study.}}", r"\end{center}"]
-    L += [rf"The procedure of the paper's study is applied to larger plants: {plist} "
-          r"(Table~\ref{tab:nxn-plants}). Loop $i$ pairs output $y_i$ with input $u_i$ (the diagonal of the "
-          r"plant as tabulated), the cost is the sum over all loops of ITSE and ISCO for unit set-point steps "
-          r"in every loop at $t = 0$, every gain is searched in $[\NxnGainLo, \NxnGainHi]$, each algorithm had "
-          r"\NxnRuns{} run(s) per plant of \NxnBudget{} cost evaluations, and the best point of every run was "
-          r"polished by Ipopt (converged in \NxnPolishConverged{} of the \NxnNumUnits{} units). The study "
-          r"(\texttt{studies/nxn.py}, \NxnStudyKind) took \NxnWallTime\,s (\NxnWallTimeMin\,min) of wall time "
-          r"on \NxnJobs{} process(es).", ""]
-    L += [r"\subsection{Interaction and pairing}",
-          r"Table~\ref{tab:nxn-rga} gives the relative gain arrays and Table~\ref{tab:nxn-pairing} the "
-          r"Niederlinski index and the steady-state pairing screen."]
-    for k in keys:
-        P = M[k]
-        L.append(rf"For {tex_escape(k)} the diagonal pairing has $\mathrm{{NI}} = \NxnNI{P}$ and "
-                 rf"$\lambda_{{ii}} = \NxnDiagLambda{P}$, so it is \NxnDiagOK{P}; of the \NxnNumPairings{P} "
-                 rf"pairings \NxnNumFeasible{P} are acceptable and the screen recommends \NxnRecPairing{P} "
-                 rf"($\sum_i|\ln\lambda_{{ii}}| = \NxnRecScore{P}$, against \NxnDiagScore{P} for the diagonal).")
-    L += [r"The study tunes the diagonal pairing on every plant, as the plants are tabulated; where the "
-          r"screen recommends another pairing the results below are those of the diagonal.", ""]
-    L += [_plants_tex(keys, plants, entries), _rga_tex(keys, plants), _pairing_tex_table(keys, adv)]
-    L += [r"\subsection{Sample step and its accuracy}",
-          r"Table~\ref{tab:nxn-steps} lists the steps. The default step (the largest 1-2-5 step no larger than "
-          r"a twentieth of the shortest delay or lag that divides every delay, coarsened where that would take "
-          r"more than \NxnMaxDefaultSteps{} steps over the horizon) gives "
-          + ", ".join(rf"{tex_escape(k)} \NxnDefaultSteps{M[k]} steps of \NxnDefaultStep{M[k]}\,\NxnTimeUnit{M[k]}"
-                      for k in keys)
-          + r". The study samples at "
-          + ", ".join(rf"\NxnStep{M[k]}\,\NxnTimeUnit{M[k]} ({tex_escape(k)}, \NxnSteps{M[k]} steps, "
-                      rf"\NxnMsPerEval{M[k]}\,ms of CPU time per cost evaluation)" for k in keys) + "."]
-    coarse = [k for k in keys if entries[k]["step"] > default_step(plants[k]) * (1 + 1e-9)]
-    if coarse:
-        L[-1] += (" For " + ", ".join(tex_escape(k) for k in coarse)
-                  + r" that is coarser than the default step: the time of a cost evaluation grows with the "
-                    r"number of steps, the generated code with its delay lines (which grow as $1/h$) and the "
-                    r"VM-evaluated Ipopt polish with both, and the coarser step keeps the full study to minutes on "
-                    r"two cores.")
-    L[-1] += (r" Where the step does not divide every delay the sampled loop is only first order in $h$, so the "
-              r"step is verified at each plant's polished optimum (Table~\ref{tab:nxn-accuracy}). The largest "
-              r"relative error of $J$ at the study step is \NxnMaxErr\,\% (\NxnMaxErrPlant), \NxnErrVerdict{} "
-              r"the \NxnErrTarget\,\% this study aims at (per plant: "
-              + ", ".join(rf"{tex_escape(k)} \NxnErr{M[k]}\,\%" for k in keys) + ").")
-    L.append("")
-    L += [_facts_tex(keys, plants, entries, checks, sources), _accuracy_table(keys, entries, checks)]
-    L += [r"\subsection{Results}",
-          r"Table~\ref{tab:nxn-j} gives the costs. The polished optimum is "
-          + ", ".join(rf"\NxnJpol{M[k]} ({tex_escape(k)}, polished from \NxnJpolAlg{M[k]} run \NxnJpolRun{M[k]}; "
-                      rf"the best EA run \NxnPolishGain{M[k]}\,\% above it; \NxnNumAtBound{M[k]} of its "
-                      rf"\NxnNumGains{M[k]} gains on the bounds of the box)" for k in keys)
-          + r"; the BLT PI reference (Luyben's biggest-log-modulus detuning of Ziegler--Nichols PI, "
-            r"$L_{cm} = 2n$\,dB) costs "
-          + ", ".join(rf"\NxnBltRatio{M[k]} times as much ({tex_escape(k)}, detuning factor "
-                      rf"$F = \NxnBltF{M[k]}$)" for k in keys)
-          + r". "
-          + "".join(rf"For {tex_escape(k)} the BLT frequency grid is capped at "
-                    rf"\NxnBltCap{M[k]}\,rad/\NxnTimeUnit{M[k]} "
-                    rf"(its $L_{{cm}}$ peaks at \NxnBltWpeak{M[k]}\,rad/\NxnTimeUnit{M[k]}). "
-                    for k in keys if checks[k]["blt"].get("w_max"))
-          + r"The lowest mean over the runs is reached by "
-          + ", ".join(rf"\NxnLowestMeanAlg{M[k]} ({tex_escape(k)})" for k in keys)
-          + r". The gains are in " + _refs("Table", "tab:nxn-gains-", keys) + ", the responses in "
-          + _refs("Figure", "fig:nxn-response-", keys) + r" and the convergence in Figure~\ref{fig:nxn-convergence}.",
-          ""]
-    L.append(r"\paragraph{Stability.} Every unit's polished controller and the BLT reference (and, where the "
-             r"polished optimum is unstable, the EA point it was polished from) were checked "
-             r"(Table~\ref{tab:nxn-stability}) by the sampled loop's spectral radius and "
-             r"by the Nyquist count with exact delays: \NxnNumPolishedStable{} of the \NxnNumPolished{} "
-             r"polished controllers are stable ("
-             + ", ".join(rf"{tex_escape(k)} \NxnNumPolishedStable{M[k]} of \NxnNumPolished{M[k]}, largest "
-                         rf"$\rho = \NxnMaxRhoPolished{M[k]}$" for k in keys)
-             + r"), and the two tests agree on \NxnNumAgree{} of the \NxnNumChecked{} controllers checked.")
-    for k in keys:
-        P = M[k]
-        pol = [x for x in checks[k]["controllers"] if x["kind"] == "polished"]
-        if not any(not x["stability"]["stable"] for x in pol):
-            continue
-        opt = entries[k]["optimum"]
-        o = next(x for x in pol if x["algorithm"] == opt["algorithm"] and x["run"] == opt["run"])
-        which = ("the polished optimum among them" if not o["stability"]["stable"]
-                 else "the polished optimum is stable")
-        txt = (rf"\textbf{{On {tex_escape(k)}, \NxnNumPolishedUnstable{P} of the \NxnNumPolished{P} polished "
-               rf"controllers are unstable}} ({which}). ")
-        if not o["stability"]["stable"] and o["stability"]["spectral_radius"] > 1:
-            txt += (rf"Its sampled loop has $\rho = \NxnRhoOpt{P}$: a mode growing as $e^{{t/\tau}}$ with "
-                    rf"$\tau = h/\ln\rho = \NxnTauOpt{P}$\,\NxnTimeUnit{P}, \NxnTauRatio{P} times the horizon "
-                    rf"$T = \NxnHorizon{P}$\,\NxnTimeUnit{P}, which the cost over $[0, T]$ barely sees. ")
-        if any(gi * k0 < 0 for gi, k0 in zip(np.asarray(opt["gains"]).reshape(-1, 3)[:, 1],
-                                            np.diag(plants[k].dcgain()))):
-            txt += (rf"In the optimum the integral gain of loop(s) \NxnWrongSignLoops{P} has the sign opposite "
-                    rf"to $g_{{ii}}(0)$ (and, with $\lambda_{{ii}} > 0$, to that loop's steady-state gain with the "
-                    rf"other loops closed), so its integral action drives the loop away from the set-point, slowly. ")
-        txt += ("A finite-horizon cost does not guarantee stability: these gains minimize $J$ over $[0, T]$ but are "
-                "not usable controllers, and the plant needs a stability constraint or a longer horizon to be "
-                "tuned this way.")
-        L.append(txt)
-    for k in keys:
-        if checks[k]["grid_cap"] is not None:
-            P = M[k]
-            L.append(rf"For {tex_escape(k)} the default Nyquist grid (up to $10^3/t_{{\min}} = \NxnGridWmax{P}$\,rad/"
-                     rf"\NxnTimeUnit{P}, set by its \NxnTmin{P}\,\NxnTimeUnit{P} shortest lag or lead, linearly spaced so that the "
-                     rf"delays turn the phase by less than $\pi/8$ per step) would have \NxnGridPoints{P} "
-                     rf"frequencies; the contour radius is capped at "
-                     rf"\NxnGridCap{P}\,rad/\NxnTimeUnit{P} (\NxnMaxPoints{{}} frequencies), and the sampled-loop "
-                     rf"test, which needs no frequency grid, is the independent check.")
-    L.append("")
-    L = L[:n_defs] + [_space_macros(x) for x in L[n_defs:]]
-    L.append(r"\paragraph{Tracking against input energy.} The cost charges $u^2$, not $(u - u_{ss})^2$, so "
-             r"holding the outputs at their set-points costs input energy for as long as they are held "
-             r"(Table~\ref{tab:nxn-steady}: the steady-state inputs alone would add "
-             + ", ".join(rf"\NxnIscoRatio{M[k]} ({tex_escape(k)})" for k in keys)
-             + r" times the polished optimum's $J$ over the horizon).")
-    for k in keys:
-        if checks[k]["response"]["max_err_end"] > TRACK_TOL:
-            P = M[k]
-            L[-1] += (rf" \textbf{{On {tex_escape(k)} the polished optimum does not track}}: at $t = T$ output(s) "
-                      rf"\NxnUntracked{P} are more than \NxnTrackTol{{}} of the unit step from the set-point "
-                      rf"(largest error \NxnEndErr{P}); tracking would need $|u_{{ss,i}}|$ up to \NxnUssMax{P}, and "
-                      rf"with unit set-points in unscaled variables the cost prefers giving up a loop to spending that "
-                      rf"input. Scaled variables or weights would be needed for the cost to ask for tracking.")
-    L[-1] = _space_macros(L[-1])
-    L += [_steady_table(keys, plants, entries, checks), _j_table(keys, entries, checks)]
-    for k in keys:
-        L.append(_gains_table(k, plants[k], entries[k], checks[k], f"tab:nxn-gains-{k}"))
-    L += [_stability_table(keys, entries, checks)]
-    return "\n".join(L) + "\n", macros
+
+def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = True) -> dict:
+    """Write the n x n section's generated files into ``out`` from :func:`summarize`'s data.
+
+    ``macros.tex`` (every number, label and state ``report/nxn-section.tex`` quotes), the tables
+    ``plants.tex``, ``rga.tex``, ``pairing.tex``, ``steps.tex``, ``accuracy.tex``, ``steady.tex``,
+    ``costs.tex``, ``gains.tex``, ``stability.tex``, ``figures.tex`` with the ``<plant>-response.pdf``
+    and ``<plant>-convergence.pdf`` figures, and ``summary.json``.
+
+    Parameters
+    ----------
+    s : dict
+        :func:`summarize`'s result.
+    records : list of dict
+        The records it was made from (the convergence figures).
+    plants : dict
+        ``{key: toolkit.Plant}`` (the transfer matrices, the relative gain arrays, the response figures).
+    out : path
+        Created if needed; its files are overwritten.
+    figures : bool
+        Also draw the PDF figures.
+
+    Returns
+    -------
+    dict
+        What ``summary.json`` holds (``files`` lists what was written).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    keys, entries, checks, adv = s["keys"], s["entries"], s["checks"], s["advice"]
+    written = []
+    if figures:
+        with drawing():
+            for k in keys:
+                written.append(_response_figure(k, plants[k], entries[k], out).name)
+                written.append(convergence_figure(k, entries[k], records, out).name)
+    files = {
+        "macros.tex": "\n".join([r"% generated by toolkit.report.nxn from studies/nxn.py's results -- do not edit",
+                                 r"% the numbers, labels and states of report/nxn-section.tex; \providecommand "
+                                 r"so that a re-\input is harmless", *_macros(s).lines()]) + "\n",
+        "plants.tex": _plants_tex(keys, plants, entries),
+        "rga.tex": _rga_tex(keys, plants),
+        "pairing.tex": _pairing_tex_table(keys, adv),
+        "steps.tex": _facts_tex(keys, plants, entries, checks, s["sources"]),
+        "accuracy.tex": _accuracy_table(keys, entries, checks),
+        "steady.tex": _steady_table(keys, plants, entries, checks),
+        "costs.tex": _j_table(keys, entries, checks),
+        "gains.tex": "\n".join(_gains_table(k, plants[k], entries[k], checks[k], f"tab:nxn-gains-{k}")
+                               for k in keys),
+        "stability.tex": _stability_table(keys, entries, checks),
+        "figures.tex": _figures_tex(keys, s["macros"]) + "\n" if figures else "% generated: no figures\n",
+    }
+    for name, text in files.items():
+        write_text(out / name, text)
+    result = {"order": keys, "plants": entries, "checks": checks, "pairing": adv, "macros": s["macros"],
+              "meta": s["meta"], "files": sorted(written + list(files) + ["summary.json"])}
+    atomic_write_json(out / "summary.json", result)
+    return result
 
 
 # ================================================================== entry point
 def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool = True) -> dict:
-    """Write the report section of the n x n study in ``results_dir`` into ``report_dir/nxn``.
+    """Write the report section of the n x n study in ``results_dir`` into ``report_dir/nxn``: read
+    the stores, :func:`summarize`, :func:`render`.
 
     Parameters
     ----------
     results_dir : path
-        The study's ``out`` folder (``<plant>/<algorithm>-<run>.json``, ``study.json``).
+        The study's ``out`` folder (``<plant>/<algorithm>-<run>.json``, ``study.json``, ``checks.json``).
     report_dir : path
         The report's generated folder; files go to ``report_dir/nxn/`` (overwritten).
     meta : dict, optional
@@ -683,21 +698,15 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     Returns
     -------
     dict
-        What ``summary.json`` holds, with ``files`` listing what was written.
+        :func:`render`'s result.
     """
-    results_dir, out = Path(results_dir), Path(report_dir) / "nxn"
+    results_dir = Path(results_dir)
     if meta is None:
         meta = read_unit(results_dir / "study.json") or {}
     records = _select(load_results(results_dir), meta)
     if not records:
         raise FileNotFoundError(f"no n x n result files for this study under {results_dir}")
-    out.mkdir(parents=True, exist_ok=True)
-    summary = run_statistics(records)
-    keys = list(dict.fromkeys(r["plant"] for r in records))
-    entries = summary["plants"]
-    for k in keys:
-        r0 = next(r for r in records if r["plant"] == k)
-        entries[k]["bounds"] = r0["bounds"]
+    keys, entries = _entries(records)
     recs_by = {k: [r for r in records if r["plant"] == k] for k in keys}
     plants, sources = {}, {}
     for k in keys:
@@ -705,22 +714,9 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         if src:
             sources[k] = src
     checks = read_checks(results_dir, keys, plants, entries, recs_by)
-    adv = {k: _advice(plants[k]) for k in keys}
-    tex, macros = _section(keys, plants, entries, checks, adv, recs_by, records, meta, sources)
-    written = []
-    if figures:
-        with drawing():
-            for k in keys:
-                written.append(_response_figure(k, plants[k], entries[k], out).name)
-                written.append(convergence_figure(k, entries[k], records, out).name)
-        tex += "\n" + _figures_tex(keys, entries, macros)
-    tex += "\n\\clearpage  % keep the section's floats in the section\n"
-    write_text(out / "nxn.tex", tex)
-    written.append("nxn.tex")
-    result = {"order": keys, "plants": entries, "checks": checks, "pairing": adv, "macros": macros,
-              "meta": meta, "files": sorted(written + ["summary.json"])}
-    atomic_write_json(out / "summary.json", result)
-    return result
+    s = summarize(records, meta, plants=plants, checks=checks, advice={k: _advice(plants[k]) for k in keys},
+                  sources=sources)
+    return render(s, records, plants, Path(report_dir) / "nxn", figures=figures)
 
 
 def main(argv=None) -> int:
