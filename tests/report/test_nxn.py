@@ -220,6 +220,90 @@ def test_section_compiles(study, tmp_path):
     assert (tmp_path / "t.pdf").read_bytes().startswith(b"%PDF")
 
 
+# ------------------------------------------------------------------ summarize / render
+def _inputs(study):
+    """:func:`toolkit.report.nxn.summarize`'s inputs from the quick study's stores."""
+    from toolkit.report.nxn import _advice, _entries
+    from toolkit.study import read_unit
+    from toolkit.study.nxn_checks import read_checks, select_records, study_plant
+    out = study["out"]
+    meta = read_unit(out / "study.json")
+    records = select_records(load_results(out), meta)
+    keys, entries = _entries(records)
+    plant = study_plant(KEY, records, meta)[0]
+    checks = read_checks(out, keys, {KEY: plant}, entries, {KEY: records})
+    return records, meta, plant, checks, _advice(plant)
+
+
+def test_summarize_is_plain_data(study):
+    from toolkit.report.nxn import summarize
+    from toolkit.study.store import encode
+    records, meta, plant, checks, adv = _inputs(study)
+    s = summarize(records, meta, plants={KEY: plant}, checks=checks, advice={KEY: adv})
+    assert s["keys"] == [KEY] and s["macros"] == {KEY: "handThreexThree"} and s["quick"]
+    f = s["facts"][KEY]
+    assert f["num_polished"] == 3 and f["num_checked"] == 4 and f["recommended"] == 1 and f["diag_ok"]
+    assert f["opt_stable"] and not f["opt_growing"] and f["tracks"] and not f["coarse"] and not f["grid_capped"]
+    assert s["num_polished"] == 3 and s["max_err_plant"] == KEY and s["coarse"] == []
+    json.dumps(encode({k: v for k, v in s.items() if k not in ("meta", "checks")}))  # plain data
+
+
+def test_render_variants_define_every_macro(study, tmp_path):
+    """Two plants, the second with every branch the quick study does not reach: the optimum unstable
+    and growing with a wrong-sign integral gain, the Nyquist and BLT grids capped, an output not
+    tracked, no acceptable pairing; a full study."""
+    import copy
+
+    from toolkit.report.nxn import render, summarize
+    records, meta, plant, checks, adv = _inputs(study)
+    other = f"{KEY}-b"
+    recs_b = [dict(copy.deepcopy(r), plant=other) for r in records]
+    best = min(recs_b, key=lambda r: r["J_polished"])
+    best["polished_gains"][1] = -abs(best["polished_gains"][1]) or -1.0  # g_11(0) = 1.4 > 0
+    c = copy.deepcopy(checks[KEY])
+    for x in c["controllers"]:
+        if x["kind"] == "polished" and x["algorithm"] == best["algorithm"] and x["run"] == best["run"]:
+            x["stability"].update(stable=False, spectral_radius=1.001, sampled_stable=False)
+    c["grid_cap"], c["blt"]["w_max"] = 50.0, 20.0
+    c["response"].update(max_err_end=0.8, y_end=[0.2, 1.0, 1.0])
+    adv_b = dict(copy.deepcopy(adv), recommended=None)
+    s = summarize(records + recs_b, {**meta, "quick": False}, plants={KEY: plant, other: plant},
+                  checks={KEY: checks[KEY], other: c}, advice={KEY: adv, other: adv_b})
+    f = s["facts"][other]
+    assert (not f["opt_stable"] and f["opt_growing"] and f["wrong_sign_loops"] == [1] and f["grid_capped"]
+            and f["blt_capped"] and f["untracked"] == [1] and not f["tracks"] and f["recommended"] == 0)
+    summary = render(s, records + recs_b, {KEY: plant, other: plant}, tmp_path / "nxn", figures=False)
+    assert set(summary["files"]) == {f"{n}.tex" for n in TABLES} | {"macros.tex", "summary.json"}
+    macros_tex = _check_macros(tmp_path / "nxn")
+    for line in (r"\renewcommand{\NxnPlantList}{handThreexThree,handThreexThreeb}",
+                 r"\renewcommand{\NxnOptGrowinghandThreexThreeb}{1}", r"\renewcommand{\NxnRecStatehandThreexThreeb}{0}",
+                 r"\renewcommand{\NxnTrackshandThreexThreeb}{0}", r"\renewcommand{\NxnGridCappedhandThreexThreeb}{1}",
+                 r"\renewcommand{\NxnWrongSignLoopshandThreexThreeb}{1}", r"\newif\ifNxnQuick\NxnQuickfalse"):
+        assert line in macros_tex, line
+    if shutil.which("pdflatex") is None or shutil.which("pdftotext") is None:
+        return
+    shutil.copy(SECTION, tmp_path / SECTION.name)
+    (tmp_path / "generated").mkdir()
+    (tmp_path / "nxn").rename(tmp_path / "generated" / "nxn")
+    (tmp_path / "t.tex").write_text("\n".join([
+        r"\documentclass{article}", r"\usepackage[margin=2cm]{geometry}",
+        r"\usepackage{amsmath,amssymb,booktabs,array,longtable,graphicx,caption}", r"\begin{document}",
+        r"\input{generated/nxn/macros.tex}\input{nxn-section.tex}", r"\end{document}", ""]))
+    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
+    text = " ".join(subprocess.run(["pdftotext", "t.pdf", "-"], cwd=tmp_path, capture_output=True,
+                                   text=True).stdout.split())
+    text = text.replace("- ", "-")  # a line broken at a hyphen of a plant key
+    for phrase in (f"On {other}, ", "polished controllers are unstable (the polished optimum among them). "
+                   "Its sampled loop has", "the integral gain of loop(s) 1 has the sign opposite",
+                   f"For {other} the BLT frequency grid is capped", f"For {other} the default Nyquist grid",
+                   f"On {other} the polished optimum does not track", "the screen recommends no pairing",
+                   "the screen recommends the diagonal", "The gains are in Tables", "nxn.py, full)"):
+        assert phrase in text, phrase
+    assert "Quick study" not in text and f"On {KEY} the polished optimum does not track" not in text
+
+
 # ------------------------------------------------------------------ accuracy of the cost
 def test_default_step_matches_fine_c_reference(study):
     """J at the default step against the independent plain-C loop at h/16, for stabilizing gains."""
