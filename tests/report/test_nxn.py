@@ -20,6 +20,9 @@ from toolkit.study import load_results, plant_digest
 from toolkit.study.tuning_study import finished as _finished
 
 ROOT = Path(__file__).resolve().parents[2]
+SECTION = ROOT / "report" / "nxn-section.tex"
+#: The generated tables and figure environments, in the order the section inputs them.
+TABLES = ("plants", "rga", "pairing", "steps", "accuracy", "steady", "costs", "gains", "stability", "figures")
 
 #: A plant that is in no catalogue: three loops, delays that are no catalogue plant's, one second-order
 #: element per row, a positive-definite-ish interaction (all pairings but one acceptable).
@@ -108,10 +111,22 @@ def _table_rows(tex: str, label: str) -> list[list[str]]:
             for line in body.splitlines() if line.strip().endswith(r"\\")]
 
 
+def _generated(gen: Path) -> str:
+    """The tables and figure environments the section inputs (everything but the macros)."""
+    return "\n".join((gen / f"{name}.tex").read_text() for name in TABLES)
+
+
+def _section() -> str:
+    """``report/nxn-section.tex`` without its comments."""
+    return re.sub(r"(?<!\\)%.*", "", SECTION.read_text())
+
+
 def test_section_tables_and_figures(study):
     gen = study["gen"] / "nxn"
-    tex = (gen / "nxn.tex").read_text()
-    assert r"\section{Larger plants}" in tex
+    tex = _generated(gen)
+    assert r"\section{Larger plants}" in SECTION.read_text()
+    for name in TABLES:
+        assert rf"\input{{generated/nxn/{name}.tex}}" in SECTION.read_text(), name
     for label in ("tab:nxn-plants", "tab:nxn-rga", "tab:nxn-pairing", "tab:nxn-steps", "tab:nxn-accuracy",
                   "tab:nxn-j", f"tab:nxn-gains-{KEY}", "tab:nxn-stability", f"fig:nxn-response-{KEY}",
                   "fig:nxn-convergence"):
@@ -150,16 +165,39 @@ def test_section_tables_and_figures(study):
     assert pr[0] == KEY and pr[4] == "yes" and pr[5] == "diagonal"
 
 
-def test_text_quotes_numbers_by_macro_only(study):
-    tex = (study["gen"] / "nxn" / "nxn.tex").read_text()
-    defined = set(re.findall(r"\\providecommand\{\\(Nxn[A-Za-z]+)\}", tex))
-    used = set(re.findall(r"\\(Nxn[A-Za-z]+)", tex))
+def _defined(macros_tex: str, section_tex: str) -> set[str]:
+    """The \\Nxn... names the generated macros and the template define (\\newif: \\ifNxn...)."""
+    return (set(re.findall(r"\\providecommand\{\\(Nxn[A-Za-z]+)\}", macros_tex))
+            | set(re.findall(r"\\newif\\if(Nxn[A-Za-z]+)", macros_tex))
+            | set(re.findall(r"\\newcommand\{\\(Nxn[A-Za-z]+)\}", section_tex)) | {"NxnP"})
+
+
+def _used(tex: str, suffixes) -> set[str]:
+    """The \\Nxn... names ``tex`` quotes, ``\\NxnOf{Name}{\\NxnP}`` as ``Name`` + every plant's suffix."""
+    names = {n[2:] if n.startswith("ifNxn") else n for n in re.findall(r"\\((?:if)?Nxn[A-Za-z]+)", tex)}
+    return names | {f"Nxn{n}{p}" for n in re.findall(r"\\NxnOf\{([A-Za-z]+)\}", tex) for p in suffixes}
+
+
+def _check_macros(gen: Path):
+    """Every macro the template and the generated files quote is defined; no macro holds prose."""
+    macros_tex = (gen / "macros.tex").read_text()
+    suffixes = re.search(r"\\renewcommand\{\\NxnPlantList\}\{([A-Za-z,]*)\}", macros_tex).group(1).split(",")
+    section = _section()
+    used = _used(section, suffixes) | _used(_generated(gen), suffixes)
+    defined = _defined(macros_tex, section)
     assert used <= defined, sorted(used - defined)
-    # prose: outside the definitions and the table/figure environments, no digit is typed by hand
-    prose = re.sub(r"\\begin\{(table|figure|center)\}.*?\\end\{\1\}", "", tex, flags=re.S)
-    prose = "\n".join(line for line in prose.splitlines()
-                      if line.strip() and not line.startswith(("%", r"\providecommand")))
-    prose = re.sub(r"\\(ref|label|includegraphics)(\[[^]]*\])?\{[^}]*\}", "", prose).replace(KEY, "")
+    assert not re.search(r"\\renewcommand\{\\Nxn[A-Za-z]+\}\{[^}]*\b(the|of|and|is|none)\b", macros_tex)
+    return macros_tex
+
+
+def test_text_quotes_numbers_by_macro_only(study):
+    _check_macros(study["gen"] / "nxn")
+    # prose: outside the loops' machinery and the center box, no digit is typed by hand
+    prose = re.sub(r"\\makeatletter.*?\\makeatother|\\begin\{center\}.*?\\end\{center\}", "", _section(),
+                   flags=re.S)
+    prose = re.sub(r"\\(ref|label|input)(\[[^]]*\])?\{[^}]*\}", "", prose)
+    prose = re.sub(r"\\(ifnum|ifcase)\\Nxn(Of\{[A-Za-z]+\}\{\\NxnP\}|[A-Za-z]+)[=>]?\d?", "", prose)
+    prose = re.sub(r"#\d", "", prose)
     allowed = ("$t = 0$", "$L_{cm} = 2n$", "1-2-5", "$10^3/t_{\\min}", "$1/h$", "[0, T]", "(0)", "> 0", "^2",
                "$\\pi/8$")
     for a in allowed:
@@ -170,15 +208,100 @@ def test_text_quotes_numbers_by_macro_only(study):
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_section_compiles(study, tmp_path):
     shutil.copytree(study["gen"], tmp_path / "generated")
+    shutil.copy(SECTION, tmp_path / SECTION.name)
     doc = "\n".join([r"\documentclass{article}", r"\usepackage[margin=2cm]{geometry}",
                      r"\usepackage{amsmath,amssymb,booktabs,array,longtable,graphicx,caption}",
-                     r"\begin{document}", r"\IfFileExists{generated/nxn/nxn.tex}{\input{generated/nxn/nxn.tex}}{}",
-                     r"\end{document}", ""])
+                     r"\begin{document}", r"\IfFileExists{generated/nxn/macros.tex}{\input{generated/nxn/macros.tex}"
+                     r"\input{nxn-section.tex}}{}", r"\end{document}", ""])
     (tmp_path / "t.tex").write_text(doc)
     r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stdout[-3000:]
     assert (tmp_path / "t.pdf").read_bytes().startswith(b"%PDF")
+
+
+# ------------------------------------------------------------------ summarize / render
+def _inputs(study):
+    """:func:`toolkit.report.nxn.summarize`'s inputs from the quick study's stores."""
+    from toolkit.report.nxn import _advice, _entries
+    from toolkit.study import read_unit
+    from toolkit.study.nxn_checks import read_checks, select_records, study_plant
+    out = study["out"]
+    meta = read_unit(out / "study.json")
+    records = select_records(load_results(out), meta)
+    keys, entries = _entries(records)
+    plant = study_plant(KEY, records, meta)[0]
+    checks = read_checks(out, keys, {KEY: plant}, entries, {KEY: records})
+    return records, meta, plant, checks, _advice(plant)
+
+
+def test_summarize_is_plain_data(study):
+    from toolkit.report.nxn import summarize
+    from toolkit.study.store import encode
+    records, meta, plant, checks, adv = _inputs(study)
+    s = summarize(records, meta, plants={KEY: plant}, checks=checks, advice={KEY: adv})
+    assert s["keys"] == [KEY] and s["macros"] == {KEY: "handThreexThree"} and s["quick"]
+    f = s["facts"][KEY]
+    assert f["num_polished"] == 3 and f["num_checked"] == 4 and f["recommended"] == 1 and f["diag_ok"]
+    assert f["opt_stable"] and not f["opt_growing"] and f["tracks"] and not f["coarse"] and not f["grid_capped"]
+    assert s["num_polished"] == 3 and s["max_err_plant"] == KEY and s["coarse"] == []
+    json.dumps(encode({k: v for k, v in s.items() if k not in ("meta", "checks")}))  # plain data
+
+
+def test_render_variants_define_every_macro(study, tmp_path):
+    """Two plants, the second with every branch the quick study does not reach: the optimum unstable
+    and growing with a wrong-sign integral gain, the Nyquist and BLT grids capped, an output not
+    tracked, no acceptable pairing; a full study."""
+    import copy
+
+    from toolkit.report.nxn import render, summarize
+    records, meta, plant, checks, adv = _inputs(study)
+    other = f"{KEY}-b"
+    recs_b = [dict(copy.deepcopy(r), plant=other) for r in records]
+    best = min(recs_b, key=lambda r: r["J_polished"])
+    best["polished_gains"][1] = -abs(best["polished_gains"][1]) or -1.0  # g_11(0) = 1.4 > 0
+    c = copy.deepcopy(checks[KEY])
+    for x in c["controllers"]:
+        if x["kind"] == "polished" and x["algorithm"] == best["algorithm"] and x["run"] == best["run"]:
+            x["stability"].update(stable=False, spectral_radius=1.001, sampled_stable=False)
+    c["grid_cap"], c["blt"]["w_max"] = 50.0, 20.0
+    c["response"].update(max_err_end=0.8, y_end=[0.2, 1.0, 1.0])
+    adv_b = dict(copy.deepcopy(adv), recommended=None)
+    s = summarize(records + recs_b, {**meta, "quick": False}, plants={KEY: plant, other: plant},
+                  checks={KEY: checks[KEY], other: c}, advice={KEY: adv, other: adv_b})
+    f = s["facts"][other]
+    assert (not f["opt_stable"] and f["opt_growing"] and f["wrong_sign_loops"] == [1] and f["grid_capped"]
+            and f["blt_capped"] and f["untracked"] == [1] and not f["tracks"] and f["recommended"] == 0)
+    summary = render(s, records + recs_b, {KEY: plant, other: plant}, tmp_path / "nxn", figures=False)
+    assert set(summary["files"]) == {f"{n}.tex" for n in TABLES} | {"macros.tex", "summary.json"}
+    macros_tex = _check_macros(tmp_path / "nxn")
+    for line in (r"\renewcommand{\NxnPlantList}{handThreexThree,handThreexThreeb}",
+                 r"\renewcommand{\NxnOptGrowinghandThreexThreeb}{1}", r"\renewcommand{\NxnRecStatehandThreexThreeb}{0}",
+                 r"\renewcommand{\NxnTrackshandThreexThreeb}{0}", r"\renewcommand{\NxnGridCappedhandThreexThreeb}{1}",
+                 r"\renewcommand{\NxnWrongSignLoopshandThreexThreeb}{1}", r"\newif\ifNxnQuick\NxnQuickfalse"):
+        assert line in macros_tex, line
+    if shutil.which("pdflatex") is None or shutil.which("pdftotext") is None:
+        return
+    shutil.copy(SECTION, tmp_path / SECTION.name)
+    (tmp_path / "generated").mkdir()
+    (tmp_path / "nxn").rename(tmp_path / "generated" / "nxn")
+    (tmp_path / "t.tex").write_text("\n".join([
+        r"\documentclass{article}", r"\usepackage[margin=2cm]{geometry}",
+        r"\usepackage{amsmath,amssymb,booktabs,array,longtable,graphicx,caption}", r"\begin{document}",
+        r"\input{generated/nxn/macros.tex}\input{nxn-section.tex}", r"\end{document}", ""]))
+    r = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
+    text = " ".join(subprocess.run(["pdftotext", "t.pdf", "-"], cwd=tmp_path, capture_output=True,
+                                   text=True).stdout.split())
+    text = text.replace("- ", "-")  # a line broken at a hyphen of a plant key
+    for phrase in (f"On {other}, ", "polished controllers are unstable (the polished optimum among them). "
+                   "Its sampled loop has", "the integral gain of loop(s) 1 has the sign opposite",
+                   f"For {other} the BLT frequency grid is capped", f"For {other} the default Nyquist grid",
+                   f"On {other} the polished optimum does not track", "the screen recommends no pairing",
+                   "the screen recommends the diagonal", "The gains are in Tables", "nxn.py, full)"):
+        assert phrase in text, phrase
+    assert "Quick study" not in text and f"On {KEY} the polished optimum does not track" not in text
 
 
 # ------------------------------------------------------------------ accuracy of the cost
@@ -206,7 +329,7 @@ def test_resume_recomputes_nothing(study):
     out = study["out"]
     files = sorted(out.rglob("*.json"))
     before = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in files}
-    tex_before = (study["gen"] / "nxn" / "nxn.tex").read_text()
+    gen_before = {p.name: p.read_bytes() for p in (study["gen"] / "nxn").glob("*.tex")}
     rc, stdout, stderr = _run(study["argv"])
     assert rc == 0, stderr
     assert stdout.count("already done") == 3 and "0 computed and 3 already finished" in stdout
@@ -217,7 +340,7 @@ def test_resume_recomputes_nothing(study):
         assert (p.stat().st_mtime_ns, p.read_bytes()) == before[p], p  # units and checks.json untouched
     meta = json.loads((out / "study.json").read_text())
     assert meta["wall_time"] == json.loads(before[out / "study.json"][1])["wall_time"]
-    assert (study["gen"] / "nxn" / "nxn.tex").read_text() == tex_before
+    assert {p.name: p.read_bytes() for p in (study["gen"] / "nxn").glob("*.tex")} == gen_before
 
 
 # ------------------------------------------------------------------ plants and arguments
@@ -269,7 +392,9 @@ def test_report_computes_nothing(study, tmp_path, forbid_computing):
     from toolkit.report.nxn import generate
     from toolkit.study.responses import RESPONSES_FILE
     generate(study["out"], tmp_path / "g")
-    for name in ("nxn.tex", f"{KEY}-response.pdf", f"{KEY}-convergence.pdf"):
+    names = sorted(p.name for p in (study["gen"] / "nxn").iterdir() if p.name != "summary.json")
+    assert {"macros.tex", f"{KEY}-response.pdf", f"{KEY}-convergence.pdf"} <= set(names)
+    for name in names:
         assert (tmp_path / "g" / "nxn" / name).read_bytes() == (study["gen"] / "nxn" / name).read_bytes(), name
     res = tmp_path / "res"
     shutil.copytree(study["out"], res)
