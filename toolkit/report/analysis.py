@@ -58,7 +58,7 @@ from .figures import COLORS, drawing, figure_env, finish, style, write_text
 from .latex import (ALG_LABEL, DASH, Macros, fmt, fmt_g, fmt_p, fmt_sig, fmt_text, j_decimals, macro_name, sci,
                     table, tex_escape)
 from .records import corner_parameters
-from ..study.store import decode  # the one JSON codec of the study stores
+from ..study.store import as_float, decode  # the study stores' JSON codec and float coercion
 from ..study.analysis_inputs import read_inputs  # the checks the analysis study's report-inputs phase stored
 from ..analysis.statistics import ALPHA, PAPER_EAS, SUCCESS_TOL, best_known, study_statistics
 
@@ -77,14 +77,6 @@ PALETTE = {**COLORS, "de": "#d62728", "cmaes": "#9467bd", "zn": "#8c564b", "blt"
 FLOOR = 1e-15
 CEIL = 1e6
 GRAPHICS_PREFIX = "generated/analysis/"
-
-
-def _f(v) -> float:
-    """A float, None and non-numbers as NaN."""
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 # ====================================================================== loading
@@ -153,7 +145,7 @@ def _comparison_table(p, rob, dec, corners_text) -> str:
                  fmt(r["spectral_radius"], 6), fmt(r["Lcm_db"], 2)]
         for k in range(2):
             mk = ms[k] if k < len(ms) else {}
-            cells += [fmt(_f(mk.get("gain_margin_db")), 2), fmt(_f(mk.get("phase_margin_deg")), 1)]
+            cells += [fmt(as_float(mk.get("gain_margin_db")), 2), fmt(as_float(mk.get("phase_margin_deg")), 1)]
         cells += [fmt_sig(r["worst_J"], 6, sci_digits=3), f"{r['worst_case_unstable']}/{r['worst_case_corners']}"]
         body.append(" & ".join(cells) + r" \\")
         notes.append(rf"{LABEL.get(m, tex_escape(m))}: {tex_escape(r.get('source', ''))}")
@@ -301,7 +293,7 @@ def _curve(hist, grid) -> np.ndarray:
     """Best J so far at each evaluation count of ``grid``: NaN before the first generation,
     ``inf`` while nothing finite was found (unlike :func:`toolkit.report.paper._step_curve`, which
     maps both to NaN)."""
-    h = np.asarray([[_f(r[0]), _f(r[1])] for r in hist], dtype=float).reshape(-1, 2)
+    h = np.asarray([[as_float(r[0]), as_float(r[1])] for r in hist], dtype=float).reshape(-1, 2)
     if h.size == 0:
         return np.full(grid.size, np.nan)
     h[~np.isfinite(h[:, 1]), 1] = np.inf
@@ -330,7 +322,7 @@ def _convergence_figure(p, stat_recs, best, budget, out: Path) -> Path:
                 lo, hi = np.nanpercentile(E, 25, axis=0), np.nanpercentile(E, 75, axis=0)
             shown.append(med[np.isfinite(med)])
             ax.fill_between(grid, lo, hi, color=PALETTE[a], alpha=0.16, lw=0, step="post")
-            none = not any(math.isfinite(_f(r["J"])) for r in stat_recs if r["algorithm"] == a)
+            none = not any(math.isfinite(as_float(r["J"])) for r in stat_recs if r["algorithm"] == a)
             ax.step(grid, med, where="post", color=PALETTE[a],
                     label=f"{LABEL[a]} ({len(hists)} runs{', no finite J' if none else ''})")
         ax.axhline(SUCCESS_TOL, color="0.4", ls="--", lw=0.7)
@@ -401,11 +393,11 @@ def summarize(stat_recs: list[dict], rob_recs: list[dict], *, meta: dict | None 
                         "unstable": _count(stat_recs, plant=p, algorithm=a, nyquist_stable=False),
                         "unknown": _count(stat_recs, plant=p, algorithm=a, nyquist_stable=None),
                         "below_best": sum(1 for r in stat_recs if r["plant"] == p and r["algorithm"] == a
-                                          and r.get("nyquist_stable") is not True and _f(r["J"]) < best[p])}
+                                          and r.get("nyquist_stable") is not True and as_float(r["J"]) < best[p])}
                     for a in samples[p]} for p in plants}
 
     def unit_time(recs):
-        return sum(_f(r.get("wall_time", {}).get("total", 0)) for r in recs)
+        return sum(as_float(r.get("wall_time", {}).get("total", 0)) for r in recs)
 
     cma_opts = next((r.get("options") for r in stat_recs if r["algorithm"] == "cmaes"), {}) or {}
     de_opts = next((r.get("options") for r in stat_recs if r["algorithm"] == "de"), {}) or {}
@@ -413,12 +405,12 @@ def summarize(stat_recs: list[dict], rob_recs: list[dict], *, meta: dict | None 
     cma_runs = [r for r in stat_recs if r["algorithm"] == "cmaes"]
     cma_stop = [r for r in cma_runs if str(r.get("message", "")).startswith("cma stopped")]
     pop = int(cma_opts.get("popsize", 0) or 0)
-    first_gen = [r for r in cma_stop if pop and int(r["nfev"]) <= pop and not math.isfinite(_f(r["J"]))]
+    first_gen = [r for r in cma_stop if pop and int(r["nfev"]) <= pop and not math.isfinite(as_float(r["J"]))]
 
     # claim 1: "all algorithms lead to stable controllers"
     ea_runs = [r for r in stat_recs if r["algorithm"] in PAPER_EAS]
     ea_unst = [r for r in ea_runs if r.get("nyquist_stable") is False]
-    below = [r for r in stat_recs if r.get("nyquist_stable") is False and _f(r["J"]) < best[r["plant"]]]
+    below = [r for r in stat_recs if r.get("nyquist_stable") is False and as_float(r["J"]) < best[r["plant"]]]
     unst_ctrl = [r for r in rob_recs if not r["stable"]]
     fragile = [r for r in rob_recs if r["worst_case_unstable"] > 0]
     ea_rows = [r for r in rob_recs if r["method"] in ("ga", "es", "ca", "paper_ca")]
@@ -465,7 +457,7 @@ def summarize(stat_recs: list[dict], rob_recs: list[dict], *, meta: dict | None 
         "runs_of": {a: _count(stat_recs, algorithm=a) for a in ALGORITHM_ORDER},
         "unstable_of": {a: _count(stat_recs, algorithm=a, nyquist_stable=False) for a in ALGORITHM_ORDER},
         "paper_eas": [a for a in PAPER_EAS if any(r["algorithm"] == a for r in stat_recs)],
-        "rel": _f(meta.get("rel", 0.2)),
+        "rel": as_float(meta.get("rel", 0.2)),
         "corner_modes": sorted({r["worst_case_mode"] for r in rob_recs}),
         "corner_params": corner_params.get(plants[0]),
         "corners": sorted({int(r["worst_case_corners"]) for r in rob_recs}),
@@ -550,7 +542,7 @@ def _macros(s: dict) -> Macros:
     d("StatUnitTime", fmt_text(t["statistics_units"], 0))
     d("RobUnitTime", fmt_text(t["robustness_units"], 0))
     cma_opts, de_opts = cma["options"], s["de"]["options"]
-    d("CMASigma", f"{_f(cma_opts.get('sigma0')):g}" if cma_opts else DASH)
+    d("CMASigma", f"{as_float(cma_opts.get('sigma0')):g}" if cma_opts else DASH)
     d("CMAPop", cma_opts.get("popsize", DASH))
     d("DEPop", de_opts.get("population", DASH))
     d("CMAStopped", cma["stopped"])
@@ -754,7 +746,7 @@ def generate(analysis_dir, out_dir, *, paper_results=None, meta: dict | None = N
         meta = read_unit(analysis_dir / "analysis.json") or {}
     plants = sorted({r["plant"] for r in stat_recs}, key=_porder)
     steps = {p: float(next(r["step"] for r in stat_recs if r["plant"] == p)) for p in plants}
-    rel = _f(meta.get("rel", 0.2))
+    rel = as_float(meta.get("rel", 0.2))
     checks = read_inputs(analysis_dir, plants, steps, paper_results, rel)
     s = summarize(stat_recs, rob_recs, meta=meta, paper_best=checks["paper_best"], paper_sets=checks["paper_sets"],
                   det_flips=checks["det_flips"], corner_params={p: _corner_parameters(p) for p in plants})
