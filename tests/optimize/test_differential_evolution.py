@@ -1,5 +1,7 @@
 """Differential evolution (scipy's) behind the package's optimizer signature."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -34,3 +36,27 @@ def test_callback_stops_de_and_cmaes(wb_problem):
               callback=lambda res: seen.append(res.nfev) or len(seen) >= 3)
         assert len(seen) == 3 and r.nfev == seen[-1] < 2000
         assert r.message == "Stopped by the callback." and not r.success
+
+
+def test_de_huge_costs_print_no_numpy_warning():
+    # unstable members have huge costs: the std in scipy's convergence test overflows; no
+    # warning must reach the console, the result must be the same, and the cost's own
+    # warnings must still reach it
+    def huge(X):
+        X = np.atleast_2d(X)
+        return 1e200 * (1.0 + X[:, 0] ** 2)
+
+    bounds = [(-1.0, 1.0), (-1.0, 1.0)]
+    with np.errstate(over="ignore", invalid="ignore"):
+        quiet = de(huge, bounds, budget=200, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        r = de(huge, bounds, budget=200, seed=3)
+    np.testing.assert_array_equal(r.x, quiet.x)
+    assert r.fun == quiet.fun and r.nfev == quiet.nfev
+
+    def overflowing(X):
+        return np.square(np.full(np.atleast_2d(X).shape[0], 1e200))
+
+    with pytest.warns(RuntimeWarning, match="overflow"):
+        de(overflowing, bounds, budget=200, seed=3)

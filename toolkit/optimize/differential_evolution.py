@@ -48,11 +48,22 @@ def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, p
         raise ValueError(f"budget {run.budget} is less than two generations of {S} for differential evolution")
     maxiter = run.budget // S - 1
     cost = BudgetedCost(run)
-    res = differential_evolution(lambda X: cost(np.asarray(X).T), list(zip(run.lo, run.hi)), strategy=strategy,
-                                 maxiter=maxiter, popsize=m, tol=0.0, atol=0.0, mutation=mutation,
-                                 recombination=recombination, rng=run.rng, polish=False,
-                                 init="latinhypercube", updating="deferred", vectorized=True,
-                                 callback=None if callback is None else (lambda *_: cost.stopped))
+    caller = np.geterr()
+
+    def evaluate(X):
+        with np.errstate(**caller):  # the cost keeps the caller's floating-point error handling
+            return cost(np.asarray(X).T)
+
+    # scipy's convergence test takes the std and mean of the population's costs; with unstable
+    # members (costs up to ~1e300) they overflow, and numpy would print a RuntimeWarning from
+    # inside scipy. The test (std <= 0, as tol = atol = 0) is false with or without the
+    # overflow, so ignoring it changes nothing.
+    with np.errstate(over="ignore", invalid="ignore"):
+        res = differential_evolution(evaluate, list(zip(run.lo, run.hi)), strategy=strategy,
+                                     maxiter=maxiter, popsize=m, tol=0.0, atol=0.0, mutation=mutation,
+                                     recombination=recombination, rng=run.rng, polish=False,
+                                     init="latinhypercube", updating="deferred", vectorized=True,
+                                     callback=None if callback is None else (lambda *_: cost.stopped))
     run.options = {"budget": run.budget, "popsize": m, "population": S, "maxiter": maxiter,
                    "strategy": strategy, "mutation": mutation, "recombination": recombination,
                    "polish": False, "tol": 0.0, "init": "latinhypercube", "updating": "deferred"}
