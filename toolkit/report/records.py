@@ -96,11 +96,12 @@ def run_statistics(records: list[dict], *, stable_best: bool = False) -> dict:
             ib = _best(rs, J, "stable_ea", stable_best)
             ip = _best(rs, Jp, "stable", stable_best)
             fin = J[np.isfinite(J)]
-            with np.errstate(over="ignore", invalid="ignore"):
+            with np.errstate(over="ignore", invalid="ignore"):  # huge finite J: inf, without a warning
                 std = float(np.std(J, ddof=1)) if fin.size == J.size and J.size > 1 else None
+                mean = float(np.mean(J)) if fin.size == J.size else math.inf
             st = {
                 "runs": len(rs),
-                "mean": float(np.mean(J)) if fin.size == J.size else math.inf,
+                "mean": mean,
                 "std": std,
                 "min": float(J[ib]), "max": float(np.max(J)),
                 "best_run": int(rs[ib]["run"]), "best_gains": list(rs[ib]["gains"]),
