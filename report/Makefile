@@ -6,7 +6,8 @@
 #   make clean      remove LaTeX's auxiliary files and the PDF
 #   make distclean  also remove generated/
 #
-# generated/ is written only by toolkit.report.paper (through studies/reproduce.py); never edit it.
+# generated/ is written only by the studies' report generators (toolkit.report.paper through
+# studies/reproduce.py; generated/<study>/ by the other studies, e.g. studies/analysis.py); never edit it.
 
 PYTHON  ?= ../.venv/bin/python
 LATEXMK ?= latexmk
@@ -14,8 +15,14 @@ GEN     := generated
 STUDY   := $(PYTHON) ../studies/reproduce.py $(if $(QUICK),--quick) --report-dir $(CURDIR)/$(GEN) $(STUDY_ARGS)
 # numbers.tex stands for all generated files (the report generator writes them together)
 STAMP   := $(GEN)/numbers.tex
+# The list of generated files, rewritten only when it changes. report.tex includes a study's
+# section through \IfFileExists, and latexmk records only the files that existed at its last run:
+# a section that appears (or goes) changes no file latexmk knows, so it would say "Nothing to do".
+# A changed list makes the next build pass -g (one forced LaTeX run, then latexmk's own reruns);
+# otherwise latexmk decides alone, so an unchanged report is not rebuilt.
+FILES   := .generated-files
 
-.PHONY: all study tex clean distclean
+.PHONY: all study tex clean distclean FORCE
 
 all: report.pdf
 
@@ -28,12 +35,17 @@ study:
 tex:
 	sh ./install-tex.sh
 
-report.pdf: report.tex $(wildcard *-section.tex) $(STAMP) $(wildcard $(GEN)/*.tex $(GEN)/*.pdf $(GEN)/*/*.tex $(GEN)/*/*.pdf) | tex
-	$(LATEXMK) -pdf -interaction=nonstopmode -halt-on-error -file-line-error report.tex
+# listed when the recipe runs (after a study this make ran), not when the Makefile is read
+$(FILES): FORCE | $(STAMP)
+	@find $(GEN) -type f \( -name '*.tex' -o -name '*.pdf' \) | LC_ALL=C sort > $@.new
+	@if cmp -s $@.new $@; then rm -f $@.new; else mv -f $@.new $@; fi
+
+report.pdf: report.tex $(wildcard *-section.tex) $(STAMP) $(FILES) $(wildcard $(GEN)/*.tex $(GEN)/*.pdf $(GEN)/*/*.tex $(GEN)/*/*.pdf) | tex
+	$(LATEXMK) $(if $(filter $(FILES),$?),-g) -pdf -interaction=nonstopmode -halt-on-error -file-line-error report.tex
 
 clean:
 	-$(LATEXMK) -C report.tex
-	rm -f report.pdf
+	rm -f report.pdf $(FILES) $(FILES).new
 
 distclean: clean
 	rm -rf $(GEN)
