@@ -30,10 +30,11 @@ report: setup
 	$(MAKE) -C report all PYTHON=$(abspath $(PY)) $(if $(QUICK),QUICK=1)
 
 # Beyond the paper: 30-run statistics, baselines, stability and robustness (a longer study), then
-# the report with its analysis section.
+# the report with its analysis section (QUICK=1: the quick analysis, and the quick paper study if
+# the report has none yet).
 analysis: setup
 	$(PY) studies/analysis.py $(if $(QUICK),--quick)
-	$(MAKE) -C report all PYTHON=$(abspath $(PY))
+	$(MAKE) -C report all PYTHON=$(abspath $(PY)) $(if $(QUICK),QUICK=1)
 
 test: setup
 	$(PY) -m pytest tests
