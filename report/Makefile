@@ -40,8 +40,11 @@ $(FILES): FORCE | $(STAMP)
 	@find $(GEN) -type f \( -name '*.tex' -o -name '*.pdf' \) | LC_ALL=C sort > $@.new
 	@if cmp -s $@.new $@; then rm -f $@.new; else mv -f $@.new $@; fi
 
+# latexmk compares contents: after its "Nothing to do" (a study rewrote its files unchanged) the
+# PDF is current, and the touch tells make so (else make would ask latexmk again at every build)
 report.pdf: report.tex $(wildcard *-section.tex) $(STAMP) $(FILES) $(wildcard $(GEN)/*.tex $(GEN)/*.pdf $(GEN)/*/*.tex $(GEN)/*/*.pdf) | tex
 	$(LATEXMK) $(if $(filter $(FILES),$?),-g) -pdf -interaction=nonstopmode -halt-on-error -file-line-error report.tex
+	@touch report.pdf
 
 clean:
 	-$(LATEXMK) -C report.tex

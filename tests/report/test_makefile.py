@@ -23,7 +23,9 @@ def report_dir(tmp_path):
     for name in ("numbers.tex", "table1.tex"):
         (tmp_path / "generated" / name).write_text("%\n")
     fake = tmp_path / "fake-latexmk"
-    fake.write_text('#!/bin/sh\necho "$*" >> latexmk.log\ntouch report.pdf\n')
+    # like latexmk on unchanged contents: without -g it leaves an existing PDF alone
+    fake.write_text('#!/bin/sh\necho "$*" >> latexmk.log\n'
+                    '[ "$1" = -g ] || [ ! -e report.pdf ] && touch report.pdf\nexit 0\n')
     fake.chmod(0o755)
     return tmp_path
 
@@ -53,9 +55,10 @@ def test_a_section_that_appears_or_goes_forces_latexmk(report_dir):
     calls = build(d)
     assert len(calls) == 1 and calls[0].startswith("-g ")
     assert build(d) == []
-    (d / "generated" / "table1.tex").write_text("% changed\n")
-    calls = build(d)                           # a changed file: latexmk decides (no -g)
+    (d / "generated" / "table1.tex").write_text("%\n")
+    calls = build(d)                           # a rewritten file: latexmk decides (no -g) ...
     assert len(calls) == 1 and not calls[0].startswith("-g")
+    assert build(d) == []                      # ... and is not asked again
     shutil.rmtree(section)
     calls = build(d)
     assert len(calls) == 1 and calls[0].startswith("-g ")
