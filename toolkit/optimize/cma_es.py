@@ -95,7 +95,4 @@ def cmaes(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None
     if not cost.stopped:
         run.stop = (f"Budget of {run.budget} cost evaluations exhausted after {restarts} restart(s)"
                     + (f" (cma stops: {stops})" if stops else "") + ".")
-    out = run.result()
-    out.message = run.stop  # the stop reason only: recorded messages keep the form they always had
-    out.nit = nit
-    return out
+    return cost.result(nit)

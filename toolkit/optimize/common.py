@@ -402,7 +402,6 @@ class BudgetedCost:
 
     def __init__(self, run: Run):
         self.run = run
-        self.calls = 0
 
     def __call__(self, X) -> np.ndarray:
         """Costs of the rows of ``X`` (shape ``(m, d)``): ``(m,)``, ``inf`` beyond the budget."""
@@ -410,11 +409,10 @@ class BudgetedCost:
         f = np.full(X.shape[0], np.inf)
         _, fe = self.run.evaluate(X)
         if fe.size:
-            if self.calls == 0 and not np.isfinite(self.run.f):
-                # no finite cost yet: the best so far is the first point evaluated (not the box
-                # centre, which the run has never evaluated)
+            if not self.run.rows and not np.isfinite(self.run.f):
+                # the first generation found no finite cost: the best so far is the first point
+                # evaluated (not the box centre, which the run has never evaluated)
                 self.run.x = X[0].copy()
-            self.calls += 1
             f[: fe.size] = fe
             self.run.end_generation()
         return f
@@ -423,3 +421,20 @@ class BudgetedCost:
     def stopped(self) -> bool:
         """True once the run's callback asked to stop."""
         return self.run.stop == Run.CALLBACK_STOP
+
+    def result(self, nit: int) -> OptimizeResult:
+        """The run's result with the library's generation count and its stop reason alone as the
+        message (recorded messages keep the form they always had).
+
+        Parameters
+        ----------
+        nit : int
+            Generations the library ran.
+
+        Returns
+        -------
+        OptimizeResult
+        """
+        out = self.run.result()
+        out.message, out.nit = self.run.stop, int(nit)
+        return out

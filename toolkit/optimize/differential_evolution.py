@@ -69,7 +69,4 @@ def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, p
                    "polish": False, "tol": 0.0, "init": "latinhypercube", "updating": "deferred"}
     if not cost.stopped:
         run.stop = f"{res.message} ({run.nfev} of {run.budget} evaluations)"
-    out = run.result()
-    out.message = run.stop  # the stop reason only: recorded messages keep the form they always had
-    out.nit = int(res.nit)
-    return out
+    return cost.result(res.nit)
