@@ -15,7 +15,7 @@ from ..plants import paper as paper
 from ..plants.paper import ALGORITHMS
 from ..study.store import as_float as _as_float
 # which runs may be "best": one rule for the tables and the study's robustness phase
-from ..study.tuning_study import best_index as _best, may_be_best as _ok
+from ..study.tuning_study import best_index as _best, may_be_best as _ok, plant_order
 
 __all__ = ["NEAR", "as_float", "rel_pct", "slowest_tau", "corner_parameters", "plant_order",
            "run_statistics"]
@@ -53,12 +53,6 @@ def corner_parameters(plant) -> int:
 
 
 # ================================================================== run statistics
-def plant_order(recs) -> list[str]:
-    """The plants of ``recs``: the paper's in the paper's order, then the others as they come."""
-    present = list(dict.fromkeys(r["plant"] for r in recs))
-    return [p for p in paper.PLANTS if p in present] + [p for p in present if p not in paper.PLANTS]
-
-
 def run_statistics(records: list[dict], *, stable_best: bool = False) -> dict:
     """Statistics per plant and algorithm of a study's unit records (what the tables, figures and
     macros of the paper and n x n sections show).

@@ -25,7 +25,7 @@ import numpy as np
 from ..plants import paper
 from .runner import ONE_BLAS_THREAD, KeyedStore, Unit, UnitProgress, cached_problem, run_phase
 from .store import KeyedFile, as_float
-from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest
+from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest, plant_order
 
 __all__ = ["ROB_REL", "ROB_CORNERS", "ROB_CORNERS_QUICK", "ROB_SEED", "ROB_FILE", "ROB_SCHEMA",
            "tabulated_controllers", "robustness_key", "robustness_store", "run_robustness", "robustness_unit"]
@@ -57,10 +57,8 @@ def tabulated_controllers(records: list[dict], *, stable_best: bool = True, pape
         ``plant -> {"step", "horizon", "gains": [gains, ...]}``: each algorithm's best
         run (EA gains), the best polished run of the plant, the paper's gain sets.
     """
-    present = list(dict.fromkeys(r["plant"] for r in records))
-    order = [p for p in paper.PLANTS if p in present] + [p for p in present if p not in paper.PLANTS]
     out = {}
-    for p in order:
+    for p in plant_order(records):
         recs_p = [r for r in records if r["plant"] == p]
         gains = []
         for a in [a for a in ALGORITHMS if any(r["algorithm"] == a for r in recs_p)]:

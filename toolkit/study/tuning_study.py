@@ -71,7 +71,7 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 
 from ..optimize.stable_cost import STABILITY_MODES  # the values of run_study(stability=...)
-from ..plants.paper import ALGORITHMS
+from ..plants.paper import ALGORITHMS, PLANTS as PAPER_PLANTS
 from ..plants.registry import plant_digest
 from .runner import FileStore, Unit, cached_problem, run_units
 from .store import as_float, atomic_write_json, read_unit, remove_stale_tmp
@@ -234,6 +234,23 @@ def load_results(out_dir) -> list[dict]:
 
 
 # ------------------------------------------------------------------ "best" runs
+def plant_order(recs) -> list[str]:
+    """The plants of a study's records in the order its tables list them.
+
+    Parameters
+    ----------
+    recs : iterable of dict
+        Unit records (their ``plant``).
+
+    Returns
+    -------
+    list of str
+        The paper's plants in the paper's order, then the others as they come.
+    """
+    present = list(dict.fromkeys(r["plant"] for r in recs))
+    return [p for p in PAPER_PLANTS if p in present] + [p for p in present if p not in PAPER_PLANTS]
+
+
 def may_be_best(rec: dict, key: str = "stable") -> bool:
     """Whether a run may be a "best" value: its controller is not known to be unstable.
 
