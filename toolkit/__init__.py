@@ -17,13 +17,15 @@ Everything a user needs is re-exported here::
     p = toolkit.Problem(plant)                  # J = sum_i int (w1 t e_i^2 + w2 u_i^2) dt, compiled
     res = toolkit.tune(p, "ca", budget=8000, seed=0)       # optimizer, Ipopt polish, verdicts
     toolkit.analyze(p, res.x)                   # stability, L_cm, margins, worst J
+    models = toolkit.ModelSet.box(plant, 0.2, sample="corners", n=16, seed=1)
+    rp = toolkit.RobustProblem(models)          # max_k J_k over the set, stable on every model
 """
 
-from .plants import (PAPER_PLANTS, Element, PairingAdvice, Plant, PlantError, Verification, catalogue,
+from .plants import (PAPER_PLANTS, Element, ModelSet, PairingAdvice, Plant, PlantError, Verification, catalogue,
                      load_plant, niederlinski, pairing_advice, plant_names, plant_to_toml, read_plant_file,
                      verification)
-from .loop import (GAIN_BOUNDS, LimitError, LimitWarning, Problem, Simulation, default_step, is_stable, nyquist_stable,
-                   sampled_spectral_radius)
+from .loop import (AGGREGATES, GAIN_BOUNDS, LimitError, LimitWarning, Problem, RobustProblem, Simulation,
+                   default_step, is_stable, nyquist_stable, sampled_spectral_radius)
 from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
                        ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, tune)
 from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, worst_case_cost,
@@ -34,10 +36,10 @@ __all__ = [
     # plants
     "Element", "Plant", "PlantError", "PAPER_PLANTS", "catalogue", "load_plant", "plant_names",
     "verification", "Verification", "read_plant_file", "plant_to_toml", "pairing_advice", "PairingAdvice",
-    "niederlinski",
+    "niederlinski", "ModelSet",
     # the cost
     "GAIN_BOUNDS", "LimitError", "LimitWarning", "Problem", "Simulation", "default_step", "is_stable", "nyquist_stable",
-    "sampled_spectral_radius",
+    "sampled_spectral_radius", "RobustProblem", "AGGREGATES",
     # optimizers
     "ga", "es", "ca", "de", "cmaes", "OPTIMIZERS", "PAPER_ALGORITHMS", "DEFAULT_BUDGET", "StableCost",
     "STABILITY_MODES", "polish", "ipopt_info", "linear_solvers", "tune", "TuneResult",

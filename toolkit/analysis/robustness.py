@@ -22,7 +22,8 @@ from scipy.optimize import brentq, minimize_scalar
 
 from ..loop.graph import SampledLoop
 from ..loop.sampling import split_delay
-from ..plants.model import Element, Plant
+from ..plants.model import Plant
+from ..plants.model_set import perturbed, random_corners
 from ..loop.stability import (controller_response, frequency_grid, one_step_function, plant_response,
                          return_difference)
 
@@ -185,19 +186,11 @@ def loop_margins(plant: Plant, gains, derivative_filter: float = 0.0, w=None) ->
 
 # ====================================================================== worst case J
 def perturbed_plant(plant: Plant, factors: dict) -> Plant:
-    """``plant`` with ``factors[(i, j, "gain"|"delay")]`` multiplying that element's gain or delay."""
-    rows = []
-    for i, row in enumerate(plant.elements):
-        new = []
-        for j, el in enumerate(row):
-            fg = factors.get((i, j, "gain"), 1.0)
-            fd = factors.get((i, j, "delay"), 1.0)
-            new.append(el if (fg == 1.0 and fd == 1.0) else
-                       Element(el.gain * fg, el.num, el.den, el.delay * fd))
-        rows.append(tuple(new))
-    return Plant(tuple(rows), name=plant.name + " (perturbed)", horizon=plant.horizon,
-                 time_unit=plant.time_unit, key="", reference=plant.reference,
-                 inputs=plant.inputs, outputs=plant.outputs)
+    """``plant`` with ``factors[(i, j, "gain"|"delay")]`` multiplying that element's gain or delay.
+
+    The gain/delay case of :func:`toolkit.plants.model_set.perturbed` (which also scales time constants).
+    """
+    return perturbed(plant, factors)
 
 
 def sampled_cost(loop: SampledLoop, gains, setpoints=None, weights=(1.0, 1.0)) -> float:
@@ -321,13 +314,7 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
         if 2 ** p <= n:
             signs = np.array(list(itertools.product((-1, 1), repeat=p)), dtype=int)
         else:
-            seen, rows = set(), []
-            while len(rows) < n:
-                s = tuple(int(v) for v in rng.choice((-1, 1), size=p))
-                if s not in seen:
-                    seen.add(s)
-                    rows.append(s)
-            signs = np.array(rows, dtype=int)
+            signs = random_corners(rng, p, n).astype(int)
     else:
         raise ValueError(f"mode must be 'corners' or 'sample', got {mode!r}")
     if evaluator not in ("fold", "problem"):

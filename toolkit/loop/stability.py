@@ -700,8 +700,9 @@ def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
 
     Parameters
     ----------
-    problem_or_loop : Problem or SampledLoop
-        The plant, step and derivative filter.
+    problem_or_loop : Problem, RobustProblem or SampledLoop
+        The plant, step and derivative filter; for a :class:`~toolkit.loop.robust_problem.RobustProblem`,
+        every model of its set (:meth:`~toolkit.loop.robust_problem.RobustProblem.stable_on_all`).
     gains : array_like, shape (3n,)
         Decentralized PID gains ``(Kp1, Ki1, Kd1, ...)``.
     decay : float
@@ -724,6 +725,9 @@ def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
     and on the Kp-scaling stability boundary to about 1e-4 (``tests/loop/test_stability.py``).
     Non-finite gains are unstable.
     """
+    on_all = getattr(problem_or_loop, "stable_on_all", None)
+    if on_all is not None:  # a RobustProblem: stable on every model of its set
+        return bool(on_all(gains, decay))
     loop = problem_or_loop.loop if hasattr(problem_or_loop, "loop") else problem_or_loop
     g = np.asarray(gains, dtype=float).ravel()
     if not np.all(np.isfinite(g)):

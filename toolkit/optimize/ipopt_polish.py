@@ -476,6 +476,8 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
         rejects, or a linear solver that does not load
         (:func:`check_polish_options` checks the same before a long run).
     """
+    if getattr(problem, "models", None) is not None:
+        raise NotImplementedError("polish of a RobustProblem (the epigraph over its models) is not built yet")
     t0 = time.perf_counter()
     extra = _ipopt_extra(int(max_iter), float(tol), hessian, linear_solver, ipopt)
     x0 = np.asarray(x0, dtype=float).ravel()
