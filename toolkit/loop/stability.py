@@ -24,7 +24,10 @@ derivative); negative feedback ``u = C (r - y)``.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
+import time
 from fractions import Fraction
 from functools import reduce
 
@@ -38,7 +41,9 @@ __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_sta
            "closed_loop_stable", "neutral_check", "return_difference", "plant_response",
            "controller_response", "frequency_grid", "time_scales", "dynamic_time_scale", "default_w_max",
            "one_step_function",
-           "DENSE_LIMIT", "STABILITY_TOL", "is_stable", "nyquist_decay"]
+           "DENSE_LIMIT", "STABILITY_TOL", "is_stable", "nyquist_decay", "neutral_stable", "neutral_verdict",
+           "zeros_inside_circle", "real_axis_root", "verdict_log", "VerdictLog", "WINDING_PASSES",
+           "REAL_AXIS_POINTS"]
 
 #: Closed-loop matrices up to this size go to ``numpy.linalg.eigvals``; larger ones to
 #: ``scipy.sparse.linalg.eigs`` (largest magnitude).
@@ -398,7 +403,209 @@ def _lcm(a, b):
     return a * b // math.gcd(a, b)
 
 
-def neutral_check(plant: Plant, gains, derivative_filter: float = 0.0, max_degree: int = 20000) -> dict:
+def _neutral_polynomial(A, Th, max_degree):
+    """``(c, h0, P, degree)``: ascending coefficients of ``P(z) = det(I + A(z))`` in ``z = exp(-h0 s)``.
+
+    ``c`` is None when the delays are not commensurate or the degree exceeds ``max_degree``;
+    an all-zero ``c`` (after dropping coefficients below ``1e-13`` of the largest) means
+    ``D == 0`` identically. ``P`` is the matrix of exponents ``theta_ij / h0``.
+    """
+    nz = A != 0.0
+    h0 = _common_base(Th[nz].tolist())
+    n = A.shape[0]
+    if h0 is None:
+        return None, None, None, None
+    P = np.rint(np.where(nz, Th / h0, 0)).astype(int)
+    deg = int(sum(P[i][nz[i]].max() if nz[i].any() else 0 for i in range(n)))
+    if deg > max_degree:
+        return None, h0, P, deg
+    N = deg + 1
+    z = np.exp(2j * math.pi * np.arange(N) / N)
+    M = np.where(nz[None], A[None] * z[:, None, None] ** P[None], 0.0)
+    vals = np.linalg.det(np.eye(n) + M)
+    c = np.fft.fft(vals).real / N                   # ascending powers of z
+    scale = np.max(np.abs(c))
+    c = np.where(np.abs(c) > 1e-13 * scale, c, 0.0)
+    return c, h0, P, deg
+
+
+def _roots_abscissa(c, h0) -> float:
+    """Largest ``Re s = -ln|z| / h0`` over the roots of the (trimmed, nonzero) polynomial ``c``."""
+    top = np.flatnonzero(c)
+    c = c[: top[-1] + 1]
+    roots = np.roots(c[::-1]) if c.size > 1 else np.array([])
+    if roots.size == 0:
+        return -math.inf
+    mod = np.abs(roots)
+    return math.inf if np.any(mod == 0) else float(np.max(-np.log(mod) / h0))
+
+
+#: Refinement passes of :func:`zeros_inside_circle` before it gives up (a zero on the circle).
+WINDING_PASSES = 60
+
+
+def zeros_inside_circle(c, radius: float = 1.0) -> int | None:
+    """How many zeros the polynomial ``sum_k c[k] z**k`` has in ``|z| < radius``, counted without its roots.
+
+    Parameters
+    ----------
+    c : array_like of float
+        Coefficients in ascending powers of ``z``, not all zero.
+    radius : float
+        Radius of the circle (``> 0``).
+
+    Returns
+    -------
+    int or None
+        The zero count (with multiplicity); None when the count could not be certified
+        (a zero on, or within rounding of, the circle).
+
+    Notes
+    -----
+    The argument principle: the count is the winding number of ``p(radius e^{i t})``,
+    ``t: 0 -> 2 pi``. Each sampled interval is certified before its principal phase
+    increment is used: with ``L = sum_k k |c_k| radius^k`` (a bound on ``|dp/dt|``),
+    ``|p(t) - p(t_a)| <= L |t - t_a|``, so when ``|p(t_a)| > L (t_b - t_a)`` (or the same at
+    ``t_b``) the curve stays in a disk about that end that excludes 0, and the increment
+    between the ends is the principal one. Uncertified intervals are bisected (values by
+    direct evaluation over the nonzero coefficients) up to :data:`WINDING_PASSES` times.
+    The initial samples are an FFT of the coefficients on ``8 (degree + 1)`` points or more.
+    """
+    c = np.asarray(c, dtype=float)
+    k = np.flatnonzero(c)
+    if k.size == 0:
+        raise ValueError("zeros_inside_circle: the zero polynomial")
+    if k[-1] == 0:
+        return 0
+    with np.errstate(over="ignore"):
+        ck = c[k] * float(radius) ** k.astype(float)
+    if not np.all(np.isfinite(ck)):
+        return None
+    L = float(np.sum(k * np.abs(ck)))
+    tol = 64 * np.finfo(float).eps * float(np.sum(np.abs(ck)))
+    M = 1 << max(6, int(math.ceil(math.log2(8 * (int(k[-1]) + 1)))))
+    full = np.zeros(M, dtype=complex)
+    full[k] = ck
+    v = np.fft.ifft(full) * M                       # p(e^{2 pi i j / M}), counterclockwise
+    t = np.arange(M + 1) * (2 * math.pi / M)
+    v = np.append(v, v[0])
+    for _ in range(WINDING_PASSES):
+        a = np.abs(v)
+        ok = np.maximum(a[:-1], a[1:]) > L * np.diff(t) + tol
+        if ok.all():
+            break
+        bad = np.flatnonzero(~ok)
+        tm = 0.5 * (t[bad] + t[bad + 1])
+        vm = np.exp(1j * np.outer(tm, k)) @ ck
+        t = np.insert(t, bad + 1, tm)
+        v = np.insert(v, bad + 1, vm)
+    else:
+        return None
+    winding = float(np.sum(np.angle(v[1:] / v[:-1]))) / (2 * math.pi)
+    count = int(round(winding))
+    return count if abs(winding - count) < 0.25 else None
+
+
+_NEUTRAL_CACHE: dict = {}
+
+
+def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
+    """``(stable, how, details)`` of the neutral chains against ``Re s < -decay`` (see :func:`neutral_stable`)."""
+    if improper:
+        return False, "improper", {}
+    if not np.any(A != 0.0):
+        return True, "retarded", {}
+    c, h0, P, deg = _neutral_polynomial(A, Th, max_degree)
+    if c is None:
+        # incommensurate delays (or too high a degree): Hale's strong stability
+        return bool(max(abs(np.linalg.eigvals(np.abs(A)))) < 1.0), "strong", {"h0": h0}
+    info = {"h0": h0, "degree": deg}
+    top = np.flatnonzero(c)
+    if top.size == 0:                               # D == 0 identically: ill-posed
+        return False, "ill-posed", info
+    r = math.exp(decay * h0)
+    # strong stability at radius r: |A(z)| <= B entrywise on |z| <= r, so rho(B) < 1 keeps
+    # det(I + A(z)) away from 0 there
+    B = np.abs(A) * r ** np.where(A != 0.0, P, 0)
+    if float(max(abs(np.linalg.eigvals(B)))) < 1.0:
+        return True, "strong", info
+    # the product of the roots' moduli is |c_0 / c_top|: at most r**degree means one is inside
+    d = int(top[-1])
+    if abs(c[0]) <= abs(c[d]) * r ** d:
+        return False, "product", info
+    count = zeros_inside_circle(c[: d + 1], r)
+    if count is not None:
+        return count == 0, "winding", info
+    absc = _roots_abscissa(c, h0)
+    return bool(absc < -decay), "roots", dict(info, abscissa=absc)
+
+
+def neutral_stable(plant: Plant, gains, derivative_filter: float = 0.0, decay: float = 0.0,
+                   max_degree: int = 20000) -> bool:
+    """Do all chains of the neutral difference operator lie in ``Re s < -decay``? (cached)
+
+    The verdict of :func:`neutral_check` (``decay = 0``) and of the neutral part of
+    :func:`nyquist_decay` (``decay > 0``: ``abscissa < -decay``), without the roots of
+    the high-degree polynomial ``P(z)``: Hale's strong stability at ``|z| = exp(decay h0)``
+    proves it, the product of the roots' moduli (``|c_0 / c_top|``) refutes it, and otherwise
+    :func:`zeros_inside_circle` counts the zeros of ``P`` inside that circle (the roots are
+    computed only when the count cannot be certified). The operator depends on the gains only
+    through each loop's high-frequency controller gain (``Kd`` with an ideal derivative,
+    ``Kp + Kd / Tf`` with a filter), so verdicts are cached on those.
+
+    Parameters
+    ----------
+    plant : Plant
+        Square, paired plant.
+    gains : array_like, shape (3n,)
+    derivative_filter : float
+        ``Tf`` (0: ideal derivative).
+    decay : float
+        Required decay rate (1 / plant time unit), ``>= 0``.
+    max_degree : int
+        Above this degree of ``P`` (or with incommensurate delays) the verdict is strong
+        stability, as in :func:`neutral_check`.
+
+    Returns
+    -------
+    bool
+    """
+    return neutral_verdict(plant, gains, derivative_filter, decay, max_degree)[0]
+
+
+def neutral_verdict(plant: Plant, gains, derivative_filter: float = 0.0, decay: float = 0.0,
+                    max_degree: int = 20000) -> tuple:
+    """:func:`neutral_stable` with the test that decided it: ``(stable, how)``.
+
+    Parameters
+    ----------
+    plant : Plant
+    gains : array_like, shape (3n,)
+    derivative_filter : float
+    decay : float
+    max_degree : int
+        As :func:`neutral_stable`.
+
+    Returns
+    -------
+    tuple
+        ``(bool, str)``, ``how`` one of ``"retarded"`` (no neutral terms), ``"improper"``,
+        ``"ill-posed"``, ``"strong"``, ``"product"``, ``"winding"``, ``"roots"``.
+    """
+    A, Th, improper = _high_frequency_terms(plant, gains, derivative_filter)
+    key = (plant, float(derivative_filter), A.tobytes(), bool(improper), float(decay), int(max_degree))
+    hit = _NEUTRAL_CACHE.get(key)
+    if hit is None:
+        stable, how, _ = _neutral_verdict(plant, A, Th, improper, max_degree, float(decay))
+        hit = (bool(stable), how)
+        if len(_NEUTRAL_CACHE) > 4096:
+            _NEUTRAL_CACHE.clear()
+        _NEUTRAL_CACHE[key] = hit
+    return hit
+
+
+def neutral_check(plant: Plant, gains, derivative_filter: float = 0.0, max_degree: int = 20000,
+                  abscissa: bool = True) -> dict:
     """Stability of the high-frequency difference operator (neutral-type loops).
 
     With an ideal derivative (``Tf = 0``, ``Kd_i != 0``) and elements of
@@ -425,9 +632,25 @@ def neutral_check(plant: Plant, gains, derivative_filter: float = 0.0, max_degre
       perturbations of the element delays. Used as the verdict when the
       delays are not commensurate (``abscissa`` is then None).
 
-    Returns ``{"neutral": bool, "stable": bool, "improper", "strong_radius",
-    "abscissa", "h0", "A", "theta"}``; ``neutral`` False (no ``a_ij``) means
-    the loop is retarded and the check is void (``stable`` True).
+    Parameters
+    ----------
+    plant : Plant
+    gains : array_like, shape (3n,)
+    derivative_filter : float
+        ``Tf`` (0: ideal derivative).
+    max_degree : int
+        Above this degree of ``P`` the verdict is strong stability.
+    abscissa : bool
+        Compute ``abscissa`` from the roots of ``P`` (degree up to thousands: seconds). False:
+        ``stable`` is :func:`neutral_stable`'s verdict (the same, without the roots) and
+        ``abscissa`` is None.
+
+    Returns
+    -------
+    dict
+        ``{"neutral": bool, "stable": bool, "improper", "strong_radius", "abscissa", "h0", "A",
+        "theta"}``; ``neutral`` False (no ``a_ij``) means the loop is retarded and the check
+        is void (``stable`` True).
     """
     A, Th, improper = _high_frequency_terms(plant, gains, derivative_filter)
     out = {"neutral": bool(np.any(A != 0.0)) or improper, "improper": improper, "A": A, "theta": Th,
@@ -439,33 +662,17 @@ def neutral_check(plant: Plant, gains, derivative_filter: float = 0.0, max_degre
     if not np.any(A != 0.0):
         out.update(stable=True, abscissa=-math.inf)
         return out
-    nz = A != 0.0
-    h0 = _common_base(Th[nz].tolist())
-    n = A.shape[0]
-    if h0 is not None:
-        P = np.rint(np.where(nz, Th / h0, 0)).astype(int)
-        deg = int(sum(P[i][nz[i]].max() if nz[i].any() else 0 for i in range(n)))
-        if deg <= max_degree:
-            N = deg + 1
-            z = np.exp(2j * math.pi * np.arange(N) / N)
-            M = np.where(nz[None], A[None] * z[:, None, None] ** P[None], 0.0)
-            vals = np.linalg.det(np.eye(n) + M)
-            c = np.fft.fft(vals).real / N                   # ascending powers of z
-            scale = np.max(np.abs(c))
-            c = np.where(np.abs(c) > 1e-13 * scale, c, 0.0)
-            top = np.flatnonzero(c)
-            if top.size == 0:                               # D == 0 identically: ill-posed
-                out.update(stable=False, abscissa=math.inf, h0=h0)
-                return out
-            c = c[: top[-1] + 1]
-            roots = np.roots(c[::-1]) if c.size > 1 else np.array([])
-            if roots.size == 0:
-                absc = -math.inf
-            else:
-                mod = np.abs(roots)
-                absc = math.inf if np.any(mod == 0) else float(np.max(-np.log(mod) / h0))
-            out.update(stable=bool(absc < 0.0), abscissa=absc, h0=h0, degree=deg)
+    if not abscissa:
+        out["stable"] = neutral_stable(plant, gains, derivative_filter, 0.0, max_degree)
+        return out
+    c, h0, _, deg = _neutral_polynomial(A, Th, max_degree)
+    if c is not None:
+        if not np.any(c):                               # D == 0 identically: ill-posed
+            out.update(stable=False, abscissa=math.inf, h0=h0)
             return out
+        absc = _roots_abscissa(c, h0)
+        out.update(stable=bool(absc < 0.0), abscissa=absc, h0=h0, degree=deg)
+        return out
     out["stable"] = bool(out["strong_radius"] < 1.0)
     return out
 
@@ -550,7 +757,7 @@ def nyquist_stable(plant: Plant, gains, derivative_filter: float = 0.0, w_min: f
     arc = 2 * dtop + 2 * dright
     winding = -(2 * phi + d0 + arc) / (2 * math.pi)
     Z = int(round(winding))
-    neu = neutral_check(plant, g, Tf)
+    neu = neutral_check(plant, g, Tf, abscissa=False)
     return {"stable": bool(Z == 0 and neu["stable"] and np.all(np.isfinite(Fw))),
             "encirclements": Z, "winding": float(winding), "n_integrators": float(-d0 / math.pi),
             "phase_change": phi, "arc_correction": arc,
@@ -619,15 +826,8 @@ def nyquist_decay(plant: Plant, gains, decay: float, derivative_filter: float = 
     P = int(np.count_nonzero(g.reshape(-1, 3)[:, 1]))
     winding = P - (2 * phi + 2 * dtop + 2 * dright) / (2 * math.pi)
     Z = int(round(winding))
-    neu = neutral_check(plant, g, Tf)
-    if not neu["neutral"]:
-        neutral_ok = True
-    elif neu["improper"]:
-        neutral_ok = False
-    elif neu["abscissa"] is not None:
-        neutral_ok = bool(neu["abscissa"] < -decay)
-    else:
-        neutral_ok = bool(neu["stable"])
+    neu = neutral_check(plant, g, Tf, abscissa=False)
+    neutral_ok = neutral_stable(plant, g, Tf, decay)
     return {"settled": bool(Z == 0 and neutral_ok and np.all(np.isfinite(Fw))),
             "encirclements": Z, "winding": float(winding), "n_integrators": P, "neutral": neu,
             "min_abs_F": float(np.min(np.abs(Fw))), "unresolved": un1 + un2 + un3, "decay": decay}
@@ -718,22 +918,171 @@ def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
     as ``exp(-decay t)`` (:func:`nyquist_decay`; the fallback is the sampled spectral
     radius against ``exp(-decay h)``)?
 
-    The Nyquist test (:func:`nyquist_stable`, exact delays), falling back to the
-    sampled spectral radius (:func:`sampled_spectral_radius`, much slower) when the
-    Nyquist phase could not be resolved on some frequency interval. The two agree on the paper's gain sets
-    and on the Kp-scaling stability boundary to about 1e-4 (``tests/loop/test_stability.py``).
-    Non-finite gains are unstable.
+    The verdict of :func:`nyquist_stable` (:func:`nyquist_decay`), exact delays, reached
+    in the cheapest order, each step exact: the neutral operator (:func:`neutral_stable`,
+    cached on the high-frequency controller gains) must be stable; a sign change of the
+    real function ``F(sigma) = det(I + G C)(sigma)`` on the positive real axis is a real
+    closed-loop pole in the right half plane (:func:`real_axis_root`); then the Nyquist
+    count. It falls back to the sampled spectral radius (:func:`sampled_spectral_radius`,
+    much slower) when the Nyquist phase could not be resolved on some frequency interval.
+    The two agree on the paper's gain sets and on the Kp-scaling stability boundary to
+    about 1e-4 (``tests/loop/test_stability.py``). Non-finite gains are unstable. Which
+    step decided, and its time, go to every active :func:`verdict_log`.
     """
+    t0 = time.perf_counter()
+    stable, how = _verdict(problem_or_loop, gains, float(decay))
+    dt = time.perf_counter() - t0
+    for log in _VERDICT_LOGS.get():
+        log.add(how, stable, dt)
+    return stable
+
+
+def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
     loop = problem_or_loop.loop if hasattr(problem_or_loop, "loop") else problem_or_loop
     g = np.asarray(gains, dtype=float).ravel()
     if not np.all(np.isfinite(g)):
-        return False
+        return False, "nonfinite"
+    plant, Tf = loop.plant, float(loop.derivative_filter)
+    if not neutral_stable(plant, g, Tf, decay):
+        return False, "neutral"
+    if real_axis_root(plant, g, Tf):
+        return False, "screen"
     if decay:
-        r = nyquist_decay(loop.plant, g, decay, loop.derivative_filter)
+        r = nyquist_decay(plant, g, decay, Tf)
         if r["unresolved"] == 0 and math.isfinite(r["winding"]):
-            return bool(r["settled"])
-        return bool(sampled_spectral_radius(loop, g) < math.exp(-decay * loop.h))
-    nyq = nyquist_stable(loop.plant, g, loop.derivative_filter)
+            return bool(r["settled"]), "nyquist"
+        return bool(sampled_spectral_radius(loop, g) < math.exp(-decay * loop.h)), "fallback"
+    nyq = nyquist_stable(plant, g, Tf)
     if nyq["unresolved"] == 0 and math.isfinite(nyq["winding"]):
-        return bool(nyq["stable"])
-    return bool(sampled_spectral_radius(loop, g) < 1.0 - STABILITY_TOL)
+        return bool(nyq["stable"]), "nyquist"
+    return bool(sampled_spectral_radius(loop, g) < 1.0 - STABILITY_TOL), "fallback"
+
+
+_REAL_AXIS_CACHE: dict = {}
+#: Points of the positive real axis (log spaced over the Nyquist contour's ``eps .. R``) that
+#: :func:`real_axis_root` samples.
+REAL_AXIS_POINTS = 200
+
+
+def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
+    """Whether ``F(sigma) = det(I + G(sigma) C(sigma))`` certainly changes sign on ``sigma > 0``.
+
+    Parameters
+    ----------
+    plant : Plant
+        Square, paired plant.
+    gains : array_like, shape (3n,)
+    derivative_filter : float
+        ``Tf`` (0: ideal derivative).
+
+    Returns
+    -------
+    bool
+        True: ``F`` has a real zero in the open right half plane, a closed-loop pole
+        there, so the loop is unstable. False says nothing.
+
+    Notes
+    -----
+    ``F`` is real and continuous for real ``sigma > 0`` (stable ``G``; ``C`` has poles at 0
+    and ``-1/Tf`` only), so opposite signs at two samples bracket a zero. A sample counts
+    only when ``|F|`` exceeds ``1e-10 prod_i (1 + sum_j |c_i g_ij|)``, far above the
+    rounding of the determinant. The samples are :data:`REAL_AXIS_POINTS` log-spaced points
+    over the Nyquist contour's ``eps .. R``; ``G`` there is cached per plant.
+    """
+    G = _REAL_AXIS_CACHE.get(plant)
+    if G is None:
+        w = frequency_grid(plant)
+        sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
+        G = (sig, plant_response(plant, sig.astype(complex)).real)
+        if len(_REAL_AXIS_CACHE) > 16:
+            _REAL_AXIS_CACHE.clear()
+        _REAL_AXIS_CACHE[plant] = G
+    sig, Gs = G
+    c = controller_response(gains, sig, derivative_filter).real
+    M = Gs * c[:, None, :]
+    F = _det_identity_plus(M)
+    scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
+    sign = np.sign(F[np.abs(F) > 1e-10 * scale])
+    return bool(np.any(sign[1:] != sign[:-1]))
+
+
+class VerdictLog:
+    """What :func:`is_stable` decided inside a :func:`verdict_log` block: counts and seconds by step.
+
+    Attributes
+    ----------
+    counts, seconds : dict
+        ``{step: number of verdicts}`` and ``{step: seconds}``; steps ``"nonfinite"``,
+        ``"neutral"`` (the neutral operator is unstable), ``"screen"`` (a real closed-loop
+        pole, :func:`real_axis_root`), ``"nyquist"`` (the Nyquist count) and ``"fallback"``
+        (the sampled spectral radius).
+    unstable : int
+        Verdicts that said unstable.
+    """
+
+    STEPS = ("nonfinite", "neutral", "screen", "nyquist", "fallback")
+
+    def __init__(self):
+        self.counts = dict.fromkeys(self.STEPS, 0)
+        self.seconds = dict.fromkeys(self.STEPS, 0.0)
+        self.unstable = 0
+
+    def add(self, step: str, stable: bool, seconds: float) -> None:
+        """Count one verdict.
+
+        Parameters
+        ----------
+        step : str
+            One of :attr:`STEPS`.
+        stable : bool
+            The verdict.
+        seconds : float
+            Its wall time.
+        """
+        self.counts[step] = self.counts.get(step, 0) + 1
+        self.seconds[step] = self.seconds.get(step, 0.0) + float(seconds)
+        self.unstable += not stable
+
+    def merge(self, other: "VerdictLog") -> None:
+        """Add the counts and seconds of ``other``.
+
+        Parameters
+        ----------
+        other : VerdictLog
+        """
+        for k, c in other.counts.items():
+            self.counts[k] = self.counts.get(k, 0) + c
+            self.seconds[k] = self.seconds.get(k, 0.0) + other.seconds[k]
+        self.unstable += other.unstable
+
+    @property
+    def total(self) -> int:
+        """Number of verdicts."""
+        return int(sum(self.counts.values()))
+
+    def stats(self) -> dict:
+        """``{"verdicts", "unstable", "seconds", "by_step": {step: {"count", "seconds"}}}``."""
+        return {"verdicts": self.total, "unstable": int(self.unstable),
+                "seconds": float(sum(self.seconds.values())),
+                "by_step": {k: {"count": int(self.counts[k]), "seconds": float(self.seconds[k])}
+                            for k in self.counts}}
+
+
+_VERDICT_LOGS: contextvars.ContextVar = contextvars.ContextVar("verdict_logs", default=())
+
+
+@contextlib.contextmanager
+def verdict_log():
+    """Context manager: every :func:`is_stable` verdict inside the block is counted in the
+    :class:`VerdictLog` it yields (nested blocks each count what happens inside them).
+
+    Yields
+    ------
+    VerdictLog
+    """
+    log = VerdictLog()
+    token = _VERDICT_LOGS.set(_VERDICT_LOGS.get() + (log,))
+    try:
+        yield log
+    finally:
+        _VERDICT_LOGS.reset(token)
