@@ -29,6 +29,7 @@ def _strip(rec: dict) -> dict:
     """A record without what legitimately differs between two identical runs."""
     rec = dict(rec)
     rec.pop("wall_time", None)
+    rec.pop("breakdown", None)  # seconds by phase (its verdict counts are deterministic, its seconds not)
     return rec
 
 

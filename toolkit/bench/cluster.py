@@ -48,7 +48,7 @@ ANALYSIS_METHODS = 9
 ANALYSIS_CORNERS_OVER_PAPER = 64 / 32
 PROJECTED_WORKERS = (8, 32, 128)
 NOOP_UNITS = 200
-VOLATILE = ("wall_time", "versions", "seconds")
+VOLATILE = ("wall_time", "versions", "seconds", "breakdown")
 
 
 def _noop(spec, threads=1):

@@ -48,10 +48,11 @@ choice are in the README's "Performance and design measurements".
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
-from ..loop.stability import is_stable
+from ..loop.stability import VerdictLog, is_stable, verdict_log
 
 __all__ = ["StableCost", "UNSTABLE_COST", "STABILITY_MODES", "guarded_cost"]
 
@@ -97,6 +98,10 @@ class StableCost:
         Stability verdicts computed, and how many said unstable.
     presumed : int
         Points penalized unchecked because ``J > PRESUMED_UNSTABLE``.
+    cost_seconds, evaluations : float, int
+        Wall time spent in ``problem.cost_batch`` and the points it evaluated.
+    verdicts : toolkit.loop.stability.VerdictLog
+        The verdicts by the step that decided them, with their seconds.
 
     Notes
     -----
@@ -114,6 +119,9 @@ class StableCost:
         self.checks = 0
         self.rejected = 0
         self.presumed = 0
+        self.cost_seconds = 0.0
+        self.evaluations = 0
+        self.verdicts = VerdictLog()
         lo, hi = (np.asarray(b, dtype=float) for b in problem.bounds)
         self._centre, self._half = 0.5 * (lo + hi), 0.5 * (hi - lo)
 
@@ -138,26 +146,37 @@ class StableCost:
 
     def __call__(self, X) -> np.ndarray:
         X = np.atleast_2d(np.asarray(X, dtype=float))
+        t0 = time.perf_counter()
         J = np.array(self.problem.cost_batch(X, workers=self.workers), dtype=float)
-        for k in np.argsort(J, kind="stable"):       # inf and nan sort last
-            if not J[k] < self.best:
-                break
-            if J[k] > PRESUMED_UNSTABLE:
+        self.cost_seconds += time.perf_counter() - t0
+        self.evaluations += X.shape[0]
+        with verdict_log() as log:
+            for k in np.argsort(J, kind="stable"):       # inf and nan sort last
+                if not J[k] < self.best:
+                    break
+                if J[k] > PRESUMED_UNSTABLE:
+                    J[k] = self.penalty(X[k], J[k])
+                    self.presumed += 1
+                    continue
+                self.checks += 1
+                if is_stable(self.problem, X[k], self.decay):
+                    self.best, self.best_x = float(J[k]), X[k].copy()
+                    break
                 J[k] = self.penalty(X[k], J[k])
-                self.presumed += 1
-                continue
-            self.checks += 1
-            if is_stable(self.problem, X[k], self.decay):
-                self.best, self.best_x = float(J[k]), X[k].copy()
-                break
-            J[k] = self.penalty(X[k], J[k])
-            self.rejected += 1
+                self.rejected += 1
+        self.verdicts.merge(log)
         return J
 
     def stats(self) -> dict:
         """``{"checks", "rejected", "presumed", "best"}`` for the record of a run."""
         return {"checks": int(self.checks), "rejected": int(self.rejected), "presumed": int(self.presumed),
                 "best": float(self.best) if math.isfinite(self.best) else None}
+
+    def timings(self) -> dict:
+        """Where the guarded cost's time went: ``{"cost": {"seconds", "evaluations"}, "guard": ...}``,
+        ``guard`` the :meth:`VerdictLog.stats <toolkit.loop.stability.VerdictLog.stats>` of its verdicts."""
+        return {"cost": {"seconds": float(self.cost_seconds), "evaluations": int(self.evaluations)},
+                "guard": self.verdicts.stats()}
 
 
 def guarded_cost(problem, mode: str, workers: int | None = None) -> StableCost | None:

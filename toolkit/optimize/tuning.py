@@ -49,6 +49,14 @@ class TuneResult(OptimizeResult):
         The stability guard's counters (:meth:`StableCost.stats`).
     wall_time : dict
         Seconds: ``ea``, ``polish``, ``total``.
+    breakdown : dict
+        Where the time went (seconds; verdicts as
+        :meth:`VerdictLog.stats <toolkit.loop.stability.VerdictLog.stats>`): ``ea``
+        (``seconds``, ``cost`` ``{"seconds", "evaluations"}``, ``guard`` the verdicts of the
+        stability guard, None without it, ``other_seconds`` the optimizer itself),
+        ``polish`` (``seconds``, ``verdicts``: the polish's own stability verdicts) and
+        ``checks`` (``seconds``, ``verdicts``: the plain J of the optimizer's point and the
+        final verdicts ``stable_ea``, ``stable``, ``settled``).
     """
 
 
@@ -93,7 +101,7 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         For an unknown method or stability mode, a bad budget, or polish
         options Ipopt refuses (one line naming the option or linear solver).
     """
-    from ..loop.stability import is_stable
+    from ..loop.stability import is_stable, verdict_log
     from . import OPTIMIZERS
     from .common import DEFAULT_BUDGET, check_budget
     from .ipopt_polish import check_polish_options
@@ -108,29 +116,54 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         polish_options = check_polish_options(polish_options)
     decay = 0.0 if guard is None else guard.decay
 
+    plain = {"seconds": 0.0, "evaluations": 0}
+
     def fun(X):
-        return problem.cost_batch(X, workers=workers) if guard is None else guard(X)
+        if guard is not None:
+            return guard(X)
+        t0 = time.perf_counter()
+        J = problem.cost_batch(X, workers=workers)
+        plain["seconds"] += time.perf_counter() - t0
+        plain["evaluations"] += np.atleast_2d(X).shape[0]
+        return J
 
     t_start = time.perf_counter()
     res = OPTIMIZERS[method](fun, problem.bounds, budget=budget, seed=seed)
     t_ea = time.perf_counter() - t_start
     x_ea = np.asarray(res.x, dtype=float)
-    J_ea = float(problem.cost(x_ea))  # the plain cost (res.fun is the guard's penalty if nothing was stable)
+    t_checks = time.perf_counter()
+    with verdict_log() as checks_log:
+        J_ea = float(problem.cost(x_ea))  # the plain cost (res.fun is the guard's penalty if nothing was stable)
+    t_checks = time.perf_counter() - t_checks
     pol, improved, x_fin, t_pol = None, False, x_ea, 0.0
-    if polish:
-        t0 = time.perf_counter()
-        pol = _polish(problem, x_ea, require_stable=guard is not None, decay=decay, **(polish_options or {}))
-        t_pol = time.perf_counter() - t0
-        improved = bool(math.isfinite(pol.fun) and pol.fun <= J_ea)
-        if improved:
-            x_fin = np.asarray(pol.x, dtype=float)
-    stable_ea = bool(is_stable(problem, x_ea))
-    stable = bool(is_stable(problem, x_fin)) if improved else stable_ea
-    settled = bool(is_stable(problem, x_fin, 1.0 / problem.horizon)) if stable else False
+    with verdict_log() as polish_log:
+        if polish:
+            t0 = time.perf_counter()
+            pol = _polish(problem, x_ea, require_stable=guard is not None, decay=decay, **(polish_options or {}))
+            t_pol = time.perf_counter() - t0
+            improved = bool(math.isfinite(pol.fun) and pol.fun <= J_ea)
+            if improved:
+                x_fin = np.asarray(pol.x, dtype=float)
+    t0 = time.perf_counter()
+    with verdict_log() as checks_log2:
+        stable_ea = bool(is_stable(problem, x_ea))
+        stable = bool(is_stable(problem, x_fin)) if improved else stable_ea
+        settled = bool(is_stable(problem, x_fin, 1.0 / problem.horizon)) if stable else False
+    t_checks += time.perf_counter() - t0
+    checks_log.merge(checks_log2)
+    if guard is None:
+        ea_cost, ea_guard = {"seconds": float(plain["seconds"]), "evaluations": int(plain["evaluations"])}, None
+    else:
+        ea_cost, ea_guard = guard.timings()["cost"], guard.timings()["guard"]
+    breakdown = {
+        "ea": {"seconds": float(t_ea), "cost": ea_cost, "guard": ea_guard,
+               "other_seconds": float(t_ea - ea_cost["seconds"] - (ea_guard["seconds"] if ea_guard else 0.0))},
+        "polish": {"seconds": float(t_pol), "verdicts": polish_log.stats()},
+        "checks": {"seconds": float(t_checks), "verdicts": checks_log.stats()}}
     return TuneResult(
         x=x_fin, fun=float(pol.fun) if improved else J_ea, x_ea=x_ea, fun_ea=J_ea,
         nfev=int(res.nfev), nit=int(res.nit), history=np.asarray(res.history, dtype=float),
         stable=stable, stable_ea=stable_ea, settled=settled, message=str(res.message),
         success=bool(res.success), method=method, seed=res.seed, budget=budget, stability=stability,
         ea=res, polish=pol, improved=improved, guard=None if guard is None else guard.stats(),
-        wall_time={"ea": t_ea, "polish": t_pol, "total": time.perf_counter() - t_start})
+        wall_time={"ea": t_ea, "polish": t_pol, "total": time.perf_counter() - t_start}, breakdown=breakdown)

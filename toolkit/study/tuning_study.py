@@ -81,7 +81,7 @@ from .store import as_float, atomic_write_json, read_unit, remove_stale_tmp
 __all__ = ["run_study", "unit_seed", "unit_path", "load_results", "finished", "tuning_unit", "tuning_record",
            "Progress", "ALGORITHMS", "SCHEMA", "STABILITY_MODES", "versions", "plant_digest",
            "write_study_meta", "may_be_best", "best_index", "polish_settings",
-           "COMPARISON_BUDGETS", "convergence_comparison"]
+           "COMPARISON_BUDGETS", "convergence_comparison", "unit_breakdown"]
 
 #: The distribution that installs the ``toolkit`` package (its version is recorded).
 DISTRIBUTION = "multiloop-pid"
@@ -407,9 +407,13 @@ def tuning_record(spec: dict, problem, res, threads: int) -> dict:
     dict
         The fields of layout :data:`SCHEMA`.
     """
+    import time
+
     from ..loop.stability import sampled_spectral_radius
     x_ea, x_fin, pol = np.asarray(res.x_ea, dtype=float), np.asarray(res.x, dtype=float), res.polish
+    t0 = time.perf_counter()
     rho = float(sampled_spectral_radius(problem, x_fin))
+    t_rho = time.perf_counter() - t0
     tau = -problem.step / math.log(rho) if 0.0 < rho < 1.0 else None
     plant = problem.plant
     return {
@@ -442,9 +446,40 @@ def tuning_record(spec: dict, problem, res, threads: int) -> dict:
         **({"plant_source": spec["source"], "plant_digest": spec.get("plant_digest")}
            if spec.get("source") is not None else {}),
         "wall_time": dict(res.wall_time),
+        "breakdown": unit_breakdown(res, t_rho),
         "versions": {**versions(), **({"ipopt_linear_solver": pol["linear_solver"]}
                                       if pol.get("linear_solver") else {})},
     }
+
+
+def unit_breakdown(res, spectral_radius_seconds: float = 0.0) -> dict:
+    """The ``breakdown`` of a unit's record: :attr:`TuneResult.breakdown <toolkit.TuneResult>`
+    with the record's own check (the sampled spectral radius) and the EA's shares.
+
+    Parameters
+    ----------
+    res : TuneResult
+    spectral_radius_seconds : float
+        Wall time of the record's :func:`~toolkit.loop.stability.sampled_spectral_radius`.
+
+    Returns
+    -------
+    dict
+        ``ea``, ``polish``, ``checks`` as in :class:`toolkit.TuneResult` (``checks`` with
+        ``spectral_radius_seconds`` added to its ``seconds``), and ``shares``: the fractions of
+        the EA's wall time spent in the cost evaluations (``cost``), the guard's verdicts
+        (``guard``) and the optimizer itself (``other``).
+    """
+    b = {k: dict(v) for k, v in (getattr(res, "breakdown", None) or {}).items()}
+    if not b:
+        return {}
+    b["checks"]["spectral_radius_seconds"] = float(spectral_radius_seconds)
+    b["checks"]["seconds"] = float(b["checks"]["seconds"] + spectral_radius_seconds)
+    ea = b["ea"]
+    t = ea["seconds"] if ea["seconds"] > 0 else math.inf
+    guard = ea["guard"]["seconds"] if ea.get("guard") else 0.0
+    b["shares"] = {"cost": ea["cost"]["seconds"] / t, "guard": guard / t, "other": ea["other_seconds"] / t}
+    return b
 
 
 def _plain(v):
