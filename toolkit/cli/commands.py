@@ -123,6 +123,11 @@ def cmd_fidelity(args):
 
 
 def cmd_bench(args):
+    if args.breakdown:
+        from ..bench.breakdown import format_breakdown, run_breakdown
+        rows = run_breakdown(args.parser, args)
+        _emit(args, {"rows": rows}, format_breakdown(rows))
+        return
     if args.ipopt:
         from ..bench.ipopt_solvers import format_ipopt_bench, run_ipopt_bench
         libraries = {"hsllib": args.hsllib} if args.hsllib else {}
@@ -326,8 +331,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ipopt", action="store_true",
                    help="instead: the Ipopt polish with each linear solver that loads, from one CA start per plant")
     p.add_argument("--hsllib", metavar="PATH", help="with --ipopt: HSL's library (for ma27, ma57, ...)")
+    p.add_argument("--breakdown", action="store_true",
+                   help="instead: where one tuning unit's time goes (EA cost, stability guard by step, polish, "
+                        "checks), per plant (--plants, default all) and algorithm (--algorithms, default ga,es)")
+    p.add_argument("--algorithms", default=None, help="with --breakdown: comma-separated (default ga,es)")
+    p.add_argument("--budget", type=budget_int, default=None, help="with --breakdown: evaluations per EA run")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_bench)
+    p.set_defaults(func=cmd_bench, parser=p)
 
     p = sub.add_parser("analyze", help="stability verdict and robustness figures of given gains")
     common(p)

@@ -1,0 +1,204 @@
+"""``python -m toolkit bench --breakdown``: where one tuning unit's time goes.
+
+One unit per (plant, algorithm), exactly as the tuning study runs it (:func:`toolkit.tune` on the
+guarded cost with the study's seed of run 0, then the Ipopt polish, then the final verdicts and
+the record's sampled spectral radius): seconds of the EA's cost evaluations, of the stability
+guard's verdicts (by the step that decided them: the neutral operator, the real-axis screen, the
+Nyquist count, the sampled spectral-radius fallback), of the optimizer itself, of the polish and
+of the final checks. The paper's plants run at their default steps, the n x n plants at the
+steps of ``studies/nxn.py`` (``STUDY_STEPS``).
+
+Run it alone on the machine (``flock /work/timing.lock`` where machines are shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["breakdown_rows", "format_breakdown", "study_steps", "main", "DEFAULT_ALGORITHMS"]
+
+ROOT = Path(__file__).resolve().parents[2]
+#: The algorithms of the default printout.
+DEFAULT_ALGORITHMS = ("ga", "es")
+
+
+def study_steps() -> dict:
+    """``STUDY_STEPS`` of ``studies/nxn.py`` (the n x n study's sample steps), ``{}`` without the script.
+
+    Returns
+    -------
+    dict
+        ``{plant: step}``.
+    """
+    path = ROOT / "studies" / "nxn.py"
+    if not path.exists():
+        return {}
+    spec = importlib.util.spec_from_file_location("_nxn_study_script", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return dict(mod.STUDY_STEPS)
+
+
+def breakdown_rows(plants=None, algorithms=DEFAULT_ALGORITHMS, budget: int | None = None, seed0: int = 0,
+                   threads: int = 1, polish_options: dict | None = None, progress=None) -> list[dict]:
+    """One tuning unit per plant and algorithm, timed by phase.
+
+    Parameters
+    ----------
+    plants : sequence of str, optional
+        Catalogue keys (default: every catalogue plant).
+    algorithms : sequence of str
+        Optimizer keys (:data:`toolkit.OPTIMIZERS`).
+    budget : int, optional
+        Cost evaluations of each EA run (default :data:`toolkit.DEFAULT_BUDGET`).
+    seed0 : int
+        The study's root seed: each unit gets :func:`toolkit.study.unit_seed` of run 0.
+    threads : int
+        CasADi threads of the population evaluations (a study of 2 jobs on 2 cores uses 1).
+    polish_options : dict, optional
+        Keyword arguments of :func:`toolkit.polish`.
+    progress : callable, optional
+        Called with each row as it is finished.
+
+    Returns
+    -------
+    list of dict
+        ``plant, algorithm, step, steps, budget, seed``, the unit's ``J`` (polished) and
+        ``stable``, and seconds: ``total`` (the unit, problem build excluded), ``ea``,
+        ``cost`` (with ``evaluations``), ``guard`` (with ``verdicts``, ``unstable`` and
+        ``by_step``: ``{step: {"count", "seconds"}}``), ``other`` (the optimizer),
+        ``polish`` (with ``polish_verdicts``), ``checks``; and ``cost_share``,
+        ``guard_share`` of the EA's wall time.
+    """
+    from ..optimize.common import DEFAULT_BUDGET
+    from ..optimize.tuning import tune
+    from ..plants.registry import plant_names
+    from ..study.runner import cached_problem
+    from ..study.tuning_study import tuning_record, unit_seed
+
+    plants = list(plants or plant_names())
+    steps = study_steps()
+    budget = DEFAULT_BUDGET if budget is None else int(budget)
+    rows = []
+    for p in plants:
+        problem = cached_problem(p, step=steps.get(p))
+        for a in algorithms:
+            seed = unit_seed(seed0, p, a, 0)
+            t0 = time.perf_counter()
+            res = tune(problem, a, budget=budget, seed=seed, polish_options=polish_options, workers=threads)
+            rec = tuning_record({"plant": p, "algorithm": a, "run": 0, "seed": seed, "seed0": seed0,
+                                 "budget": budget, "polish_options": polish_options or {}}, problem, res, threads)
+            total = time.perf_counter() - t0
+            b = rec["breakdown"]
+            g = b["ea"]["guard"] or {"seconds": 0.0, "verdicts": 0, "unstable": 0, "by_step": {}}
+            row = {"plant": p, "algorithm": a, "step": float(problem.step), "steps": int(round(problem.horizon / problem.step)),
+                   "budget": budget, "seed": seed, "J": rec["J_polished"], "stable": rec["stable"],
+                   "total": total, "ea": b["ea"]["seconds"], "cost": b["ea"]["cost"]["seconds"],
+                   "evaluations": b["ea"]["cost"]["evaluations"], "guard": g["seconds"],
+                   "verdicts": g["verdicts"], "unstable": g["unstable"], "by_step": g["by_step"],
+                   "other": b["ea"]["other_seconds"], "polish": b["polish"]["seconds"],
+                   "polish_verdicts": b["polish"]["verdicts"]["verdicts"], "checks": b["checks"]["seconds"],
+                   "cost_share": b["shares"]["cost"], "guard_share": b["shares"]["guard"]}
+            rows.append(row)
+            if progress is not None:
+                progress(row)
+    return rows
+
+
+def format_breakdown(rows) -> str:
+    """The rows of :func:`breakdown_rows` as a table (seconds), with the guard's verdicts by step.
+
+    Parameters
+    ----------
+    rows : list of dict
+
+    Returns
+    -------
+    str
+    """
+    head = (f"{'plant':5} {'alg':4} {'steps':>6} {'unit s':>7} {'EA s':>7} {'cost s':>7} {'guard s':>8} "
+            f"{'other s':>8} {'polish s':>8} {'checks s':>8} {'guard/cost':>10}  verdicts (neutral/screen/"
+            f"nyquist/fallback)")
+    out = [head]
+    for r in rows:
+        bs = r["by_step"]
+        cnt = "/".join(str(bs.get(k, {}).get("count", 0)) for k in ("neutral", "screen", "nyquist", "fallback"))
+        sec = "/".join(f"{bs.get(k, {}).get('seconds', 0.0):.2f}" for k in ("neutral", "screen", "nyquist",
+                                                                           "fallback"))
+        ratio = r["guard"] / r["cost"] if r["cost"] > 0 else float("inf")
+        out.append(f"{r['plant']:5} {r['algorithm']:4} {r['steps']:6d} {r['total']:7.1f} {r['ea']:7.1f} "
+                   f"{r['cost']:7.2f} {r['guard']:8.2f} {r['other']:8.2f} {r['polish']:8.1f} {r['checks']:8.2f} "
+                   f"{ratio:10.2f}  {r['verdicts']} = {cnt} ({sec} s)")
+    worst = max((r["guard"] / r["cost"] if r["cost"] > 0 else float("inf")) for r in rows) if rows else 0.0
+    out.append(f"largest guard / cost seconds of an EA run: {worst:.2f} (target: at most 1)")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    """``python -m toolkit.bench.breakdown [--plants ...] [--algorithms ...] [--budget N] [--json]``.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    from .cluster import _Parser, _positive
+    ap = _Parser(prog="python -m toolkit.bench.breakdown", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--plants", help="comma-separated catalogue plants (default: all)")
+    ap.add_argument("--algorithms", default=",".join(DEFAULT_ALGORITHMS), help="comma-separated (default ga,es)")
+    ap.add_argument("--budget", type=_positive, default=None, help="evaluations per EA run (default 8000)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    rows = run_breakdown(ap, args)
+    print(json.dumps({"rows": rows}, indent=2) if args.json else format_breakdown(rows))
+    return 0
+
+
+def run_breakdown(ap: argparse.ArgumentParser, args) -> list[dict]:
+    """Check ``args.plants`` / ``args.algorithms`` (``ap.error`` on a bad one) and run :func:`breakdown_rows`.
+
+    Parameters
+    ----------
+    ap : argparse.ArgumentParser
+    args : argparse.Namespace
+        ``plants``, ``algorithms``, ``budget`` (and ``json``: rows are printed as they finish
+        unless it is set).
+
+    Returns
+    -------
+    list of dict
+    """
+    from ..optimize import OPTIMIZERS
+    from ..plants.registry import catalogue_key, plant_names
+    plants = None
+    if args.plants:
+        plants = []
+        for item in args.plants.split(","):
+            key = catalogue_key(item.strip())
+            if key is None:
+                ap.error(f"--plants: unknown plant {item.strip()!r}; choose from {', '.join(plant_names())}")
+            plants.append(key)
+    algorithms = [a.strip() for a in str(args.algorithms or ",".join(DEFAULT_ALGORITHMS)).split(",") if a.strip()]
+    bad = [a for a in algorithms if a not in OPTIMIZERS]
+    if bad or not algorithms:
+        ap.error(f"--algorithms: unknown {', '.join(map(repr, bad)) or 'none given'}; choose from "
+                 f"{', '.join(OPTIMIZERS)}")
+
+    def note(row):
+        if not getattr(args, "json", False):
+            print(f"  {row['plant']} {row['algorithm']}: {row['total']:.1f} s", file=sys.stderr, flush=True)
+
+    return breakdown_rows(plants, algorithms, budget=args.budget, progress=note)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
