@@ -808,14 +808,8 @@ def nyquist_decay(plant: Plant, gains, decay: float, derivative_filter: float = 
     g = np.asarray(gains, dtype=float).ravel()
     if g.size != 3 * n:
         raise ValueError(f"expected {3 * n} gains, got {g.size}")
-    slowest = max((float(np.max(np.roots(el.den).real)) for row in plant.elements for el in row
-                   if not el.is_zero and len(el.den) > 1), default=-math.inf)
     Tf = float(derivative_filter)
-    if Tf > 0:
-        slowest = max(slowest, -1.0 / Tf)
-    if slowest >= -decay:
-        raise ValueError(f"decay rate {decay:g} is not below {-slowest:g}, the rate of the slowest "
-                         "open-loop pole: the shifted Nyquist count handles decay rates below it only")
+    _nyquist_decay_plant_check(plant, decay, Tf)
 
     def F(s, G=None):
         return return_difference(plant, g, s, Tf, G)
@@ -831,6 +825,17 @@ def nyquist_decay(plant: Plant, gains, decay: float, derivative_filter: float = 
     return {"settled": bool(Z == 0 and neutral_ok and np.all(np.isfinite(Fw))),
             "encirclements": Z, "winding": float(winding), "n_integrators": P, "neutral": neu,
             "min_abs_F": float(np.min(np.abs(Fw))), "unresolved": un1 + un2 + un3, "decay": decay}
+
+
+def _nyquist_decay_plant_check(plant: Plant, decay: float, Tf: float) -> None:
+    """ValueError when a plant pole (or the derivative filter's) lies right of ``-decay``."""
+    slowest = max((float(np.max(np.roots(el.den).real)) for row in plant.elements for el in row
+                   if not el.is_zero and len(el.den) > 1), default=-math.inf)
+    if Tf > 0:
+        slowest = max(slowest, -1.0 / Tf)
+    if slowest >= -decay:
+        raise ValueError(f"decay rate {decay:g} is not below {-slowest:g}, the rate of the slowest "
+                         "open-loop pole: the shifted Nyquist count handles decay rates below it only")
 
 
 _CONTOUR_CACHE: dict = {}
@@ -948,14 +953,141 @@ def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
     if real_axis_root(plant, g, Tf):
         return False, "screen"
     if decay:
-        r = nyquist_decay(plant, g, decay, Tf)
-        if r["unresolved"] == 0 and math.isfinite(r["winding"]):
-            return bool(r["settled"]), "nyquist"
+        _nyquist_decay_plant_check(plant, decay, Tf)
+    winding, finite, unresolved = _winding(plant, g, Tf, decay)
+    if unresolved == 0 and math.isfinite(winding):
+        return bool(int(round(winding)) == 0 and finite), "nyquist"
+    if decay:
         return bool(sampled_spectral_radius(loop, g) < math.exp(-decay * loop.h)), "fallback"
-    nyq = nyquist_stable(plant, g, Tf)
-    if nyq["unresolved"] == 0 and math.isfinite(nyq["winding"]):
-        return bool(nyq["stable"]), "nyquist"
     return bool(sampled_spectral_radius(loop, g) < 1.0 - STABILITY_TOL), "fallback"
+
+
+_MINORS_CACHE: dict = {}
+
+
+def _principal_minors(plant: Plant, w_min, w_max, shift: float) -> list:
+    """Per contour piece (:func:`_contour`): ``det(G_SS)`` for every nonempty subset ``S`` of
+    the loops (bit ``i`` of the column index ``k + 1`` set: loop ``i`` in ``S``), shape
+    ``(len(t0), 2**n - 1)``; gain-independent, cached with the contour."""
+    key = (plant, w_min, w_max, shift)
+    out = _MINORS_CACHE.get(key)
+    if out is None:
+        n = plant.shape[0]
+        out = []
+        for _, _, t0, G0 in _contour(plant, w_min, w_max, shift):
+            m = np.empty((t0.size, 2 ** n - 1), dtype=complex)
+            for mask in range(1, 2 ** n):
+                idx = [i for i in range(n) if mask >> i & 1]
+                sub = G0[:, idx][:, :, idx]
+                with np.errstate(invalid="ignore", over="ignore"):
+                    m[:, mask - 1] = sub[:, 0, 0] if len(idx) == 1 else np.linalg.det(sub)
+            out.append(m)
+        if len(_MINORS_CACHE) > 16:
+            _MINORS_CACHE.clear()
+        _MINORS_CACHE[key] = out
+    return out
+
+
+#: Samples per block of a contour piece for :func:`_needed_samples`.
+CONTOUR_BLOCK = 32
+#: A block is skipped when ``|F - 1|`` is provably at most this on it: ``sin(pi/8)`` makes every
+#: phase increment between two of its samples at most ``pi/4``, the refinement threshold.
+_SKIP_BOUND = 0.38
+
+
+_BLOCKS_CACHE: dict = {}
+
+
+def _contour_blocks(plant: Plant, Tf: float, shift: float) -> list:
+    """Per contour piece, its samples cut in blocks of :data:`CONTOUR_BLOCK`: ``(start, gmax, smin, q, n)``
+    and the piece's sample count, with ``gmax[b, i, j]`` the largest ``|g_ij|`` on block ``b``'s samples, ``smin[b]`` the smallest
+    ``|s|`` and ``q[b]`` the largest ``|s / (Tf s + 1)|`` there (gain-independent, cached)."""
+    key = (plant, float(Tf), shift)
+    out = _BLOCKS_CACHE.get(key)
+    if out is None:
+        out = []
+        for _, to_s, t0, G0 in _contour(plant, None, None, shift):
+            start = np.arange(0, t0.size, CONTOUR_BLOCK)
+            sv = to_s(t0)
+            with np.errstate(invalid="ignore", over="ignore"):
+                absG = np.abs(G0)
+                gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
+                smin = np.minimum.reduceat(np.abs(sv), start)
+                q = np.maximum.reduceat(np.abs(sv / (Tf * sv + 1.0)), start)
+            out.append((start, gmax, smin, q, t0.size))
+        if len(_BLOCKS_CACHE) > 16:
+            _BLOCKS_CACHE.clear()
+        _BLOCKS_CACHE[key] = out
+    return out
+
+
+def _needed_samples(blocks, g) -> np.ndarray | None:
+    """Indices of a piece's samples the phase count needs at gains ``g`` (None: all).
+
+    On a block where ``|F - 1| <= prod_i (1 + sup|c_i| sum_j sup|g_ij|) - 1 <= _SKIP_BOUND`` at
+    every sample (``sup|c_i| <= |Kp| + |Ki| / min|s| + |Kd| max|s / (Tf s + 1)|``), every
+    sample lies in the disk ``|F - 1| <= sin(pi/8)``: no interval there is refined and the
+    principal phase increments telescope, so its first and last samples carry the block's
+    whole phase change, as every sample would.
+    """
+    start, gmax, smin, q, n = blocks
+    k = np.abs(np.asarray(g, dtype=float).reshape(-1, 3))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cmax = k[None, :, 0] + k[None, :, 1] / smin[:, None] + k[None, :, 2] * q[:, None]
+    cmax = np.where(k[None, :, 1] == 0.0, k[None, :, 0] + k[None, :, 2] * q[:, None], cmax)
+    with np.errstate(invalid="ignore", over="ignore"):
+        b = np.prod(1.0 + cmax * np.sum(gmax, axis=2), axis=1) - 1.0
+    skip = b <= _SKIP_BOUND
+    if not skip.any():
+        return None
+    keep = np.ones(n, dtype=bool)
+    size = np.diff(np.append(start, n))
+    for b0, sz in zip(start[skip], size[skip]):
+        keep[b0 + 1:b0 + sz - 1] = False
+    return np.flatnonzero(keep)
+
+
+def _det_from_minors(minors: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``det(I + G diag(c)) = 1 + sum_S det(G_SS) prod_{i in S} c_i`` on a contour piece."""
+    n = c.shape[1]
+    prods = [None] * (2 ** n)
+    F = np.ones(c.shape[0], dtype=complex)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for mask in range(1, 2 ** n):
+            low = (mask & -mask).bit_length() - 1
+            rest = mask & (mask - 1)
+            prods[mask] = c[:, low] if rest == 0 else prods[rest] * c[:, low]
+            F += minors[:, mask - 1] * prods[mask]
+    return F
+
+
+def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
+    """The closed-loop right-half-plane (``Re s > -shift``) pole count of :func:`nyquist_stable`
+    (:func:`nyquist_decay`) before rounding: ``(winding, finite, unresolved)``.
+
+    The same contour, refinement and count; ``F`` on the initial samples comes from the cached
+    principal minors of ``G`` (:func:`_principal_minors`), on refined samples from
+    :func:`return_difference`.
+    """
+    def F(s):
+        return return_difference(plant, g, s, Tf)
+
+    pieces = []
+    for (_, to_s, t0, _), minors, blocks in zip(_contour(plant, None, None, shift),
+                                                _principal_minors(plant, None, None, shift),
+                                                _contour_blocks(plant, Tf, shift)):
+        keep = _needed_samples(blocks, g)
+        t1 = t0 if keep is None else t0[keep]
+        v0 = _det_from_minors(minors if keep is None else minors[keep], controller_response(g, to_s(t1), Tf))
+        pieces.append(_arg_change(lambda t, to_s=to_s: F(to_s(t)), t1, v=v0))
+    if shift:
+        (phi, _, Fw, un1), (dtop, _, _, un2), (dright, _, _, un3) = pieces
+        P = int(np.count_nonzero(g.reshape(-1, 3)[:, 1]))
+        winding = P - (2 * phi + 2 * dtop + 2 * dright) / (2 * math.pi)
+        return float(winding), bool(np.all(np.isfinite(Fw))), un1 + un2 + un3
+    (phi, _, Fw, un1), (d0, _, _, un2), (dtop, _, _, un3), (dright, _, _, un4) = pieces
+    winding = -(2 * phi + d0 + 2 * dtop + 2 * dright) / (2 * math.pi)
+    return float(winding), bool(np.all(np.isfinite(Fw))), un1 + un2 + un3 + un4
 
 
 _REAL_AXIS_CACHE: dict = {}
