@@ -221,3 +221,172 @@ def test_shifted_count_refuses_a_rate_beyond_the_plant_poles(problems, paper_gai
         nyquist_decay(problems["VL"].loop.plant, paper_gains["VL"]["ca"], 1.0)
     with pytest.raises(ValueError, match="positive"):
         nyquist_decay(problems["VL"].loop.plant, paper_gains["VL"]["ca"], 0.0)
+
+
+# ---------------------------------------------------------------------- the cheap guard
+def _reference_is_stable(problem, g, decay=0.0):
+    """``is_stable`` as it was computed before the guard was made cheap: the roots of the neutral
+    polynomial, the Nyquist count on the full contour, the sampled radius when unresolved."""
+    import math
+    from toolkit.loop.stability import STABILITY_TOL, nyquist_decay
+    loop = problem.loop
+    plant, Tf = loop.plant, loop.derivative_filter
+    neu = neutral_check(plant, g, Tf)                  # abscissa=True: numpy.roots
+    if decay:
+        r = nyquist_decay(plant, g, decay, Tf)
+        ok = (not neu["neutral"]) or (not neu["improper"] and (neu["abscissa"] < -decay if neu["abscissa"]
+                                                               is not None else neu["stable"]))
+        if r["unresolved"] == 0:
+            return bool(r["encirclements"] == 0 and ok)
+        return sampled_spectral_radius(loop, g) < math.exp(-decay * loop.h)
+    r = nyquist_stable(plant, g, Tf)
+    if r["unresolved"] == 0:
+        return bool(r["encirclements"] == 0 and neu["stable"])
+    return sampled_spectral_radius(loop, g) < 1.0 - STABILITY_TOL
+
+
+@pytest.fixture(scope="module")
+def recorded_verdicts():
+    import json
+    from pathlib import Path
+    return json.loads((Path(__file__).parent / "data" / "guard_verdicts.json").read_text())["plants"]
+
+
+def test_is_stable_matches_the_verdicts_recorded_before_the_cheap_guard(recorded_verdicts):
+    """Gains from real EA runs on the catalogue plants: the verdicts stored when is_stable still
+    took the roots of the neutral polynomial and the whole contour, for plain stability and decay 1/T."""
+    from toolkit.loop.stability import is_stable
+    assert {"WB", "VL", "WW", "OR", "OLMR"} <= set(recorded_verdicts)
+    for key, rec in recorded_verdicts.items():
+        p = toolkit.Problem(key, step=rec["step"], backend="vm")
+        assert 0 < sum(rec["stable"]) < len(rec["stable"])       # both verdicts occur
+        for g, stable, settled in zip(rec["gains"], rec["stable"], rec["settled"]):
+            assert is_stable(p, g) is stable, (key, g)
+            assert is_stable(p, g, 1.0 / p.horizon) is settled, (key, g)
+
+
+@pytest.mark.parametrize("key", ("VL", "OR", "OLMR"))
+def test_is_stable_matches_the_old_computation_on_perturbed_gains(paper_gains, key):
+    """Around a stabilizing controller (Kp and Kd scaled, including into the neutral-unstable
+    region): the cheap verdict is the one of the roots and the full contour."""
+    from toolkit.loop.stability import is_stable
+    p = toolkit.Problem(key, backend="vm")
+    base = np.asarray(paper_gains[key]["ca"] if key in paper_gains else [], dtype=float)
+    if base.size == 0:
+        base = np.tile([0.5, 0.01, 0.1], p.loop.n) * np.sign(np.repeat([p.plant[i, i].gain
+                                                                         for i in range(p.loop.n)], 3))
+    rng = np.random.default_rng(7)
+    seen = set()
+    for _ in range(16):
+        g = base * np.exp(rng.normal(0.0, 1.5, base.size))
+        ref = _reference_is_stable(p, g)
+        assert is_stable(p, g) is ref
+        seen.add(ref)
+    assert seen == {True, False}
+
+
+def test_zeros_inside_circle_against_the_roots():
+    from toolkit.loop.stability import zeros_inside_circle
+    rng = np.random.default_rng(0)
+    for trial in range(60):
+        deg = int(rng.integers(1, 300))
+        c = np.zeros(deg + 1)
+        k = rng.choice(deg + 1, size=min(deg + 1, 6), replace=False)
+        c[k] = rng.normal(size=k.size)
+        c[0], c[deg] = rng.normal(), rng.normal()
+        r = float(rng.choice([1.0, 1.01, 0.99]))
+        m = np.abs(np.roots(c[::-1]))
+        if np.min(np.abs(m - r)) < 1e-6:                 # a root on the circle: the count may refuse
+            continue
+        assert zeros_inside_circle(c, r) == int(np.sum(m < r)), (trial, deg)
+    # 1 + a z^p: every root at |a|^(-1/p), just outside (|a| < 1) or inside the unit circle
+    for a, inside in ((0.9, 0), (1.1, 4000)):
+        c = np.zeros(4001)
+        c[0], c[-1] = 1.0, a
+        assert zeros_inside_circle(c) == inside
+    with pytest.raises(ValueError):
+        zeros_inside_circle(np.zeros(3))
+
+
+@pytest.mark.parametrize("key", ("WB", "OR", "OLMR", "A1"))
+def test_neutral_verdict_is_the_roots_verdict(key):
+    """Random gains (the neutral operator depends on Kd only): the root-free verdict equals the
+    sign of the roots' abscissa, for plain stability and for a decay rate."""
+    from toolkit.loop.stability import neutral_verdict
+    from toolkit.plants.registry import load_plant
+    pl = load_plant(key)
+    rng = np.random.default_rng(11)
+    hows = set()
+    for _ in range(25):
+        g = rng.uniform(-1, 1, 3 * pl.shape[0]) * rng.choice([0.3, 2.0, 10.0])
+        ref = neutral_check(pl, g)
+        stable, how = neutral_verdict(pl, g)
+        hows.add(how)
+        assert stable is ref["stable"], (g, how)
+        if ref["abscissa"] is not None and abs(ref["abscissa"]) > 1e-9:
+            decay = 0.5 * abs(ref["abscissa"])
+            assert neutral_verdict(pl, g, decay=decay)[0] is bool(ref["abscissa"] < -decay)
+    assert "strong" in hows and hows - {"strong"}      # the count, not only the screen, was used
+
+
+def test_neutral_verdict_is_cached_on_the_derivative_gains():
+    from toolkit.loop import stability as _stability
+    from toolkit.plants.registry import load_plant
+    pl = load_plant("OLMR")
+    g = np.array([1.0, 0.1, 0.5, 2.0, 0.2, 0.4, 0.5, 0.1, 0.3])
+    _stability._NEUTRAL_CACHE.clear()
+    a = _stability.neutral_verdict(pl, g)
+    size = len(_stability._NEUTRAL_CACHE)
+    g2 = g.copy()
+    g2[0::3] *= 3.0                                    # other Kp and Ki, the same Kd
+    g2[1::3] *= -1.0
+    assert _stability.neutral_verdict(pl, g2) == a and len(_stability._NEUTRAL_CACHE) == size
+    g2[2] *= 2.0
+    _stability.neutral_verdict(pl, g2)
+    assert len(_stability._NEUTRAL_CACHE) == size + 1
+
+
+def test_real_axis_screen_finds_the_real_pole_and_nothing_else(problems, paper_gains):
+    from toolkit.loop.stability import real_axis_root
+    for key in PAPER:
+        plant = problems[key].loop.plant
+        g = np.asarray(paper_gains[key]["ca"], dtype=float)
+        assert not real_axis_root(plant, g)             # stable: no real zero
+        flip = g.copy()
+        flip[:3] *= -1.0                                # one loop's signs: det(G(0) K_I) changes sign
+        assert real_axis_root(plant, flip)
+        assert nyquist_stable(plant, flip)["encirclements"] != 0
+
+
+def test_verdict_log_counts_the_deciding_step(problems, paper_gains):
+    from toolkit.loop.stability import is_stable, verdict_log
+    p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    with verdict_log() as outer:
+        with verdict_log() as inner:
+            assert is_stable(p, g)                      # the Nyquist count
+            assert not is_stable(p, -g)                 # a real right-half-plane pole
+        assert not is_stable(p, [np.nan] * 6)
+    assert inner.counts["nyquist"] == 1 and inner.counts["screen"] == 1 and inner.total == 2
+    assert outer.total == 3 and outer.counts["nonfinite"] == 1 and outer.unstable == 2
+    st = outer.stats()
+    assert st["verdicts"] == 3 and st["seconds"] >= sum(v["seconds"] for v in inner.stats()["by_step"].values())
+    assert is_stable(p, g) and outer.total == 3        # outside the block: not counted
+
+
+def test_skipped_samples_leave_the_count_unchanged(problems, paper_gains):
+    """On PI gains |F - 1| is small at high frequency: blocks are skipped, and the count is that of
+    the full contour (nyquist_stable) to rounding."""
+    from toolkit.loop import stability as _stability
+    for key in PAPER:
+        plant = problems[key].loop.plant
+        g = np.asarray(paper_gains[key]["ca"], dtype=float).copy()
+        g[2::3] = 0.0
+        full = nyquist_stable(plant, g)
+        winding, finite, unresolved = _stability._winding(plant, g, 0.0)
+        assert abs(winding - full["winding"]) < 1e-9 and unresolved == full["unresolved"] and finite
+        blocks = _stability._contour_blocks(plant, 0.0, 0.0)
+        kept = sum(t0.size if k is None else k.size for (_, _, t0, _), k in
+                   zip(_stability._contour(plant, None, None, 0.0),
+                       (_stability._needed_samples(b, g) for b in blocks)))
+        total = sum(t0.size for _, _, t0, _ in _stability._contour(plant, None, None, 0.0))
+        assert kept < total

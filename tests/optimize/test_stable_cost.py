@@ -106,3 +106,17 @@ def test_guarded_cost_of_each_mode(vl):
     assert guarded_cost(vl, "settle", workers=1).decay == pytest.approx(1.0 / vl.horizon)
     with pytest.raises(ValueError, match="stability must be one of"):
         guarded_cost(vl, "maybe")
+
+
+def test_timings_count_the_evaluations_and_the_verdicts(vl):
+    g = StableCost(vl)
+    g(np.array([VL_UNSTABLE, VL_STABLE]))
+    g(np.array([VL_STABLE, [np.nan] * 6, VL_UNSTABLE]))
+    t = g.timings()
+    assert t["cost"]["evaluations"] == 5 and t["cost"]["seconds"] > 0
+    v = t["guard"]
+    assert v["verdicts"] == g.checks and v["unstable"] == g.rejected
+    assert sum(s["count"] for s in v["by_step"].values()) == g.checks
+    assert v["seconds"] == pytest.approx(sum(s["seconds"] for s in v["by_step"].values()))
+    clone = __import__("pickle").loads(__import__("pickle").dumps(g))
+    assert clone.timings()["guard"]["verdicts"] == g.checks

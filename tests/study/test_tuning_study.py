@@ -90,6 +90,18 @@ def test_files_and_fields(study):
         assert r["step"] > 0 and r["horizon"] == 500
         assert {"status", "iterations", "success"} <= set(r["polish"])
         assert {"ea", "polish", "total"} <= set(r["wall_time"])
+        # where the unit's time went: the EA's phases add up, the guard's verdicts are its checks
+        b = r["breakdown"]
+        ea = b["ea"]
+        assert ea["seconds"] == pytest.approx(r["wall_time"]["ea"])
+        assert ea["cost"]["evaluations"] == r["nfev"]
+        assert ea["cost"]["seconds"] + ea["guard"]["seconds"] + ea["other_seconds"] == pytest.approx(ea["seconds"])
+        assert ea["guard"]["verdicts"] == r["guard"]["checks"]
+        assert ea["guard"]["unstable"] == r["guard"]["rejected"]
+        assert sum(v["count"] for v in ea["guard"]["by_step"].values()) == ea["guard"]["verdicts"]
+        assert b["polish"]["seconds"] == pytest.approx(r["wall_time"]["polish"])
+        assert b["checks"]["verdicts"]["verdicts"] >= 1 and b["checks"]["seconds"] >= b["checks"]["spectral_radius_seconds"] > 0
+        assert sum(b["shares"].values()) == pytest.approx(1.0)
         assert {"python", "numpy", "scipy", "casadi", "toolkit", "platform"} <= set(r["versions"])
         # the Ipopt that ran, as it names itself, and the linear solver of this record's polish
         assert r["versions"]["ipopt"] == ipopt_info()["version"]

@@ -2,7 +2,7 @@
 
 One unit per (plant, algorithm), exactly as the tuning study runs it (:func:`toolkit.tune` on the
 guarded cost with the study's seed of run 0, then the Ipopt polish, then the final verdicts and
-the record's sampled spectral radius): seconds of the EA's cost evaluations, of the stability
+the record's sampled spectral radius; one BLAS thread, as in a study's unit): seconds of the EA's cost evaluations, of the stability
 guard's verdicts (by the step that decided them: the neutral operator, the real-axis screen, the
 Nyquist count, the sampled spectral-radius fallback), of the optimizer itself, of the polish and
 of the final checks. The paper's plants run at their default steps, the n x n plants at the
@@ -75,6 +75,8 @@ def breakdown_rows(plants=None, algorithms=DEFAULT_ALGORITHMS, budget: int | Non
         ``polish`` (with ``polish_verdicts``), ``checks``; and ``cost_share``,
         ``guard_share`` of the EA's wall time.
     """
+    from threadpoolctl import threadpool_limits
+
     from ..optimize.common import DEFAULT_BUDGET
     from ..optimize.tuning import tune
     from ..plants.registry import plant_names
@@ -90,9 +92,11 @@ def breakdown_rows(plants=None, algorithms=DEFAULT_ALGORITHMS, budget: int | Non
         for a in algorithms:
             seed = unit_seed(seed0, p, a, 0)
             t0 = time.perf_counter()
-            res = tune(problem, a, budget=budget, seed=seed, polish_options=polish_options, workers=threads)
-            rec = tuning_record({"plant": p, "algorithm": a, "run": 0, "seed": seed, "seed0": seed0,
-                                 "budget": budget, "polish_options": polish_options or {}}, problem, res, threads)
+            with threadpool_limits(limits=1, user_api="blas"):  # as a study unit runs (toolkit.study.runner)
+                res = tune(problem, a, budget=budget, seed=seed, polish_options=polish_options, workers=threads)
+                rec = tuning_record({"plant": p, "algorithm": a, "run": 0, "seed": seed, "seed0": seed0,
+                                     "budget": budget, "polish_options": polish_options or {}}, problem, res,
+                                    threads)
             total = time.perf_counter() - t0
             b = rec["breakdown"]
             g = b["ea"]["guard"] or {"seconds": 0.0, "verdicts": 0, "unstable": 0, "by_step": {}}

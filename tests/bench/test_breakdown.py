@@ -1,0 +1,57 @@
+"""The unit breakdown (toolkit.bench.breakdown): phases that add up, verdicts by step, the CLI hook."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from toolkit.bench.breakdown import breakdown_rows, format_breakdown, main, study_steps
+from toolkit.study.tuning_study import unit_seed
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return breakdown_rows(["WW"], ("ga",), budget=60, polish_options={"max_iter": 3})
+
+
+def test_rows_are_one_unit_timed_by_phase(rows):
+    (r,) = rows
+    assert r["plant"] == "WW" and r["algorithm"] == "ga" and r["budget"] == 60 and r["evaluations"] == 60
+    assert r["seed"] == unit_seed(0, "WW", "ga", 0)                 # the study's run 0
+    assert r["steps"] == round(500 / r["step"])
+    assert r["cost"] + r["guard"] + r["other"] == pytest.approx(r["ea"])
+    assert r["ea"] + r["polish"] + r["checks"] <= r["total"] * 1.0001
+    assert r["verdicts"] == sum(s["count"] for s in r["by_step"].values())
+    assert r["guard"] == pytest.approx(sum(s["seconds"] for s in r["by_step"].values()))
+    assert 0 < r["cost_share"] <= 1 and 0 <= r["guard_share"] <= 1
+    assert isinstance(r["stable"], bool) and r["J"] > 0
+
+
+def test_format_prints_a_line_per_unit_and_the_largest_ratio(rows):
+    text = format_breakdown(rows)
+    lines = text.splitlines()
+    assert len(lines) == 3 and lines[1].startswith("WW    ga")
+    assert "guard / cost" in lines[-1]
+
+
+def test_the_nxn_plants_run_at_the_study_steps():
+    sys.path.insert(0, str(ROOT / "studies"))
+    try:
+        import nxn
+    finally:
+        sys.path.remove(str(ROOT / "studies"))
+    assert study_steps() == nxn.STUDY_STEPS
+
+
+def test_bad_arguments_are_one_line_and_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--plants", "NOPE"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "NOPE" in err[0]
+    r = subprocess.run([sys.executable, "-m", "toolkit", "bench", "--breakdown", "--algorithms", "xx"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "'xx'" in r.stderr
