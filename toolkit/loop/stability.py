@@ -16,6 +16,12 @@ these gains?":
 :func:`closed_loop_stable` runs both on a :class:`~toolkit.Problem` and says
 whether they agree.
 
+:func:`is_stable` is the guard's verdict: the Nyquist one, reached in the cheapest
+order (the neutral operator without the roots of its polynomial, cached on the derivative
+gains; a real right-half-plane pole from a sign change on the real axis; then the count
+on the contour, skipping samples where ``|F - 1|`` is provably small). Which step decided
+each verdict, and its time, is counted by :func:`verdict_log`.
+
 Conventions: ``gains = (Kp1, Ki1, Kd1, Kp2, ...)``, loop ``i`` drives input
 ``i`` of the (paired, square) plant from output ``i``;
 ``C(s) = diag(Kp_i + Ki_i/s + Kd_i s/(Tf s + 1))`` (``Tf = 0``: ideal
@@ -736,7 +742,8 @@ def nyquist_stable(plant: Plant, gains, derivative_filter: float = 0.0, w_min: f
         (the unrounded count), ``n_integrators`` (``-Delta_0/pi``), ``phase_change``
         (``Phi``, rad), ``arc_correction`` (``2 Delta_top + 2 Delta_right``, rad),
         ``min_abs_F`` (smallest ``|F(j w)|`` on the grid: near 0 means a pole
-        near the axis), ``neutral`` (the :func:`neutral_check` dict),
+        near the axis), ``neutral`` (the :func:`neutral_check` dict with ``abscissa=False``:
+        the verdict without the roots, ``abscissa`` None),
         ``w`` (the final axis grid), ``unresolved`` (intervals the refinement
         could not resolve; nonzero makes the count unreliable).
     """
