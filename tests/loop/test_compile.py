@@ -65,3 +65,13 @@ def test_compile_is_logged(tmp_path, caplog):
     with caplog.at_level("INFO", logger="toolkit.loop.compile"):
         compile_functions([_f()], cache=tmp_path)
     assert any(r.getMessage().startswith("compiled ") and "sq" in r.getMessage() for r in caplog.records)
+
+
+def test_native_builds_are_keyed_by_the_cpu(tmp_path):
+    from toolkit.loop.compile import _cpu_tag, build_library
+    assert _cpu_tag(("-O1",)) == "" and _cpu_tag(("-O2", "-march=native"))
+    src = "double one(void) { return 1.0; }\n"
+    a, how = build_library(src, ("-O1", "-fPIC", "-shared"), cache=tmp_path)
+    b, how2 = build_library(src, ("-O1", "-march=native", "-fPIC", "-shared"), cache=tmp_path)
+    assert how == how2 == "compiled" and a != b
+    assert build_library(src, ("-O1", "-fPIC", "-shared"), cache=tmp_path) == (a, "cached")

@@ -7,7 +7,6 @@ import toolkit
 from toolkit.loop.graph import SampledLoop
 from toolkit.testing.cloop import CLoop
 from toolkit.testing.reference import simulate_reference
-from toolkit import Element, Plant
 
 PAPER = ("WB", "VL", "WW", "OR")
 
@@ -31,18 +30,9 @@ def test_vm_equals_numpy_reference(key, paper_gains):
     np.testing.assert_allclose(isco, ref["isco"], rtol=1e-12)
 
 
-def _odd_plant():
-    """3x3 with a biproper element, a second-order element, a zero path and fractional delays."""
-    E = Element.from_lags
-    return Plant(((E(1.0, [5.0], [], 0.37), E(-0.4, [3.0, 2.0], [], 1.1), Element(0.0)),
-                  (E(0.3, [4.0], [2.0], 0.5), Element(0.8, (1.0,), (4.0, 1.6, 1.0), 0.2), E(0.2, [6.0], [], 0.9)),
-                  (Element(0.0), E(0.5, [2.0], [], 0.3), E(1.2, [3.0], [], 0.25))),
-                 name="odd", horizon=20.0)
-
-
 @pytest.mark.parametrize("Tf", [0.0, 0.3])
-def test_general_plant_vm_numpy_and_c_agree(Tf):
-    loop = SampledLoop(_odd_plant(), 0.05, 20.0, derivative_filter=Tf, block=16)
+def test_general_plant_vm_numpy_and_c_agree(Tf, odd_plant):
+    loop = SampledLoop(odd_plant, 0.05, 20.0, derivative_filter=Tf, block=16)
     g = np.array([0.8, 0.2, 0.1, 0.6, 0.15, 0.05, 0.7, 0.3, 0.02])
     r = np.array([1.0, -0.5, 0.3])
     J, itse, isco = _vm_cost(loop, g, r)

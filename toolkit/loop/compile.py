@@ -24,6 +24,7 @@ import contextlib
 import hashlib
 import logging
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -35,10 +36,18 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["cache_dir", "compile_functions", "find_compiler", "CompilerWarning"]
+__all__ = ["cache_dir", "build_library", "compile_functions", "find_compiler", "CompilerWarning"]
 
 #: -O1 keeps gcc's compile time of long straight-line SX code short; -O2 buys little speed here.
 CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
+#: The population kernel (:mod:`toolkit.loop.kernel`) is short: -O2 and the CPU's vector width.
+#: -ffp-contract=off keeps gcc from fusing a*b+c into one rounding (FMA), which -march=native allows
+#: by default: every operation stays the IEEE operation of the SX graph, so the bits do not change.
+KERNEL_CFLAGS = ("-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
+#: The gradient (:mod:`toolkit.loop.adjoint`): its SX code is long (a block of up to 100 steps and its
+#: adjoint, tens of thousands of operations) and -O0 compiles it several times faster than -O1, at about
+#: twice the run time of a gradient that the polish calls tens of times; the same build for every CPU.
+GRADIENT_CFLAGS = ("-O0", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
 
 
 #: A compile still running after this many seconds says so on stderr, and again every NOTICE_EVERY s.
@@ -100,9 +109,82 @@ def _source(functions: list[ca.Function], stem: str) -> str:
         return (Path(tmp) / (stem + ".c")).read_text()
 
 
+def _cpu_tag(flags) -> str:
+    """What a library built with ``flags`` depends on beyond its source: the CPU for ``-march=native``."""
+    if "-march=native" not in flags:
+        return ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return next((line for line in fh if line.startswith(("flags", "Features"))), platform.processor())
+    except OSError:
+        return platform.processor() or platform.machine()
+
+
+def build_library(src: str, flags=CFLAGS, *, cache: Path | None = None, compiler: str | None = None,
+                  what: str = "the cost") -> tuple[Path | None, str]:
+    """The shared library of the C source ``src`` built with ``flags``, from the cache or compiled into it.
+
+    Parameters
+    ----------
+    src : str
+        C source.
+    flags : sequence of str
+        Compiler flags (part of the cache key).
+    cache : path, optional
+        The cache folder (default :func:`cache_dir`).
+    compiler : str, optional
+        The C compiler (default :func:`find_compiler`).
+    what : str
+        What the library computes, for the warning that falls back.
+
+    Returns
+    -------
+    (Path or None, str)
+        The library and ``"compiled"`` or ``"cached"``; ``(None, "vm")`` after a
+        :class:`CompilerWarning` when there is no compiler or compiling failed.
+    """
+    cc = compiler or find_compiler()
+    # The key leaves out which compiler built the library, so that a process
+    # without one (or with another) still finds it; -march=native adds the CPU.
+    key = hashlib.sha256("\0".join([src, " ".join(flags), ca.__version__, sys.platform, _cpu_tag(flags)]
+                                    ).encode()).hexdigest()[:24]
+    cache = Path(cache) if cache is not None else cache_dir()
+    lib = cache / f"{key}.so"
+    how = "cached"
+    if not lib.exists():
+        if cc is None:
+            warnings.warn(f"no C compiler found (set $CC); {what} runs on CasADi's virtual "
+                          "machine, several times slower", CompilerWarning, stacklevel=3)
+            return None, "vm"
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            with _key_lock(cache / f"{key}.lock"):
+                if not lib.exists():  # else another process compiled it while this one waited
+                    t0 = time.perf_counter()
+                    _build(src, key, cache, cc, lib, flags)
+                    _log.info("compiled %s (%s) with %s in %.1f s", lib.name, what, cc, time.perf_counter() - t0)
+                    how = "compiled"
+        except (OSError, RuntimeError) as exc:
+            warnings.warn(f"compiling with {cc} failed ({exc}); {what} runs on CasADi's virtual "
+                          "machine, several times slower", CompilerWarning, stacklevel=3)
+            return None, "vm"
+    if how == "cached":
+        _log.debug("loaded %s (%s) from the cache %s", lib.name, what, cache)
+    return lib, how
+
+
 def compile_functions(functions: list[ca.Function], *, cache: Path | None = None,
                       compiler: str | None = None) -> tuple[list[ca.Function], str]:
     """Compiled versions of ``functions`` (same names and signatures).
+
+    Parameters
+    ----------
+    functions : list of casadi.Function
+        The functions, generated into one C file.
+    cache : path, optional
+        The cache folder (default :func:`cache_dir`).
+    compiler : str, optional
+        The C compiler (default :func:`find_compiler`).
 
     Returns
     -------
@@ -111,34 +193,10 @@ def compile_functions(functions: list[ca.Function], *, cache: Path | None = None
         ``"vm"`` (fallback, after a :class:`CompilerWarning`).
     """
     src = _source(functions, "toolkit_fn")
-    cc = compiler or find_compiler()
-    # The key leaves out which compiler built the library, so that a process
-    # without one (or with another) still finds it.
-    key = hashlib.sha256("\0".join([src, " ".join(CFLAGS), ca.__version__, sys.platform]).encode()
-                         ).hexdigest()[:24]
-    cache = Path(cache) if cache is not None else cache_dir()
-    lib = cache / f"{key}.so"
-    how = "cached"
-    if not lib.exists():
-        if cc is None:
-            warnings.warn("no C compiler found (set $CC); the cost runs on CasADi's virtual "
-                          "machine, several times slower", CompilerWarning, stacklevel=3)
-            return functions, "vm"
-        try:
-            cache.mkdir(parents=True, exist_ok=True)
-            with _key_lock(cache / f"{key}.lock"):
-                if not lib.exists():  # else another process compiled it while this one waited
-                    t0 = time.perf_counter()
-                    _build(src, key, cache, cc, lib)
-                    _log.info("compiled %s (%s) with %s in %.1f s", lib.name, ", ".join(f.name() for f in functions),
-                              cc, time.perf_counter() - t0)
-                    how = "compiled"
-        except (OSError, RuntimeError) as exc:
-            warnings.warn(f"compiling with {cc} failed ({exc}); the cost runs on CasADi's virtual "
-                          "machine, several times slower", CompilerWarning, stacklevel=3)
-            return functions, "vm"
-    if how == "cached":
-        _log.debug("loaded %s (%s) from the cache %s", lib.name, ", ".join(f.name() for f in functions), cache)
+    names = ", ".join(f.name() for f in functions)
+    lib, how = build_library(src, CFLAGS, cache=cache, compiler=compiler, what=names)
+    if lib is None:
+        return functions, "vm"
     return [ca.external(f.name(), str(lib)) for f in functions], how
 
 
@@ -177,14 +235,14 @@ class _CompileNotice:
         return False
 
 
-def _build(src: str, key: str, cache: Path, cc: str, lib: Path) -> None:
+def _build(src: str, key: str, cache: Path, cc: str, lib: Path, flags) -> None:
     """Compile ``src`` in a private folder of ``cache`` and publish it as ``lib`` by an atomic rename."""
     with tempfile.TemporaryDirectory(dir=cache) as tmp:
         c_file = Path(tmp) / f"{key}.c"
         c_file.write_text(src)
         out = Path(tmp) / f"{key}.so"
         with _CompileNotice(len(src), cache):
-            proc = subprocess.run([cc, *CFLAGS, str(c_file), "-o", str(out), "-lm"],
+            proc = subprocess.run([cc, *flags, str(c_file), "-o", str(out), "-lm"],
                                   capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr else

@@ -15,6 +15,8 @@ import numpy as np
 from ..plants.registry import load_plant
 from .graph import SampledLoop
 from .compile import compile_functions
+from .adjoint import GradientKernel
+from .kernel import CostKernel, UnsupportedGraph
 from .limits import LimitError, LimitWarning, check_work, option, significant_times
 from ..plants.model import Plant
 
@@ -234,12 +236,14 @@ class Problem:
         self._fns = {}
         self._maps = {}
         self._traj = None
+        self._kern = None
+        self._vm_only = False
         self.how = None
 
     # pickling (process pools): drop the compiled handles, reload from the disk cache
     def __getstate__(self):
         d = self.__dict__.copy()
-        for k in ("_fns", "_maps", "_traj", "_lock"):
+        for k in ("_fns", "_maps", "_traj", "_kern", "_vm_only", "_lock"):
             d.pop(k, None)
         return d
 
@@ -284,15 +288,28 @@ class Problem:
         return g
 
     # ------------------------------------------------------------------ functions
-    def _function(self, which: str) -> ca.Function:
+    def _function(self, which: str):
         # Cost and gradient compile to separate libraries, each on first use:
         # the EAs need only the cost, and gcc's time grows faster than the code.
+        # The gradient is the toolkit's own C of the same SX (CasADi's values, compiled
+        # in seconds); CasADi's generated C where that emitter does not apply.
         with self._lock:
+            if which == "grad" and which not in self._fns and self.backend != "vm" and not self._vm_only:
+                try:
+                    k = GradientKernel(self.loop)
+                    self._fns[which] = lambda g, r, wJ: k(g, np.array(r).ravel(), np.array(wJ).ravel())
+                    self.how = k.how if self.how in (None, k.how) else f"{self.how}+{k.how}"
+                except UnsupportedGraph:
+                    pass
+                except RuntimeError:  # no compiler or a failed compile: warned by build_library
+                    self._vm_only = True
+                    if self.backend == "compiled":
+                        raise RuntimeError("backend='compiled' but no C compiler could be used") from None
             if which not in self._fns:
                 loop = self.loop
                 f = loop.cost_function("cost") if which == "cost" else loop.gradient_function("cost_grad")
                 how = "vm"
-                if self.backend != "vm":
+                if self.backend != "vm" and not self._vm_only:
                     (f,), how = compile_functions([f])
                     if self.backend == "compiled" and how == "vm":
                         raise RuntimeError("backend='compiled' but no C compiler could be used")
@@ -300,19 +317,45 @@ class Problem:
                 self.how = how if self.how in (None, how) else f"{self.how}+{how}"
             return self._fns[which]
 
+    def _kernel(self) -> CostKernel | None:
+        # The cost of every call (one gain vector or a population) runs in the SIMD kernel, the same
+        # bits as the CasADi cost; without a compiler, or on backend="vm", CasADi's function instead.
+        with self._lock:
+            if self._kern is None:
+                self._kern = False
+                if self.backend != "vm":
+                    how = "vm"
+                    try:
+                        self._kern = CostKernel(self.loop)
+                        how = self._kern.how
+                    except UnsupportedGraph:
+                        how = None
+                    except RuntimeError:  # no compiler or a failed compile: warned by build_library
+                        self._vm_only = True  # the gradient would fail (and warn) the same way
+                        if self.backend == "compiled":
+                            raise RuntimeError("backend='compiled' but no C compiler could be used") from None
+                    if how is not None:
+                        self.how = how if self.how in (None, how) else f"{self.how}+{how}"
+            return self._kern or None
+
     def _args(self):
         return [ca.DM(self.setpoints), ca.DM(self.weights)]
 
     def cost(self, gains) -> float:
         """J for one gain vector; ``inf`` when the response blows up."""
         g = self.check_gains(gains)
-        J = float(self._function('cost')(g, *self._args())[0])
+        k = self._kernel()
+        J = float(k(g[None], self.setpoints, self.weights)[0] if k else self._function('cost')(g, *self._args())[0])
         return J if math.isfinite(J) else math.inf
 
     def terms(self, gains) -> tuple[np.ndarray, np.ndarray]:
         """Per-loop ``(itse, isco)``, each of shape ``(n,)``."""
         g = self.check_gains(gains)
-        _, itse, isco = self._function('cost')(g, *self._args())
+        k = self._kernel()
+        if k:
+            _, itse, isco = k(g[None], self.setpoints, self.weights, terms=True)
+        else:
+            _, itse, isco = self._function('cost')(g, *self._args())
         return _finite(np.array(itse).ravel()), _finite(np.array(isco).ravel())
 
     def cost_batch(self, G, workers: int | None = None) -> np.ndarray:
@@ -329,6 +372,10 @@ class Problem:
         bad = ~np.all(np.isfinite(G), axis=1)
         Gs = np.where(bad[:, None], 0.0, G)
         nt = max(1, min(workers or self.workers, m))
+        k = self._kernel()
+        if k:
+            J = k(Gs, self.setpoints, self.weights, workers=nt)
+            return np.where(np.isfinite(J) & ~bad, J, np.inf)
         key = (m, nt)
         f = self._function('cost')
         with self._lock:

@@ -1,0 +1,354 @@
+"""The population cost as one C kernel: the block's SX instructions, evaluated for several candidates at once.
+
+CasADi's generated C for the cost (:meth:`SampledLoop.cost_function`) is one
+straight-line function per block of ``L`` steps, chained by copying the
+delay-line history between blocks. This module emits C of its own from the
+same SX block (:meth:`SampledLoop.block_function`, read instruction by
+instruction), with three differences that change no arithmetic:
+
+* every scalar is a vector of ``lanes`` candidates (GCC/Clang vector
+  extensions; ``lanes`` is 8 with AVX-512, 4 with AVX, else 2), so one
+  instruction advances that many candidates;
+* the block is short (:data:`KERNEL_BLOCK` steps) and called in a loop, so the
+  code stays in the instruction cache and compiles in a fraction of a second;
+* each delay line is a linear buffer that the block reads and appends to in
+  place (a pointer moves by ``L`` per block); only when a buffer is full are its
+  last ``H_j`` samples moved back to its start.
+
+Every operation is the SX instruction's own IEEE operation in the same order,
+compiled with ``-ffp-contract=off`` (no fused multiply-add), so each candidate's
+``J``, ITSE and ISCO are the same bits as CasADi's compiled and VM cost. The
+loop runs the same padded number of steps as the CasADi chain (its last,
+partly weighted block included) so that even a response that overflows in the
+padding gives the same non-finite value.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import threading
+
+import casadi as ca
+import numpy as np
+
+from .compile import KERNEL_CFLAGS, build_library
+from .graph import SampledLoop
+
+__all__ = ["CostKernel", "KERNEL_BLOCK"]
+
+#: Steps per block of the kernel: short enough to stay in the instruction cache.
+KERNEL_BLOCK = 8
+
+#: Binary SX operations and their C (``a``, ``b`` the operands).
+_BINARY = {ca.OP_ADD: "{0} + {1}", ca.OP_SUB: "{0} - {1}", ca.OP_MUL: "{0} * {1}", ca.OP_DIV: "{0} / {1}"}
+#: Unary SX operations that are exact IEEE operations.
+_UNARY = {ca.OP_SQ: "{0} * {0}", ca.OP_NEG: "-{0}", ca.OP_TWICE: "{0} + {0}", ca.OP_ASSIGN: "{0}"}
+
+
+class UnsupportedGraph(ValueError):
+    """The SX block uses an operation the kernel does not emit (the caller falls back to CasADi)."""
+
+
+def _literal(x: float) -> str:
+    return float(x).hex()  # exact, whatever the compiler's decimal conversion
+
+
+def _check_dense(f: ca.Function) -> None:
+    for i in range(f.n_in()):
+        if not (f.sparsity_in(i).is_dense() or f.sparsity_in(i).nnz() == 0):
+            raise UnsupportedGraph(f"input {i} of {f.name()} is sparse")
+    for i in range(f.n_out()):
+        if not f.sparsity_out(i).is_dense():
+            raise UnsupportedGraph(f"output {i} of {f.name()} is sparse")
+
+
+def _statements(f: ca.Function, reads, writes, var):
+    """``(reads, writes, C statement)`` per SX instruction of ``f``: work slots read and written."""
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        if op == ca.OP_CONST:
+            o = f.instruction_output(k)[0]
+            yield (), (o,), f"{var(o)} = bc({_literal(f.instruction_constant(k))});"
+        elif op == ca.OP_INPUT:
+            o = f.instruction_output(k)[0]
+            yield (), (o,), f"{var(o)} = {reads(*f.instruction_input(k))};"
+        elif op == ca.OP_OUTPUT:
+            a = f.instruction_input(k)[0]
+            dst = writes(*f.instruction_output(k))
+            yield (a,), (), (f"{dst} = {var(a)};" if dst else "")
+        elif op in _BINARY or op in _UNARY:
+            ins, o = f.instruction_input(k), f.instruction_output(k)[0]
+            ins = tuple(ins[:2 if op in _BINARY else 1])
+            yield ins, (o,), f"{var(o)} = {(_BINARY.get(op) or _UNARY[op]).format(*map(var, ins))};"
+        else:
+            raise UnsupportedGraph(f"SX operation {op} is not emitted by the kernel")
+
+
+def emit_block(f: ca.Function, reads, writes) -> list[str]:
+    """C lines of the body of a function computing the SX function ``f``, instruction by instruction.
+
+    ``reads(i, nz)`` and ``writes(i, nz)`` give the C expression of input ``i``,
+    nonzero ``nz`` and the C lvalue of output ``i``, nonzero ``nz`` (an empty
+    string drops that output).
+    """
+    _check_dense(f)
+    body = [f"  {c}" for _, _, c in _statements(f, reads, writes, lambda i: f"a{i}") if c]
+    nw = f.sz_w()
+    decl = [f"  V {', '.join(f'a{i}' for i in range(a, min(nw, a + 16)))};" for a in range(0, nw, 16)]
+    return decl + body
+
+
+def emit_chunked(f: ca.Function, name: str, params: str, args: str, reads, writes,
+                 chunk: int = 1500) -> list[str]:
+    """C of ``static void name(params)`` computing the SX function ``f``, split into functions of ``chunk`` instructions.
+
+    gcc's time on one straight-line function grows faster than its length; in
+    pieces it stays linear. The work slots live in an array between the
+    pieces and in locals within each (loaded where a piece first reads them,
+    stored where it wrote them); the operations and their order are ``f``'s.
+    ``args`` is the argument list that passes ``params`` on.
+    """
+    _check_dense(f)
+    stmts = list(_statements(f, reads, writes, lambda i: f"a{i}"))
+    out, names = [], []
+    for c0 in range(0, len(stmts), chunk):
+        part = stmts[c0:c0 + chunk]
+        written, live_in = set(), []
+        for rd, wr, _ in part:
+            for x in rd:
+                if x not in written and x not in live_in:
+                    live_in.append(x)
+            written.update(wr)
+        used = sorted(set(live_in) | written)
+        fn = f"{name}_{len(names)}"
+        names.append(fn)
+        out.append(f"static __attribute__((noinline)) void {fn}({params}, V *restrict wk) {{")
+        out += [f"  V {', '.join(f'a{i}' for i in used[a:a + 16])};" for a in range(0, len(used), 16)]
+        out += [f"  a{x} = wk[{x}];" for x in sorted(live_in)]
+        out += [f"  {c}" for _, _, c in part if c]
+        out += [f"  wk[{x}] = a{x};" for x in sorted(written)]
+        out.append("}")
+    out.append(f"static void {name}({params}) {{")
+    out.append(f"  V wk[{max(1, f.sz_w())}];")
+    out += [f"  {fn}({args}, wk);" for fn in names]
+    out.append("}")
+    return out
+
+
+def streams(loop: SampledLoop) -> tuple[list[int], dict[int, tuple[int, int]]]:
+    """The delay lines of ``loop``'s history: their lengths, and ``nz -> (line, offset)`` of each history entry."""
+    lengths, where = [], {}
+    for m, (_, sl) in enumerate(loop.hist_layout.items()):
+        lengths.append(sl.stop - sl.start)
+        for k in range(sl.start, sl.stop):
+            where[k] = (m, k - sl.start)
+    return lengths, where
+
+
+def total_cost(loop: SampledLoop, state: str, indent: str) -> list[str]:
+    """C lines setting ``x`` to ``J`` from the final ``state[k]``, as CasADi's MX evaluates it.
+
+    ``J = w1 * (0 + 1*itse_1 + ...) + w2 * (0 + 1*isco_1 + ...)`` (``wJ`` the weights).
+    """
+    lay = loop.state_layout
+    it, isc = lay["itse"].start, lay["isco"].start
+    return [f"{indent}double a = 0.0, c = 0.0, x, y;",
+            f"{indent}for (int i = 0; i < {loop.n}; ++i) a += 1.0 * {state.format(f'{it} + i')};",
+            f"{indent}for (int i = 0; i < {loop.n}; ++i) c += 1.0 * {state.format(f'{isc} + i')};",
+            f"{indent}x = wJ[0]; x *= a; y = wJ[1]; y *= c; x += y;"]
+
+
+def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, dict]:
+    """C source of the kernel for ``loop``, and its layout (blocks, weights, work size).
+
+    The kernel runs ``loop.n_blocks * loop.L`` steps, the CasADi chain's padded
+    count, as blocks of ``block`` steps and one shorter tail block.
+    """
+    n, Tf = loop.n, loop.derivative_filter
+    total = loop.n_blocks * loop.L
+    Lk = max(1, min(int(block), total))
+    nb, tail = divmod(total, Lk)
+    Hm, stream = streams(loop)
+    ns, NS, NG = len(Hm), loop.n_state, 3 * n
+    S = Lk * max(2, math.ceil(2 * max(Hm) / Lk))  # room after each buffer's history: refilled every S steps
+    cap = [h + S for h in Hm]
+    offs = np.concatenate([[0], np.cumsum(cap)]).astype(int)
+    lay = loop.state_layout
+    it, isc = lay["itse"], lay["isco"]
+
+    lines = ["#include <string.h>",
+             "#if defined(__AVX512F__)", "#define W 8", "#elif defined(__AVX__)", "#define W 4",
+             "#else", "#define W 2", "#endif",
+             "typedef double V __attribute__((vector_size(W * sizeof(double))));",
+             "static inline V bc(double x) { V v; for (int l = 0; l < W; ++l) v[l] = x; return v; }"]
+
+    def reads(i, nz):
+        if i == 0:
+            return f"s[{nz}]"
+        if i == 1:
+            m, off = stream[nz]
+            return f"h{m}[{off}]"
+        return f"g[{nz}]" if i == 2 else (f"bc(r[{nz}])" if i == 3 else f"bc(w[{nz}])")
+
+    blocks = [("block", Lk)] + ([("tail", tail)] if tail else [])
+    for name, length in blocks:
+        sub = SampledLoop(loop.plant, loop.h, loop.horizon, Tf, block=length)
+        sub.__dict__["elements"] = loop.elements  # the same sampled elements, not discretized again
+        if sub.L != length or sub.hist_layout != loop.hist_layout or sub.n_state != NS:
+            raise UnsupportedGraph(f"a block of {length} steps has another layout")
+
+        def writes(i, nz, length=length):
+            if i == 0:
+                return f"so[{nz}]"
+            m, q = divmod(nz, length)
+            return f"n{m}[{q}]"
+
+        lines.append(f"static void {name}(const V *restrict s, V *restrict so, V *const *hp, const V *restrict g, "
+                     "const double *restrict r, const double *restrict w) {")
+        # Reads ([0, H)) and appends ([H, H + L)) of one buffer never overlap, hence two restrict pointers.
+        lines += [f"  const V *restrict h{m} = hp[{m}]; V *restrict n{m} = hp[{m}] + {Hm[m]};" for m in range(ns)]
+        lines += emit_block(sub.block_function(), reads, writes)
+        lines.append("}")
+
+    def call(name, length, wexpr):
+        out = [f"      if (p + {length} > {S}) {{"]
+        out += [f"        memmove(buf + {offs[m]}, buf + {offs[m]} + p, {Hm[m]} * sizeof(V));" for m in range(ns)]
+        out += ["        p = 0;", "      }"]
+        out += [f"      hp[{m}] = buf + {offs[m]} + p;" for m in range(ns)]
+        out += [f"      {name}(s, so, hp, g, r, {wexpr});", f"      {{ V *t = s; s = so; so = t; }} p += {length};"]
+        return out
+
+    lines += [
+        "int toolkit_kernel_lanes(void) { return W; }",
+        f"long toolkit_kernel_work(void) {{ return ({offs[-1]} + 1) * W; }}",
+        "/* m candidates, gains row-major (m x NG); s0 the initial state; wts the blocks' weight columns;",
+        "   J (m), and if terms is not NULL, itse and isco per candidate (m x 2n); work: toolkit_kernel_work doubles */",
+        "int toolkit_kernel(long m, const double *G, const double *s0, const double *r, const double *wts, "
+        "const double *wJ, double *J, double *terms, double *work) {",
+        "  V *buf = (V *) (((unsigned long) work + sizeof(V) - 1) & ~(unsigned long) (sizeof(V) - 1));",
+        f"  V sa[{NS}], sb[{NS}], g[{NG}]; V *hp[{ns}];",
+        "  for (long c0 = 0; c0 < m; c0 += W) {",
+        f"    for (int k = 0; k < {NG}; ++k) for (int l = 0; l < W; ++l) "
+        f"g[k][l] = G[(c0 + l < m ? c0 + l : m - 1) * {NG} + k];",
+        "    V *s = sa, *so = sb;",
+        f"    for (int k = 0; k < {NS}; ++k) s[k] = bc(s0[k]);",
+        *[f"    memset(buf + {offs[m]}, 0, {Hm[m]} * sizeof(V));" for m in range(ns)],
+        "    long p = 0;",
+        f"    for (long b = 0; b < {nb}; ++b) {{",
+        *call("block", Lk, f"wts + b * {5 * Lk}"),
+        "    }",
+        *(["    {", *call("tail", tail, f"wts + {nb * 5 * Lk}"), "    }"] if tail else []),
+        "    for (int l = 0; l < W && c0 + l < m; ++l) {",
+        *total_cost(loop, "s[{}][l]", "      "),
+        "      J[c0 + l] = x;",
+        f"      if (terms) for (int i = 0; i < {n}; ++i) {{",
+        f"        terms[(c0 + l) * {2 * n} + i] = s[{it.start} + i][l];",
+        f"        terms[(c0 + l) * {2 * n} + {n} + i] = s[{isc.start} + i][l];",
+        "      }",
+        "    }",
+        "  }",
+        "  return 0;",
+        "}",
+    ]
+    steps = np.asarray(loop.weights).reshape(5, loop.L, loop.n_blocks).transpose(0, 2, 1).reshape(5, total)
+    cols = [steps[:, b * Lk:(b + 1) * Lk].ravel() for b in range(nb)]
+    if tail:
+        cols.append(steps[:, nb * Lk:].ravel())
+    return "\n".join(lines) + "\n", {"block": Lk, "blocks": nb, "tail": tail,
+                                     "weights": np.ascontiguousarray(np.concatenate(cols))}
+
+
+class CostKernel:
+    """The compiled kernel of ``loop``: ``J`` (and the per-loop terms) of many gain vectors at once.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The sampled closed loop.
+    block : int
+        Steps per kernel block (the result does not depend on it).
+    cache : path, optional
+        The compile cache (default :func:`toolkit.loop.compile.cache_dir`).
+    compiler : str, optional
+        The C compiler (default :func:`toolkit.loop.compile.find_compiler`).
+
+    Raises
+    ------
+    UnsupportedGraph
+        The block uses an SX operation the kernel does not emit.
+    RuntimeError
+        No C compiler, or compiling failed (after a :class:`CompilerWarning`).
+    """
+
+    def __init__(self, loop: SampledLoop, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):
+        self.loop = loop
+        src, self.layout = kernel_source(loop, block)
+        lib, self.how = build_library(src, KERNEL_CFLAGS, cache=cache, compiler=compiler, what="the population cost")
+        if lib is None:
+            raise RuntimeError("the kernel could not be compiled")
+        self._lib = ctypes.CDLL(str(lib))
+        self._lib.toolkit_kernel_lanes.restype = ctypes.c_int
+        self._lib.toolkit_kernel_work.restype = ctypes.c_long
+        vp = ctypes.c_void_p
+        self._fn = self._lib.toolkit_kernel
+        self._fn.argtypes = [ctypes.c_long, vp, vp, vp, vp, vp, vp, vp, vp]
+        self._fn.restype = ctypes.c_int
+        self.lanes = int(self._lib.toolkit_kernel_lanes())
+        self._work = int(self._lib.toolkit_kernel_work())
+        self._local = threading.local()
+
+    def _buffer(self) -> np.ndarray:
+        buf = getattr(self._local, "work", None)
+        if buf is None:
+            buf = self._local.work = np.empty(self._work)
+        return buf
+
+    def __call__(self, G, r, wJ, *, workers: int = 1, terms: bool = False):
+        """``J`` of each row of ``G`` (shape ``(m, 3n)``, finite), set-points ``r``, weights ``wJ``.
+
+        Parameters
+        ----------
+        G : array_like, shape (m, 3n)
+            Gain vectors.
+        r : array_like, shape (n,)
+            Set-points.
+        wJ : array_like, shape (2,)
+            ``(w1, w2)``.
+        workers : int
+            Threads; each takes a contiguous share of the rows, in multiples of :attr:`lanes`.
+        terms : bool
+            Also return ITSE and ISCO per loop.
+
+        Returns
+        -------
+        ndarray (m,), or (J, itse, isco) with ``itse``, ``isco`` of shape (m, n)
+            Raw values: non-finite where the response blew up.
+        """
+        G = np.ascontiguousarray(G, dtype=float)
+        m, n = G.shape[0], self.loop.n
+        r = np.ascontiguousarray(r, dtype=float)
+        wJ = np.ascontiguousarray(wJ, dtype=float)
+        s0 = np.ascontiguousarray(np.array(self.loop.initial_state(ca.DM(r))).ravel())
+        wts = self.layout["weights"]
+        J = np.empty(m)
+        T = np.empty((m, 2 * n)) if terms else None
+
+        def run(a, b):
+            if a < b:
+                self._fn(b - a, G[a:].ctypes.data, s0.ctypes.data, r.ctypes.data, wts.ctypes.data, wJ.ctypes.data,
+                         J[a:].ctypes.data, None if T is None else T[a:].ctypes.data, self._buffer().ctypes.data)
+
+        chunks = -(-m // self.lanes)
+        nt = max(1, min(int(workers), chunks))
+        if nt == 1:
+            run(0, m)
+        else:  # ctypes releases the GIL for the call: the threads run in parallel
+            cuts = [min(m, (t * chunks // nt) * self.lanes) for t in range(nt + 1)]
+            threads = [threading.Thread(target=run, args=(cuts[t], cuts[t + 1])) for t in range(1, nt)]
+            for th in threads:
+                th.start()
+            run(cuts[0], cuts[1])
+            for th in threads:
+                th.join()
+        return (J, T[:, :n], T[:, n:]) if terms else J
