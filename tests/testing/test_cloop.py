@@ -21,3 +21,14 @@ def test_c_loop_equals_numpy_reference(key, paper_gains):
 def test_source_has_ring_buffers():
     src = c_source(SampledLoop(toolkit.load_plant("WB"), 0.05, 10.0))
     assert "& (R-1)" in src and "for (int k = 0;" in src
+
+
+def test_threads_run_it_in_parallel(paper_gains):
+    """Each call holds its own delay lines: concurrent calls give the single-thread result."""
+    from concurrent.futures import ThreadPoolExecutor
+    loop = SampledLoop(toolkit.load_plant("WB"), 0.1, 50.0)
+    c = CLoop(loop)
+    g = paper_gains["WB"]["ca"]
+    with ThreadPoolExecutor(4) as ex:
+        Js = list(ex.map(lambda _: c(g)[0], range(16)))
+    assert Js == [c(g)[0]] * 16

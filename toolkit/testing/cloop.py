@@ -5,7 +5,10 @@ against, and a fast independent implementation for fine-step reference runs in
 the tests. It shares only the sampled element data with the graph (the
 equations are re-emitted here as C statements, one time loop, ring buffers of
 a power-of-two length indexed with a mask). It is compiled on demand with the
-system C compiler at ``-O2`` and called through ctypes; it is not cached.
+system C compiler (by default ``-O3 -march=native -ffp-contract=off``: the
+CPU's instructions, and IEEE arithmetic without fused multiply-adds, like the
+toolkit's own kernel) and called through ctypes; it is not cached. A call holds
+its own delay lines, so threads can run it in parallel (ctypes releases the GIL).
 """
 
 from __future__ import annotations
@@ -21,7 +24,10 @@ from ..loop.graph import SampledLoop
 from ..loop.compile import find_compiler
 from ..loop.sampling import MINUS, PLUS, foh_integrals
 
-__all__ = ["CLoop"]
+__all__ = ["CLoop", "C_LOOP_FLAGS"]
+
+#: The reference build: -O3 for this CPU, the IEEE arithmetic of the cost (no contraction into FMA).
+C_LOOP_FLAGS = ("-O3", "-march=native", "-ffp-contract=off")
 
 
 def _f(x) -> str:
@@ -40,12 +46,13 @@ def c_source(loop: SampledLoop) -> str:
     while R <= max(loop.history) + 1:
         R *= 2
     L = [
+        "#include <stdlib.h>",
         "#include <string.h>",
         f"#define R {R}",
         "#define RB(j,s,idx) rb[j][s][(idx) & (R-1)]",
         "double cloop(const double *g, const double *r, double *itse, double *isco) {",
-        f"  static double rb[{n}][2][R];",
-        "  memset(rb, 0, sizeof rb);",
+        f"  double (*rb)[2][R] = calloc({n}, sizeof *rb);",
+        "  if (!rb) return -1.0;",
     ]
     els = loop.elements
     for (i, j), de in els.items():
@@ -96,7 +103,7 @@ def c_source(loop: SampledLoop) -> str:
             rhs += [f"{_f(c[a])}*RB({j},{0 if s == PLUS else 1},k-{lag})" for s, lag, c in de.x_terms]
             L.append(f"      nx[{a}] = {' + '.join(rhs) or '0.0'};")
         L.append(f"      memcpy({x}, nx, sizeof nx); }}")
-    L += ["  }", "  double J = 0;",
+    L += ["  }", "  free(rb);", "  double J = 0;",
           f"  for (int i = 0; i < {n}; ++i) J += itse[i] + isco[i];",
           "  return J;", "}"]
     return "\n".join(L) + "\n"
@@ -108,11 +115,12 @@ class CLoop:
     ``J`` uses weights ``(1, 1)``; raises RuntimeError without a C compiler.
     """
 
-    def __init__(self, loop: SampledLoop, flags=("-O2",)):
+    def __init__(self, loop: SampledLoop, flags=C_LOOP_FLAGS):
         cc = find_compiler()
         if cc is None:
             raise RuntimeError("no C compiler found for the plain C loop")
         self.loop = loop
+        self.flags = tuple(flags)
         self._tmp = tempfile.TemporaryDirectory()
         src = Path(self._tmp.name) / "cloop.c"
         lib = Path(self._tmp.name) / "cloop.so"
