@@ -6,8 +6,13 @@ steps, the acceptance point), it measures in one process:
 * ``cost_batch`` evaluations per second (a batch of 64, all cores),
 * ``cost`` evaluations per second (one call per evaluation),
 * gradient time over cost time,
-* (a) the NumPy step loop of :mod:`toolkit.testing.reference` and
-  (b) the plain C ring-buffer loop of :mod:`toolkit.testing.cloop` (one core, -O2),
+* the plain C ring-buffer loop of :mod:`toolkit.testing.cloop` built
+  ``-O3 -march=native -ffp-contract=off`` (the same IEEE arithmetic), on one core
+  and on all cores (one thread per core, each evaluating on its own), with the
+  ``-O2`` and ``-O3 -march=native -ffast-math`` builds beside it on one core,
+* the NumPy step loop of :mod:`toolkit.testing.reference`,
+* the first ``cost`` and the first ``gradient`` from an empty compile cache
+  (building the graph, generating and compiling the C),
 
 and prints the ratios, so machine noise cancels. Timings are the best of
 several repeats.
@@ -15,11 +20,17 @@ several repeats.
 
 from __future__ import annotations
 
+import os
+import tempfile
+import threading
 import time
 
 import numpy as np
 
 __all__ = ["run_bench", "format_bench"]
+
+#: The C loop's builds printed beside the reference one (same source, other flags).
+C_LOOP_VARIANTS = {"O2": ("-O2",), "fast_math": ("-O3", "-march=native", "-ffast-math")}
 
 
 def _best(fn, reps: int, inner: int) -> float:
@@ -32,7 +43,51 @@ def _best(fn, reps: int, inner: int) -> float:
     return best
 
 
-def bench_one(plant: str, step: float | None, quick: bool = False) -> dict:
+def _all_cores_rate(fn, threads: int, reps: int, inner: int) -> float:
+    """Evaluations per second of ``threads`` threads each calling ``fn`` ``inner`` times (best of ``reps``)."""
+    best = 0.0
+    for _ in range(reps):
+        go = threading.Barrier(threads + 1)
+
+        def work():
+            go.wait()
+            for _ in range(inner):
+                fn()
+
+        ts = [threading.Thread(target=work) for _ in range(threads)]
+        for t in ts:
+            t.start()
+        go.wait()
+        t0 = time.perf_counter()
+        for t in ts:
+            t.join()
+        best = max(best, threads * inner / (time.perf_counter() - t0))
+    return best
+
+
+def _first_calls(plant: str, step: float | None, g) -> tuple[float, float]:
+    """Seconds of the first ``cost`` and the first ``gradient`` of a new Problem with an empty compile cache."""
+    from ..loop.problem import Problem
+
+    old = os.environ.get("TOOLKIT_CACHE")
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["TOOLKIT_CACHE"] = tmp
+        try:
+            p = Problem(plant, step=step)
+            t0 = time.perf_counter()
+            p.cost(g)
+            t1 = time.perf_counter()
+            p.gradient(g)
+            t2 = time.perf_counter()
+        finally:
+            if old is None:
+                os.environ.pop("TOOLKIT_CACHE", None)
+            else:
+                os.environ["TOOLKIT_CACHE"] = old
+    return t1 - t0, t2 - t1
+
+
+def bench_one(plant: str, step: float | None, quick: bool = False, compile_times: bool = True) -> dict:
     from ..testing.cloop import CLoop
     from ..plants.paper import GAINS
     from ..loop.problem import Problem
@@ -42,6 +97,7 @@ def bench_one(plant: str, step: float | None, quick: bool = False) -> dict:
     key = p.plant.key or p.plant.name
     g = np.asarray(GAINS[key]["ca"]) if key in GAINS else np.tile([0.1, 0.01, 0.0], p.n)
     reps = 3 if quick else 5
+    first_cost, first_grad = _first_calls(plant, step, g) if compile_times else (float("nan"),) * 2
     p.cost(g)
     p.gradient(g)  # compile (or load) both before timing
     m = 64
@@ -51,15 +107,26 @@ def bench_one(plant: str, step: float | None, quick: bool = False) -> dict:
     t_cost = _best(lambda: p.cost(g), reps, 20 if quick else 50)
     t_grad = _best(lambda: p.gradient(g), reps, 5 if quick else 20)
     c = CLoop(p.loop)
-    t_c = _best(lambda: c(g), reps, 20 if quick else 50)
+    inner = 20 if quick else 50
+    t_c = _best(lambda: c(g), reps, inner)
+    cpus = os.cpu_count() or 1
+    c_all = _all_cores_rate(lambda: c(g), cpus, reps, inner)
+    variants = {}
+    for name, flags in C_LOOP_VARIANTS.items():
+        cv = CLoop(p.loop, flags)
+        variants[name] = 1 / _best(lambda: cv(g), reps, inner)
     t_np = _best(lambda: simulate_reference(p.loop, g), 1, 1)
     return {"plant": key, "step": p.step, "steps": p.loop.N, "block": p.loop.L,
             "backend": p.how,
             "batch_evals_per_s": 1 / t_batch, "cost_evals_per_s": 1 / t_cost,
-            "c_loop_evals_per_s": 1 / t_c, "numpy_evals_per_s": 1 / t_np,
+            "c_loop_evals_per_s": 1 / t_c, "c_loop_all_cores_evals_per_s": c_all,
+            "c_loop_O2_evals_per_s": variants["O2"], "c_loop_fast_math_evals_per_s": variants["fast_math"],
+            "numpy_evals_per_s": 1 / t_np,
             "gradient_over_cost": t_grad / t_cost,
-            "batch_over_c": t_c / t_batch, "cost_over_c": t_c / t_cost,
+            "batch_over_c": t_c / t_batch, "batch_over_c_all_cores": 1 / t_batch / c_all,
+            "cost_over_c": t_c / t_cost,
             "batch_over_numpy": t_np / t_batch,
+            "first_cost_s": first_cost, "first_gradient_s": first_grad,
             "J": p.cost(g), "J_c_loop": c(g)[0]}
 
 
@@ -112,25 +179,58 @@ def run_bench(plants=None, quick: bool = False, scaling: bool = True) -> dict:
         cases.append(("WB", 0.01))
     rows = [bench_one(k, h, quick) for k, h in cases]
     out = {"cpus": os.cpu_count(), "rows": rows}
+    if plants is None:  # the other catalogue plants' compiles, at their default step
+        from ..plants.paper import GAINS
+        from ..plants.registry import plant_names
+        from ..loop.problem import Problem
+        out["compile"] = []
+        for key in plant_names():
+            if key in PAPER_PLANTS:
+                continue
+            p = Problem(key)
+            g = np.asarray(GAINS[key]["ca"]) if key in GAINS else np.tile([0.1, 0.01, 0.0], p.n)
+            c, gr = _first_calls(key, None, g)
+            out["compile"].append({"plant": key, "step": p.step, "steps": p.loop.N,
+                                   "first_cost_s": c, "first_gradient_s": gr})
     if scaling:
         out["scaling"] = run_scaling(quick)
     return out
 
 
 def format_bench(res: dict) -> str:
-    head = (f"{'plant':5} {'h':>6} {'steps':>6} {'batch/s':>9} {'cost/s':>9} {'C/s':>9} {'NumPy/s':>8} "
-            f"{'batch/C':>8} {'cost/C':>7} {'grad/cost':>9}")
-    lines = [f"cost evaluations per second ({res['cpus']} CPUs; C loop and NumPy on one core)", head]
+    cpus = res["cpus"]
+    lines = [f"cost evaluations per second ({cpus} CPUs): cost_batch (batch of 64, all cores) against the plain C "
+             "loop -O3 -march=native -ffp-contract=off",
+             f"(same IEEE arithmetic) on 1 core and on all {cpus}; -O2 and -O3 -march=native -ffast-math on 1 core "
+             "beside it; first cost / gradient: build + compile, empty cache",
+             f"{'plant':5} {'h':>6} {'steps':>6} {'batch/s':>9} {'C/s':>8} {'C all/s':>9} {'batch/C':>8} "
+             f"{'batch/Call':>10} {'C-O2/s':>8} {'Cfast/s':>8} {'cost/s':>8} {'NumPy/s':>8} {'grad/cost':>9} "
+             f"{'1st cost':>8} {'1st grad':>8}"]
     for r in res["rows"]:
         lines.append(f"{r['plant']:5} {r['step']:6g} {r['steps']:6d} {r['batch_evals_per_s']:9.0f} "
-                     f"{r['cost_evals_per_s']:9.0f} {r['c_loop_evals_per_s']:9.0f} "
-                     f"{r['numpy_evals_per_s']:8.2f} {r['batch_over_c']:8.2f} {r['cost_over_c']:7.2f} "
-                     f"{r['gradient_over_cost']:9.2f}")
-    wb = [r for r in res["rows"] if r["plant"] == "WB" and abs(r["step"] - 0.01) < 1e-12]
+                     f"{r['c_loop_evals_per_s']:8.0f} {r['c_loop_all_cores_evals_per_s']:9.0f} "
+                     f"{r['batch_over_c']:8.2f} {r['batch_over_c_all_cores']:10.2f} "
+                     f"{r['c_loop_O2_evals_per_s']:8.0f} {r['c_loop_fast_math_evals_per_s']:8.0f} "
+                     f"{r['cost_evals_per_s']:8.0f} {r['numpy_evals_per_s']:8.2f} {r['gradient_over_cost']:9.2f} "
+                     f"{r['first_cost_s']:7.2f}s {r['first_gradient_s']:7.2f}s")
+    rows = res["rows"]
+    if rows:
+        worst = min(rows, key=lambda r: r["batch_over_c_all_cores"])
+        lines.append(f"cost_batch over all cores of the C loop: worst {worst['batch_over_c_all_cores']:.2f} "
+                     f"({worst['plant']} h = {worst['step']:g}; bar: >= 0.8); over {cpus} x one core: worst "
+                     f"{min(r['batch_over_c'] / cpus for r in rows):.2f}")
+        for r in res.get("compile", []):
+            lines.append(f"{r['plant']:5} {r['step']:6g} {r['steps']:6d} first cost {r['first_cost_s']:.2f} s, "
+                         f"first gradient {r['first_gradient_s']:.2f} s (build + compile, empty cache)")
+        slow = max(rows + res.get("compile", []), key=lambda r: max(r["first_cost_s"], r["first_gradient_s"]))
+        lines.append(f"slowest first call from an empty cache: "
+                     f"{max(slow['first_cost_s'], slow['first_gradient_s']):.2f} s ({slow['plant']} "
+                     f"h = {slow['step']:g}; bar: <= 5 s)")
+    wb = [r for r in rows if r["plant"] == "WB" and abs(r["step"] - 0.01) < 1e-12]
     if wb:
         r = wb[0]
         lines.append(f"Wood-Berry at h = 0.01 ({r['steps']} steps): cost_batch reaches "
-                     f"{r['batch_over_c']:.2f}x the plain C loop's rate (bar: >= 0.5); "
+                     f"{r['batch_over_c_all_cores']:.2f}x all cores of the plain C loop (bar: >= 0.8); "
                      f"a gradient costs {r['gradient_over_cost']:.2f} cost evaluations (bar: <= 5)")
     sc = res.get("scaling")
     if sc:
