@@ -44,5 +44,5 @@ def test_problem_gradient_uses_it(tmp_path, monkeypatch, paper_gains):
 
 
 def test_long_blocks_are_emitted_in_pieces():
-    src = gradient_source(SampledLoop(toolkit.load_plant("WB"), 0.05, 100.0))
-    assert "rev_1(" in src and "fwd_1(" in src
+    src, _ = gradient_source(SampledLoop(toolkit.load_plant("WB"), 0.05, 100.0))
+    assert "rev_1(" in src and "fwd_0(" in src

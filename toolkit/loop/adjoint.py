@@ -37,9 +37,16 @@ from .kernel import emit_chunked, streams, total_cost
 
 __all__ = ["GradientKernel"]
 
+#: Longest block of the gradient's forward pass (a divisor of the chain's block length).
+FORWARD_BLOCK = 10
 
-def gradient_source(loop: SampledLoop) -> str:
-    """C source of ``int toolkit_grad(g, r, wJ, s0, wts, J, grad)`` for ``loop`` (its own block length)."""
+
+def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
+    """C source of ``int toolkit_grad(g, r, wJ, s0, wts, wf, J, grad)`` for ``loop``, and ``wf``.
+
+    The adjoint runs ``loop``'s own blocks (``wts``: their weight columns); the
+    forward pass shorter ones (``wf``: theirs).
+    """
     n, L, nb = loop.n, loop.L, loop.n_blocks
     blk = loop._block
     adj = blk.reverse(1)
@@ -60,11 +67,18 @@ def gradient_source(loop: SampledLoop) -> str:
             return hist(*stream[nz])
         return ("g", "r", "w")[i - 2] + f"[{nz}]"
 
+    # The forward pass needs the state only at the chain's block boundaries: it runs a short block
+    # (d steps, d dividing L) whose values are the same bits, in a fraction of the code.
+    d = max(k for k in range(1, min(L, FORWARD_BLOCK) + 1) if L % k == 0)
+    short = SampledLoop(loop.plant, loop.h, loop.horizon, loop.derivative_filter, block=d)
+    short.__dict__["elements"] = loop.elements
+
     def writes_fwd(i, nz):
         if i == 0:
             return f"so[{nz}]"
-        m, q = divmod(nz, L)
+        m, q = divmod(nz, d)
         return f"hp[{m}][{Hm[m] + q}]"
+
 
     def reads_adj(i, nz):
         if i <= 4:
@@ -91,23 +105,27 @@ def gradient_source(loop: SampledLoop) -> str:
           "double *const *restrict ah, double *restrict ag")
     AA = A + ", as, ap, aso, ah, ag"
     lines = ["#include <stdlib.h>", "#include <string.h>", "typedef double V;", "#define bc(x) (x)"]
-    lines += emit_chunked(blk, "fwd", P, A, reads_fwd, writes_fwd)
+    lines += emit_chunked(short.block_function(), "fwd", P, A, reads_fwd, writes_fwd)
     lines += emit_chunked(adj, "rev", PA, AA, reads_adj, writes_adj)
     lines += [
         "/* J and dJ/dgains; s0 the initial state; wts the blocks' weight columns (n_blocks x 5L). 0 on success */",
         "int toolkit_grad(const double *g, const double *r, const double *wJ, const double *s0, const double *wts, "
-        "double *J, double *grad) {",
+        "const double *wf, double *J, double *grad) {",
         f"  double *mem = calloc({2 * offs[-1] + (nb + 1) * NS + 2 * NS + NG + sum(Hm)}, sizeof(double));",
         "  if (!mem) return 1;",
         f"  double *U = mem, *A = mem + {offs[-1]}, *S = mem + {2 * offs[-1]};",
         f"  double *as = S + {(nb + 1) * NS}, *aso = as + {NS}, *ag = aso + {NS}, *tmp = ag + {NG};",
         f"  double *hp[{ns}], *ap[{ns}], *ah[{ns}], acc[{NG}];",
         *[f"  ah[{m}] = tmp + {sum(Hm[:m])};" for m in range(ns)],
-        f"  memcpy(S, s0, {NS} * sizeof(double));",
-        f"  for (long b = 0; b < {nb}; ++b) {{",
-        *[f"    hp[{m}] = U + {offs[m]} + b * {L};" for m in range(ns)],
-        f"    fwd(S + b * {NS}, S + (b + 1) * {NS}, hp, g, r, wts + b * {5 * L});",
+        f"  double cur[{NS}], nxt[{NS}];",
+        f"  memcpy(cur, s0, {NS} * sizeof(double));",
+        f"  for (long b = 0; b < {nb * L // d}; ++b) {{",
+        f"    if (b % {L // d} == 0) memcpy(S + (b / {L // d}) * {NS}, cur, {NS} * sizeof(double));",
+        *[f"    hp[{m}] = U + {offs[m]} + b * {d};" for m in range(ns)],
+        f"    fwd(cur, nxt, hp, g, r, wf + b * {5 * d});",
+        f"    memcpy(cur, nxt, {NS} * sizeof(double));",
         "  }",
+        f"  memcpy(S + {nb * NS}, cur, {NS} * sizeof(double));",
         f"  const double *sN = S + {nb * NS};",
         *total_cost(loop, "sN[{}]", "  "),
         "  *J = x;",
@@ -129,7 +147,9 @@ def gradient_source(loop: SampledLoop) -> str:
         "  return 0;",
         "}",
     ]
-    return "\n".join(lines) + "\n"
+    steps = np.asarray(loop.weights).reshape(5, L, nb).transpose(0, 2, 1).reshape(5, nb * L)
+    wf = steps.reshape(5, nb * L // d, d).transpose(1, 0, 2).ravel()
+    return "\n".join(lines) + "\n", np.ascontiguousarray(wf)
 
 
 class GradientKernel:
@@ -154,14 +174,14 @@ class GradientKernel:
 
     def __init__(self, loop: SampledLoop, *, cache=None, compiler=None):
         self.loop = loop
-        src = gradient_source(loop)
+        src, self._wf = gradient_source(loop)
         lib, self.how = build_library(src, GRADIENT_CFLAGS, cache=cache, compiler=compiler, what="the gradient")
         if lib is None:
             raise RuntimeError("the gradient could not be compiled")
         self._lib = ctypes.CDLL(str(lib))
         vp = ctypes.c_void_p
         self._fn = self._lib.toolkit_grad
-        self._fn.argtypes = [vp] * 7
+        self._fn.argtypes = [vp] * 8
         self._fn.restype = ctypes.c_int
         self._wts = np.ascontiguousarray(np.asarray(loop.weights).T)
         self._lock = threading.Lock()
@@ -189,6 +209,6 @@ class GradientKernel:
         J = np.zeros(1)
         grad = np.zeros(g.size)
         if self._fn(g.ctypes.data, r.ctypes.data, wJ.ctypes.data, s0.ctypes.data, self._wts.ctypes.data,
-                    J.ctypes.data, grad.ctypes.data):
+                    self._wf.ctypes.data, J.ctypes.data, grad.ctypes.data):
             raise MemoryError("the gradient's buffers could not be allocated")
         return float(J[0]), grad
