@@ -32,3 +32,10 @@ def test_threads_run_it_in_parallel(paper_gains):
     with ThreadPoolExecutor(4) as ex:
         Js = list(ex.map(lambda _: c(g)[0], range(16)))
     assert Js == [c(g)[0]] * 16
+
+
+def test_fast_math_build_leaves_the_process_ieee():
+    """Loading the -ffast-math build must not switch the process to flush-to-zero."""
+    tiny = float.fromhex("0x1p-1060")
+    CLoop(SampledLoop(toolkit.load_plant("WB"), 0.5, 5.0), ("-O3", "-march=native", "-ffast-math"))
+    assert tiny * 0.5 > 0.0

@@ -125,10 +125,14 @@ class CLoop:
         src = Path(self._tmp.name) / "cloop.c"
         lib = Path(self._tmp.name) / "cloop.so"
         src.write_text(c_source(loop))
-        proc = subprocess.run([cc, *flags, "-fPIC", "-shared", str(src), "-o", str(lib)],
-                              capture_output=True, text=True)
-        if proc.returncode:
-            raise RuntimeError(f"compiling the plain C loop failed: {proc.stderr.strip()[:500]}")
+        obj = Path(self._tmp.name) / "cloop.o"
+        # Compiled and linked apart: linked with -ffast-math, gcc adds crtfastmath.o, whose
+        # constructor sets flush-to-zero for the whole process on load and so would change every
+        # later result of the process (subnormals flushed to zero).
+        for cmd in ([cc, *flags, "-fPIC", "-c", str(src), "-o", str(obj)], [cc, "-shared", str(obj), "-o", str(lib)]):
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode:
+                raise RuntimeError(f"compiling the plain C loop failed: {proc.stderr.strip()[:500]}")
         self._lib = ctypes.CDLL(str(lib))
         self._fn = self._lib.cloop
         dp = ctypes.POINTER(ctypes.c_double)
