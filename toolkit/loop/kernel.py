@@ -297,6 +297,7 @@ class CostKernel:
         self.lanes = int(self._lib.toolkit_kernel_lanes())
         self._work = int(self._lib.toolkit_kernel_work())
         self._local = threading.local()
+        self._s0 = {}
 
     def _buffer(self) -> np.ndarray:
         buf = getattr(self._local, "work", None)
@@ -329,7 +330,10 @@ class CostKernel:
         m, n = G.shape[0], self.loop.n
         r = np.ascontiguousarray(r, dtype=float)
         wJ = np.ascontiguousarray(wJ, dtype=float)
-        s0 = np.ascontiguousarray(np.array(self.loop.initial_state(ca.DM(r))).ravel())
+        key = r.tobytes()
+        s0 = self._s0.get(key)
+        if s0 is None:  # the fold state at t = 0 depends on the set-points only
+            s0 = self._s0[key] = np.ascontiguousarray(np.array(self.loop.initial_state(ca.DM(r))).ravel())
         wts = self.layout["weights"]
         J = np.empty(m)
         T = np.empty((m, 2 * n)) if terms else None
