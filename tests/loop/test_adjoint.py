@@ -45,4 +45,4 @@ def test_problem_gradient_uses_it(tmp_path, monkeypatch, paper_gains):
 
 def test_long_blocks_are_emitted_in_pieces():
     src, _ = gradient_source(SampledLoop(toolkit.load_plant("WB"), 0.05, 100.0))
-    assert "rev_1(" in src and "fwd_0(" in src
+    assert "tk_rev_1(" in src and "tk_fwd_0(" in src and src.count("translation unit") == 3

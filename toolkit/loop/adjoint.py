@@ -31,7 +31,7 @@ import threading
 import casadi as ca
 import numpy as np
 
-from .compile import GRADIENT_CFLAGS, build_library
+from .compile import GRADIENT_CFLAGS, UNIT_SEPARATOR, build_library
 from .graph import SampledLoop
 from .kernel import emit_chunked, streams, total_cost
 
@@ -39,6 +39,8 @@ __all__ = ["GradientKernel"]
 
 #: Longest block of the gradient's forward pass (a divisor of the chain's block length).
 FORWARD_BLOCK = 10
+#: Translation units of the adjoint's pieces, compiled in parallel (besides the one of the rest).
+UNITS = 2
 
 
 def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
@@ -104,9 +106,14 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
     PA = (P + ", const double *restrict as, double *const *restrict ap, double *restrict aso, "
           "double *const *restrict ah, double *restrict ag")
     AA = A + ", as, ap, aso, ah, ag"
-    lines = ["#include <stdlib.h>", "#include <string.h>", "typedef double V;", "#define bc(x) (x)"]
-    lines += emit_chunked(short.block_function(), "fwd", P, A, reads_fwd, writes_fwd)
-    lines += emit_chunked(adj, "rev", PA, AA, reads_adj, writes_adj)
+    fp, fpieces, fdriver = emit_chunked(short.block_function(), "fwd", P, A, reads_fwd, writes_fwd)
+    rp, rpieces, rdriver = emit_chunked(adj, "rev", PA, AA, reads_adj, writes_adj)
+    header = ["#include <stdlib.h>", "#include <string.h>", "typedef double V;", "#define bc(x) (x)", *fp, *rp]
+    # The adjoint's pieces go to UNITS translation units that gcc compiles in parallel.
+    units = [[] for _ in range(min(UNITS, len(rpieces)))]
+    for i, piece in enumerate(rpieces):
+        units[i * len(units) // len(rpieces)] += piece
+    lines = [line for piece in fpieces for line in piece] + fdriver + rdriver
     lines += [
         "/* J and dJ/dgains; s0 the initial state; wts the blocks' weight columns (n_blocks x 5L). 0 on success */",
         "int toolkit_grad(const double *g, const double *r, const double *wJ, const double *s0, const double *wts, "
@@ -149,7 +156,10 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
     ]
     steps = np.asarray(loop.weights).reshape(5, L, nb).transpose(0, 2, 1).reshape(5, nb * L)
     wf = steps.reshape(5, nb * L // d, d).transpose(1, 0, 2).ravel()
-    return "\n".join(lines) + "\n", np.ascontiguousarray(wf)
+    src = "\n".join(header) + "\n" + UNIT_SEPARATOR + "\n".join(lines) + "\n"
+    for unit in units:
+        src += UNIT_SEPARATOR + "\n".join(unit) + "\n"
+    return src, np.ascontiguousarray(wf)
 
 
 class GradientKernel:

@@ -50,6 +50,9 @@ KERNEL_CFLAGS = ("-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno",
 GRADIENT_CFLAGS = ("-O0", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
 
 
+#: Cuts a C source into a header and translation units that :func:`build_library` compiles in parallel.
+UNIT_SEPARATOR = "\n/* ---- translation unit ---- */\n"
+
 #: A compile still running after this many seconds says so on stderr, and again every NOTICE_EVERY s.
 NOTICE_AFTER = 5.0
 NOTICE_EVERY = 30.0
@@ -236,15 +239,35 @@ class _CompileNotice:
 
 
 def _build(src: str, key: str, cache: Path, cc: str, lib: Path, flags) -> None:
-    """Compile ``src`` in a private folder of ``cache`` and publish it as ``lib`` by an atomic rename."""
+    """Compile ``src`` in a private folder of ``cache`` and publish it as ``lib`` by an atomic rename.
+
+    A source cut by :data:`UNIT_SEPARATOR` is a common header and translation
+    units, compiled in parallel (each with the header) and then linked.
+    """
+    header, *units = src.split(UNIT_SEPARATOR)
     with tempfile.TemporaryDirectory(dir=cache) as tmp:
-        c_file = Path(tmp) / f"{key}.c"
-        c_file.write_text(src)
         out = Path(tmp) / f"{key}.so"
         with _CompileNotice(len(src), cache):
-            proc = subprocess.run([cc, *flags, str(c_file), "-o", str(out), "-lm"],
-                                  capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise RuntimeError(proc.stderr.strip().splitlines()[-1] if proc.stderr else
-                               f"{cc} exited with {proc.returncode}")
+            if not units:
+                c_file = Path(tmp) / f"{key}.c"
+                c_file.write_text(src)
+                _run([[cc, *flags, str(c_file), "-o", str(out), "-lm"]], cc)
+            else:
+                objs, cmds = [], []
+                for i, unit in enumerate(units):
+                    c_file = Path(tmp) / f"{key}_{i}.c"
+                    c_file.write_text(header + unit)
+                    objs.append(str(c_file.with_suffix(".o")))
+                    cmds.append([cc, *(f for f in flags if f != "-shared"), "-c", str(c_file), "-o", objs[-1]])
+                _run(cmds, cc)
+                _run([[cc, "-shared", *objs, "-o", str(out), "-lm"]], cc)
         os.replace(out, lib)  # atomic: a concurrent process sees all or nothing
+
+
+def _run(cmds, cc: str) -> None:
+    """Run the compiler commands ``cmds`` side by side; RuntimeError with the last line of the first failure."""
+    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for c in cmds]
+    outs = [p.communicate() for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        if p.returncode != 0:
+            raise RuntimeError(err.strip().splitlines()[-1] if err.strip() else f"{cc} exited with {p.returncode}")

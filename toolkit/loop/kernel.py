@@ -100,18 +100,25 @@ def emit_block(f: ca.Function, reads, writes) -> list[str]:
 
 
 def emit_chunked(f: ca.Function, name: str, params: str, args: str, reads, writes,
-                 chunk: int = 1500) -> list[str]:
-    """C of ``static void name(params)`` computing the SX function ``f``, split into functions of ``chunk`` instructions.
+                 chunk: int = 1500) -> tuple[list[str], list[list[str]], list[str]]:
+    """C computing the SX function ``f`` as ``void name(params)``, in functions of ``chunk`` instructions each.
 
     gcc's time on one straight-line function grows faster than its length; in
-    pieces it stays linear. The work slots live in an array between the
+    pieces it stays linear, and the pieces can go to separate translation
+    units compiled in parallel. The work slots live in an array between the
     pieces and in locals within each (loaded where a piece first reads them,
     stored where it wrote them); the operations and their order are ``f``'s.
     ``args`` is the argument list that passes ``params`` on.
+
+    Returns
+    -------
+    (list of str, list of list of str, list of str)
+        The pieces' prototypes, each piece's definition, and ``name`` itself
+        (static, calling the pieces in order).
     """
     _check_dense(f)
     stmts = list(_statements(f, reads, writes, lambda i: f"a{i}"))
-    out, names = [], []
+    protos, pieces, names = [], [], []
     for c0 in range(0, len(stmts), chunk):
         part = stmts[c0:c0 + chunk]
         written, live_in = set(), []
@@ -121,19 +128,21 @@ def emit_chunked(f: ca.Function, name: str, params: str, args: str, reads, write
                     live_in.append(x)
             written.update(wr)
         used = sorted(set(live_in) | written)
-        fn = f"{name}_{len(names)}"
+        fn = f"tk_{name}_{len(names)}"
         names.append(fn)
-        out.append(f"static __attribute__((noinline)) void {fn}({params}, V *restrict wk) {{")
-        out += [f"  V {', '.join(f'a{i}' for i in used[a:a + 16])};" for a in range(0, len(used), 16)]
-        out += [f"  a{x} = wk[{x}];" for x in sorted(live_in)]
-        out += [f"  {c}" for _, _, c in part if c]
-        out += [f"  wk[{x}] = a{x};" for x in sorted(written)]
-        out.append("}")
-    out.append(f"static void {name}({params}) {{")
-    out.append(f"  V wk[{max(1, f.sz_w())}];")
-    out += [f"  {fn}({args}, wk);" for fn in names]
-    out.append("}")
-    return out
+        head = f'__attribute__((visibility("hidden"), noinline)) void {fn}({params}, V *restrict wk)'
+        protos.append(head + ";")
+        body = [head + " {"]
+        body += [f"  V {', '.join(f'a{i}' for i in used[a:a + 16])};" for a in range(0, len(used), 16)]
+        body += [f"  a{x} = wk[{x}];" for x in sorted(live_in)]
+        body += [f"  {c}" for _, _, c in part if c]
+        body += [f"  wk[{x}] = a{x};" for x in sorted(written)]
+        body.append("}")
+        pieces.append(body)
+    driver = [f"static void {name}({params}) {{", f"  V wk[{max(1, f.sz_w())}];"]
+    driver += [f"  {fn}({args}, wk);" for fn in names]
+    driver.append("}")
+    return protos, pieces, driver
 
 
 def streams(loop: SampledLoop) -> tuple[list[int], dict[int, tuple[int, int]]]:
