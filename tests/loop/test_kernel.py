@@ -86,3 +86,17 @@ def test_unknown_operation_is_refused():
     x = ca.SX.sym("x")
     with pytest.raises(UnsupportedGraph, match="SX operation"):
         emit_block(ca.Function("f", [x], [ca.sin(x)]), lambda i, nz: "x", lambda i, nz: "y")
+
+
+def test_without_a_compiler_the_vm_runs_and_warns_once(tmp_path, monkeypatch, paper_gains):
+    from toolkit.loop.compile import CompilerWarning
+    monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setenv("PATH", "/nonexistent")
+    p = toolkit.Problem("WB", horizon=10.0)
+    g = paper_gains["WB"]["ca"]
+    with pytest.warns(CompilerWarning, match="virtual machine") as rec:
+        J = p.cost_batch(np.vstack([g, g]))
+        p.gradient(g)
+    assert len([w for w in rec if issubclass(w.category, CompilerWarning)]) == 1
+    assert p.how == "vm" and J[0] == toolkit.Problem("WB", horizon=10.0, backend="vm").cost(g)
