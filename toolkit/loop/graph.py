@@ -229,10 +229,7 @@ class SampledLoop:
         buf = [{sign: [hist[k] for k in range(hl[j, sign].start, hl[j, sign].stop)]
                 for sign in (PLUS, MINUS)} for j in range(n)]
         I, ep, xi, itse, isco = (part(k) for k in ("I", "eprev", "xi", "itse", "isco"))
-        Kp, Ki, Kd = ([g[3 * i + c] for i in range(n)] for c in range(3))
-        if Tf:
-            fE, fF1, fF2 = foh_integrals(np.array([[-1 / Tf]]), np.array([[1 / Tf]]), h)
-            fa, fb = float(fF1[0] - fF2[0] / h), float(fF2[0] / h)
+        pid = pid_step(n, L, h, Tf, g, r, w)
         ys, us = [], []
 
         def lin(terms, j, q):
@@ -253,23 +250,10 @@ class SampledLoop:
                     if not Tf:
                         sl = lin(de.s_terms[side], j, q) if de.D != 0.0 else 0
                         yd[side][i] = yd[side][i] + cax + _scale(de.CB, v) + _scale(de.D, sl)
-            up = []
+            ums, up = pid(q, y, yd, I, ep, xi, itse, isco)
             for i in range(n):
-                em, epl = r[i] - y[MINUS][i], r[i] - y[PLUS][i]
-                I[i] = I[i] + (h / 2) * (ep[i] + em)
-                if Tf:
-                    xi[i] = float(fE[0, 0]) * xi[i] + fa * ep[i] + fb * em
-                    Dm, Dp = Kd[i] * ((em - xi[i]) / Tf), Kd[i] * ((epl - xi[i]) / Tf)
-                else:
-                    Dm, Dp = -Kd[i] * yd[MINUS][i], -Kd[i] * yd[PLUS][i]
-                um = w[4 * L + q] * (Kp[i] * em + Ki[i] * I[i] + Dm)
-                upl = Kp[i] * epl + Ki[i] * I[i] + Dp
-                ep[i] = epl
-                itse[i] = itse[i] + w[q] * epl ** 2 + w[L + q] * em ** 2
-                isco[i] = isco[i] + w[2 * L + q] * upl ** 2 + w[3 * L + q] * um ** 2
-                buf[i][MINUS].append(um)
-                buf[i][PLUS].append(upl)
-                up.append(upl)
+                buf[i][MINUS].append(ums[i])
+                buf[i][PLUS].append(up[i])
             for (i, j), de in self.elements.items():
                 xo = x[i, j]
                 xn = [_dot(de.Phi[a], xo) for a in range(de.order)]
@@ -355,6 +339,53 @@ class SampledLoop:
         return ca.Function("trajectory", [g, r],
                            [Y[:, :self.N + 1], U[:, :self.N + 1], sN[lay["itse"]], sN[lay["isco"]]],
                            ["gains", "r"], ["y", "u", "itse", "isco"])
+
+
+def pid_step(n: int, L: int, h: float, Tf: float, g, r, w):
+    """The controllers' step, shared by :class:`SampledLoop` and :mod:`toolkit.loop.parametric`.
+
+    Parameters
+    ----------
+    n, L : int
+        Loops, and steps per block.
+    h, Tf : float
+        Step and derivative filter time constant (0: ideal derivative).
+    g, r, w : SX
+        The block's gains ``(Kp1, Ki1, Kd1, ...)``, set-points and weight column
+        (:attr:`SampledLoop.weights`).
+
+    Returns
+    -------
+    callable
+        ``step(q, y, yd, I, ep, xi, itse, isco) -> (u-, u+)`` for block step ``q``:
+        ``y``, ``yd`` map a side to the ``n`` one-sided outputs and output slopes,
+        the state lists are updated in place, and the new one-sided inputs come
+        back as two lists of ``n``.
+    """
+    Kp, Ki, Kd = ([g[3 * i + c] for i in range(n)] for c in range(3))
+    if Tf:
+        fE, fF1, fF2 = foh_integrals(np.array([[-1 / Tf]]), np.array([[1 / Tf]]), h)
+        fa, fb = float(fF1[0] - fF2[0] / h), float(fF2[0] / h)
+
+    def step(q, y, yd, I, ep, xi, itse, isco):
+        ums, ups = [], []
+        for i in range(n):
+            em, epl = r[i] - y[MINUS][i], r[i] - y[PLUS][i]
+            I[i] = I[i] + (h / 2) * (ep[i] + em)
+            if Tf:
+                xi[i] = float(fE[0, 0]) * xi[i] + fa * ep[i] + fb * em
+                Dm, Dp = Kd[i] * ((em - xi[i]) / Tf), Kd[i] * ((epl - xi[i]) / Tf)
+            else:
+                Dm, Dp = -Kd[i] * yd[MINUS][i], -Kd[i] * yd[PLUS][i]
+            um = w[4 * L + q] * (Kp[i] * em + Ki[i] * I[i] + Dm)
+            upl = Kp[i] * epl + Ki[i] * I[i] + Dp
+            ep[i] = epl
+            itse[i] = itse[i] + w[q] * epl ** 2 + w[L + q] * em ** 2
+            isco[i] = isco[i] + w[2 * L + q] * upl ** 2 + w[3 * L + q] * um ** 2
+            ums.append(um)
+            ups.append(upl)
+        return ums, ups
+    return step
 
 
 def _dot(row, xs):
