@@ -1,0 +1,621 @@
+"""One compiled cost over a set of plant models: the plant's numbers are inputs, not constants.
+
+:class:`~toolkit.loop.graph.SampledLoop` bakes every element's coefficients, and
+its delays as integer lags into the input history, into the generated C, so K
+perturbed models cost K compiles. :class:`ParametricLoop` builds the same
+sampled loop with those numbers in a parameter vector ``P`` (one column per
+model), so one library serves every set of the same :attr:`~ParametricLoop.structure`.
+
+Formulation
+-----------
+Every element with a delay of at least one step reads, at node ``k``, four
+delayed one-sided inputs, its *slots*::
+
+    a = u+[k-d-1],  b = u+[k-d],  c = u-[k-d],  dd = u-[k-d+1]      (d = its lag, in P)
+
+(the terms of :func:`~toolkit.loop.sampling.discretize`, whatever ``eps``), and
+an element with a delay under one step reads ``u+[k-1]`` and ``u+[k]`` as in
+the nominal graph. Per element, ``P`` holds ``d``, ``Phi``, the slot
+coefficients of the state update, ``C``, ``CA`` and the slot coefficients of
+``y+-`` (``D v+-``) and of ``dy/dt+-`` (``CB v+- + D s+-``). A coefficient that
+is zero in every model of the set is left out of ``P`` and of the arithmetic
+(the zero pattern is part of the structure), so a set of models on the step
+grid costs the nominal graph's arithmetic per step.
+
+The block length ``L`` is at most the smallest ``d - 1`` of any delayed
+element over the set, so that inside a block every delayed read predates the
+block. The MX chain keeps, per plant input and side, the last ``W_j`` inputs
+(``W_j`` = the set's largest ``d + 1`` on input ``j``) and, per block, gathers
+each element's ``2 (L + 1)`` delayed inputs from it with indices computed from
+the lags in ``P`` (an MX index, which CasADi generates as C and differentiates).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+import threading
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from .compile import compile_functions
+from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop, pid_step
+from .sampling import MINUS, PLUS
+
+__all__ = ["ParametricLoop", "ParametricCost"]
+
+#: Coefficient arrays of an element, in the order they sit in ``P``.
+_DELAYED_SLOTS = 4   # a = u+[k-d-1], b = u+[k-d], c = u-[k-d], dd = u-[k-d+1]
+_INSTANT_SLOTS = 2   # u+[k-1], u+[k] (the state update only; the outputs read u+[k-1])
+
+
+def _slots(de) -> tuple[dict, bool]:
+    """Slot index of each ``(sign, lag)`` term of ``de``, and whether it is a delayed element."""
+    d = de.d
+    if d == 0:
+        return {(PLUS, 1): 0, (PLUS, 0): 1}, False
+    return {(PLUS, d + 1): 0, (PLUS, d): 1, (MINUS, d): 2, (MINUS, d - 1): 3}, True
+
+
+def _arrays(de, Tf: float) -> dict[str, np.ndarray]:
+    """Every coefficient of ``de`` the parametric block reads, by name (flat arrays)."""
+    slots, delayed = _slots(de)
+    ns = _DELAYED_SLOTS if delayed else _INSTANT_SLOTS
+    o = de.order
+    X = np.zeros((ns, o))
+    for sign, lag, c in de.x_terms:
+        X[slots[sign, lag]] += c
+
+    def comb(terms):
+        v = np.zeros(ns)
+        for sign, lag, c in terms:
+            v[slots[sign, lag]] += c
+        return v if delayed else v[:1]  # an instant element's outputs read u+[k-1] only
+
+    out = {"Phi": np.asarray(de.Phi, dtype=float).ravel(), "X": X.ravel(),
+           "C": np.asarray(de.C, dtype=float).ravel()}
+    for side in (PLUS, MINUS):
+        out["Y" + side] = de.D * comb(de.v_terms[side])
+    if not Tf:
+        out["CA"] = np.asarray(de.CA, dtype=float).ravel()
+        for side in (PLUS, MINUS):
+            out["YD" + side] = de.CB * comb(de.v_terms[side]) + de.D * comb(de.s_terms[side])
+    return out
+
+
+@dataclass(frozen=True)
+class _ElementLayout:
+    key: tuple[int, int]
+    order: int
+    delayed: bool
+    d_pos: int | None                     # position of the lag d in P (delayed elements)
+    arrays: tuple                         # (name, size, positions: tuple of (index in array, index in P))
+
+
+class ParametricLoop:
+    """The sampled closed loop of a set of plant models, with every plant number an input.
+
+    Parameters
+    ----------
+    loops : sequence of SampledLoop
+        One per model, all with the same ``n``, step ``h``, horizon and
+        derivative filter, the same nonzero elements of the same orders, and
+        every element either delayed by at least two steps in every model or
+        by less than one step in every model. Gains, delays (on or off the
+        step grid) and time constants may differ.
+    block : int, optional
+        Steps per block; default the largest that keeps every delayed read
+        before its block (at most the smallest lag ``d - 1`` of the set and
+        :data:`~toolkit.loop.graph.MAX_BLOCK`).
+
+    Raises
+    ------
+    ValueError
+        The loops differ in structure (one line naming the first mismatch), or
+        ``block`` is larger than the delays allow.
+
+    Notes
+    -----
+    :attr:`params` holds one row per model; the functions take one model's
+    row as their ``P`` input. Two sets with equal :attr:`structure` generate
+    the same C, so :func:`~toolkit.loop.compile.compile_functions` compiles it
+    once and finds it in its disk cache afterwards.
+    """
+
+    def __init__(self, loops: Sequence[SampledLoop], block: int | None = None):
+        loops = tuple(loops)
+        if not loops:
+            raise ValueError("a parametric loop needs at least one model")
+        for k, lp in enumerate(loops):
+            if not isinstance(lp, SampledLoop):
+                raise ValueError(f"model {k} is not a SampledLoop: {type(lp).__name__}")
+        self.loops = loops
+        first = loops[0]
+        for k, lp in enumerate(loops[1:], 1):
+            for what, a, b in (("loops", lp.n, first.n), ("step", lp.h, first.h),
+                               ("horizon", lp.horizon, first.horizon),
+                               ("derivative filter", lp.derivative_filter, first.derivative_filter)):
+                if a != b:
+                    raise ValueError(f"model {k} differs from model 0 in its {what} ({a:g} vs {b:g})")
+            if set(lp.elements) != set(first.elements):
+                diff = sorted(set(lp.elements) ^ set(first.elements))[0]
+                raise ValueError(f"element ({diff[0] + 1},{diff[1] + 1}) is zero in one of models 0 and {k} "
+                                 "but not in the other")
+        self.n, self.h, self.horizon = first.n, first.h, first.horizon
+        self.derivative_filter = first.derivative_filter
+        self.N = first.N
+        keys = list(first.elements)
+        h = self.h
+        for key in keys:
+            des = [lp.elements[key] for lp in loops]
+            where = f"element ({key[0] + 1},{key[1] + 1})"
+            for k, de in enumerate(des):
+                if de.order != des[0].order:
+                    raise ValueError(f"{where} has order {de.order} in model {k} but {des[0].order} in model 0")
+                if (de.d == 0) != (des[0].d == 0):
+                    raise ValueError(f"{where}: its delay is under one step (h = {h:g}) in one of models 0 "
+                                     f"and {k} but not in the other")
+                if de.d == 1:
+                    raise ValueError(f"{where}: delay {de.d * h + de.eps:g} in model {k} is between one and "
+                                     f"two steps (h = {h:g}); the parametric loop needs 0 or >= 2 steps "
+                                     "(a shorter step)")
+        # ---- layout of P: per element its lag, then each coefficient nonzero in some model
+        per_model = [[_arrays(lp.elements[key], self.derivative_filter) for key in keys] for lp in loops]
+        layouts, pos = [], 0
+        for e, key in enumerate(keys):
+            des = [lp.elements[key] for lp in loops]
+            delayed = des[0].d > 0
+            d_pos = None
+            if delayed:
+                d_pos, pos = pos, pos + 1
+            arrays = []
+            for name, a0 in per_model[0][e].items():
+                stack = np.array([pm[e][name] for pm in per_model]).reshape(len(loops), a0.size)
+                nz = np.flatnonzero(np.any(stack != 0.0, axis=0))
+                arrays.append((name, a0.size, tuple((int(i), pos + t) for t, i in enumerate(nz))))
+                pos += nz.size
+            layouts.append(_ElementLayout(key, des[0].order, delayed, d_pos, tuple(arrays)))
+        self._layout = tuple(layouts)
+        self.n_params = pos
+        P = np.zeros((len(loops), pos))
+        for k, lp in enumerate(loops):
+            for e, lay in enumerate(layouts):
+                if lay.delayed:
+                    P[k, lay.d_pos] = lp.elements[lay.key].d
+                for name, _, where in lay.arrays:
+                    vals = per_model[k][e][name]
+                    for i, p in where:
+                        P[k, p] = vals[i]
+        self._params = P
+        # ---- delays: history window per input, block length
+        lags = {lay.key: [lp.elements[lay.key].d for lp in loops] for lay in layouts if lay.delayed}
+        W = [1] * self.n
+        for (_, j), ds in lags.items():
+            W[j] = max(W[j], max(ds) + 1)
+        self.window = tuple(W)
+        cap = min((min(ds) - 1 for ds in lags.values()), default=None)
+        if block is not None:
+            if isinstance(block, bool) or not isinstance(block, numbers.Integral) or block < 1:
+                raise ValueError(f"block must be a positive int, got {block!r}")
+            if cap is not None and block > cap:
+                raise ValueError(f"block {block} is longer than the shortest delay allows ({cap} steps: every "
+                                 "delayed read must come from before its block)")
+            L = min(int(block), self.N + 1)
+        else:
+            want = min(max(max(self.window), MIN_BLOCK), MAX_BLOCK)
+            if cap is not None:
+                want = min(want, cap)
+            nb = math.ceil((self.N + 1) / want)
+            L = math.ceil((self.N + 1) / nb)
+        self.L = L
+        # The frame: the nominal loop's state layout, initial state and per-sample weights at this L.
+        self._frame = SampledLoop(first.plant, h, self.horizon, self.derivative_filter, block=L)
+        self.n_blocks = self._frame.n_blocks
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def K(self) -> int:
+        """Number of models."""
+        return len(self.loops)
+
+    @property
+    def params(self) -> np.ndarray:
+        """``(K, p)`` parameter vectors, one row per model (a copy)."""
+        return self._params.copy()
+
+    @property
+    def structure(self) -> tuple:
+        """What the generated code depends on: equal structure, same library, whatever the numbers."""
+        return ("parametric-loop", self.n, float(self.h), self.N, float(self.derivative_filter), self.L,
+                self.window, tuple((lay.key, lay.order, lay.delayed, lay.d_pos,
+                                    tuple((name, size, where) for name, size, where in lay.arrays))
+                                   for lay in self._layout))
+
+    @property
+    def n_gains(self) -> int:
+        return 3 * self.n
+
+    def _offsets(self, length: int) -> dict[tuple[int, str], int]:
+        """Start of each ``(input j, sign)`` segment of an input store of ``W_j + length`` values per segment."""
+        off, pos = {}, 0
+        for j, Wj in enumerate(self.window):
+            for sign in (PLUS, MINUS):
+                off[j, sign] = pos
+                pos += Wj + length
+        return off
+
+    def _gather_index(self, P, off):
+        """MX index of block 0's delayed reads (layout of :meth:`block_function`'s ``dl``) in an input store.
+
+        In the store laid out by ``off`` (:meth:`_offsets`), ``u<sign>_j[k]`` of
+        block 0 sits at ``off[j, sign] + W_j + k``.
+        """
+        L, W = self.L, self.window
+        parts = []
+        q = ca.DM(np.arange(L + 1, dtype=float))
+        for lay in self._layout:
+            if not lay.delayed:
+                continue
+            j = lay.key[1]
+            d = P[lay.d_pos]
+            parts.append(q + float(off[j, PLUS] + W[j] - 1) - d)   # u+[-d - 1 + q']
+            parts.append(q + float(off[j, MINUS] + W[j]) - d)      # u-[-d + q']
+        tail = ca.DM([float(off[j, PLUS] + W[j] - 1) for j in range(self.n)])  # u+[-1]
+        return ca.vertcat(*parts, tail)
+
+    # ------------------------------------------------------------------ graph
+    def block_function(self) -> ca.Function:
+        """SX function ``(s, dl, P, gains, r, w) -> (s_next, u_new)`` for one block of ``L`` steps.
+
+        ``dl`` holds, per delayed element, its ``L + 1`` inputs ``u+[k0-d-1+q]``
+        and ``L + 1`` inputs ``u-[k0-d+q]``, then ``u+_j[k0-1]`` per input ``j``;
+        the rest as :meth:`SampledLoop.block_function`.
+        """
+        n, L, h, Tf = self.n, self.L, self.h, self.derivative_filter
+        frame = self._frame
+        lay_s = frame.state_layout
+        n_dl = sum(2 * (L + 1) for lay in self._layout if lay.delayed) + n
+        s = ca.SX.sym("s", frame.n_state)
+        dl = ca.SX.sym("dl", n_dl)
+        P = ca.SX.sym("P", self.n_params)
+        g = ca.SX.sym("gains", 3 * n)
+        r = ca.SX.sym("r", n)
+        w = ca.SX.sym("w", 5 * L)
+
+        def part(key):
+            return [s[k] for k in range(lay_s[key].start, lay_s[key].stop)]
+
+        coef, win, x, pos = {}, {}, {}, 0
+        for lay in self._layout:
+            arrs = {}
+            for name, size, where in lay.arrays:
+                a = [0] * size
+                for i, p in where:
+                    a[i] = P[p]
+                arrs[name] = a
+            coef[lay.key] = arrs
+            if lay.delayed:
+                win[lay.key] = ([dl[pos + t] for t in range(L + 1)], [dl[pos + L + 1 + t] for t in range(L + 1)])
+                pos += 2 * (L + 1)
+            x[lay.key] = part(f"el{lay.key[0]}_{lay.key[1]}")
+        # ubuf[j][q] is u+_j[k0 + q - 1]: the instant elements' in-block reads
+        ubuf = [[dl[pos + j]] for j in range(n)]
+        I, ep, xi, itse, isco = (part(k) for k in ("I", "eprev", "xi", "itse", "isco"))
+        pid = pid_step(n, L, h, Tf, g, r, w)
+        new = [{PLUS: [], MINUS: []} for _ in range(n)]
+
+        def slot_values(lay, q, late: bool):
+            if lay.delayed:
+                Up, Um = win[lay.key]
+                return [Up[q], Up[q + 1], Um[q], Um[q + 1]]
+            j = lay.key[1]
+            return [ubuf[j][q], ubuf[j][q + 1]] if late else [ubuf[j][q]]
+
+        for q in range(L):
+            y = {PLUS: [0] * n, MINUS: [0] * n}
+            yd = {PLUS: [0] * n, MINUS: [0] * n}
+            for lay in self._layout:
+                i = lay.key[0]
+                c, xe = coef[lay.key], x[lay.key]
+                vals = slot_values(lay, q, late=False)
+                cx = _dot(c["C"], xe)
+                cax = _dot(c["CA"], xe) if not Tf else 0
+                for side in (PLUS, MINUS):
+                    y[side][i] = y[side][i] + cx + _dot(c["Y" + side], vals)
+                    if not Tf:
+                        yd[side][i] = yd[side][i] + cax + _dot(c["YD" + side], vals)
+            ums, ups = pid(q, y, yd, I, ep, xi, itse, isco)
+            for i in range(n):
+                new[i][MINUS].append(ums[i])
+                new[i][PLUS].append(ups[i])
+                ubuf[i].append(ups[i])
+            for lay in self._layout:
+                c, xo, o = coef[lay.key], x[lay.key], lay.order
+                vals = slot_values(lay, q, late=True)
+                Phi, X = c["Phi"], c["X"]
+                x[lay.key] = [_dot(Phi[a * o:(a + 1) * o], xo) + _dot([X[t * o + a] for t in range(len(vals))], vals)
+                              for a in range(o)]
+
+        parts = []
+        for key in lay_s:
+            if key.startswith("el"):
+                i, j = map(int, key[2:].split("_"))
+                parts += x[i, j]
+        parts += I + ep + xi + itse + isco
+        u_new = [v for j in range(n) for sign in (PLUS, MINUS) for v in new[j][sign]]
+        return ca.Function("pblock", [s, dl, P, g, r, w], [ca.vertcat(*parts), ca.vertcat(*u_new)],
+                           ["s", "dl", "P", "gains", "r", "w"], ["s_next", "u_new"], {"cse": True})
+
+    def _window_step(self, block, s, hist, idx, P, g, r, wcol):
+        """One block on the window store: read at ``idx``, then shift the window by ``L``."""
+        L, W = self.L, self.window
+        s, new = block(s, hist[idx], P, g, r, wcol)
+        off = self._offsets(0)
+        segs = []
+        for m, (j, sign) in enumerate(off):
+            o, fresh = off[j, sign], new[m * L:(m + 1) * L]
+            segs.append(fresh[L - W[j]:] if L >= W[j] else ca.vertcat(hist[o + L:o + W[j]], fresh))
+        return s, ca.vertcat(*segs)
+
+    def _group_function(self, block, S: int) -> ca.Function:
+        """MX function ``(s, hist, P, gains, r, w[5L x S]) -> (s, hist)``: ``S`` blocks on the window store."""
+        frame = self._frame
+        s = ca.MX.sym("s", frame.n_state)
+        hist = ca.MX.sym("hist", 2 * sum(self.window))
+        P = ca.MX.sym("P", self.n_params)
+        g = ca.MX.sym("gains", 3 * self.n)
+        r = ca.MX.sym("r", self.n)
+        w = ca.MX.sym("w", 5 * self.L, S)
+        s0, h0 = s, hist
+        idx = self._gather_index(P, self._offsets(0))
+        for i in range(S):
+            s, hist = self._window_step(block, s, hist, idx, P, g, r, w[:, i])
+        return ca.Function("pgroup", [s0, h0, P, g, r, w], [s, hist], ["s", "hist", "P", "gains", "r", "w"],
+                           ["s_next", "hist_next"])
+
+    def _chain(self, g, P, r, store: str = "buffer"):
+        """The final block state, on one of three stores of the past inputs; the same reads, the same J bit for bit.
+
+        * ``"buffer"`` (the cost): one buffer of every input, written in place block
+          by block and never shifted; block ``b`` gathers at the base index plus ``b L``.
+        * ``"window"``: the last ``W_j`` inputs only, shifted by ``L`` per block.
+        * ``"groups"`` (the gradient): the window, with the blocks in a chain of
+          calls of one function of ``S ~ sqrt(blocks)`` blocks (then the leftover
+          blocks one by one). Reverse mode through the buffer would zero and add a
+          buffer-sized adjoint per block, and through a flat chain of hundreds of
+          blocks it emits one C function that gcc takes minutes over; the groups
+          keep each generated function short, for one extra forward pass of a
+          group inside its adjoint.
+        """
+        if store not in ("buffer", "window", "groups"):
+            raise ValueError(f"store must be 'buffer', 'window' or 'groups', got {store!r}")
+        block = self.block_function()
+        frame = self._frame
+        s = frame.initial_state(r)
+        L, W, nb = self.L, self.window, self.n_blocks
+        Wt = frame.weights
+        if store == "buffer":
+            off = self._offsets(nb * L)
+            buf = ca.MX(ca.DM.zeros(sum(2 * (Wj + nb * L) for Wj in W)))
+            idx = self._gather_index(P, off)
+            for b in range(nb):
+                s, new = block(s, buf[idx + float(b * L)] if b else buf[idx], P, g, r, ca.DM(Wt[:, b]))
+                buf = ca.MX(buf)
+                buf[[off[j, sign] + W[j] + b * L + q for (j, sign) in off for q in range(L)]] = new
+            return s
+        hist = ca.MX(ca.DM.zeros(2 * sum(W)))
+        idx = self._gather_index(P, self._offsets(0))
+        b = 0
+        if store == "groups":
+            S = max(1, math.isqrt(nb))
+            group = self._group_function(block, S)
+            for _ in range(nb // S):
+                s, hist = group(s, hist, P, g, r, ca.DM(Wt[:, b:b + S]))
+                b += S
+        for b in range(b, nb):
+            s, hist = self._window_step(block, s, hist, idx, P, g, r, ca.DM(Wt[:, b]))
+        return s
+
+    def cost_function(self, name: str = "pcost", store: str = "buffer") -> ca.Function:
+        """MX function ``(gains[3n], P[p], r[n], wJ[2]) -> (J, itse[n], isco[n])`` for one model's ``P``.
+
+        ``store`` chooses how the past inputs are kept (see :meth:`_chain`; the same numbers).
+        """
+        n = self.n
+        g = ca.MX.sym("gains", 3 * n)
+        P = ca.MX.sym("P", self.n_params)
+        r = ca.MX.sym("r", n)
+        wJ = ca.MX.sym("wJ", 2)
+        sN = self._chain(g, P, r, store)
+        lay = self._frame.state_layout
+        itse, isco = sN[lay["itse"]], sN[lay["isco"]]
+        J = wJ[0] * ca.sum1(itse) + wJ[1] * ca.sum1(isco)
+        return ca.Function(name, [g, P, r, wJ], [J, itse, isco], ["gains", "P", "r", "wJ"],
+                           ["J", "itse", "isco"])
+
+    def gradient_function(self, name: str = "pcost_grad", store: str = "groups") -> ca.Function:
+        """MX function ``(gains, P, r, wJ) -> (J, itse, isco, dJ/dgains)``, the gradient by reverse-mode AD.
+
+        ``store`` as for :meth:`cost_function`.
+        """
+        f = self.cost_function("pcost_inner", store=store)
+        g = ca.MX.sym("gains", 3 * self.n)
+        P = ca.MX.sym("P", self.n_params)
+        r = ca.MX.sym("r", self.n)
+        wJ = ca.MX.sym("wJ", 2)
+        J, itse, isco = f(g, P, r, wJ)
+        return ca.Function(name, [g, P, r, wJ], [J, itse, isco, ca.gradient(J, g)], ["gains", "P", "r", "wJ"],
+                           ["J", "itse", "isco", "grad"])
+
+
+#: Loaded libraries by (structure, which, backend): a second set of one structure reuses them in-process.
+_LIBRARIES: dict = {}
+_LIB_LOCK = threading.Lock()
+
+
+class ParametricCost:
+    """The cost of a set of models, evaluated with one compiled library for the whole set.
+
+    Parameters
+    ----------
+    loop : ParametricLoop or sequence of SampledLoop
+        The set (a sequence is passed to :class:`ParametricLoop`).
+    weights : (float, float)
+        ``(w1, w2)`` of ``J``, the same for every model.
+    setpoints : sequence of float, optional
+        Step sizes per loop, the same for every model; default all ones.
+    backend : {"auto", "compiled", "vm"}
+        As for :class:`~toolkit.loop.problem.Problem`.
+    workers : int, optional
+        Threads for the evaluations; default the number of CPUs.
+
+    Attributes
+    ----------
+    how : str or None
+        How the functions run once built: ``"compiled"``, ``"cached"``, ``"vm"``
+        (``"a+b"`` when the cost and the gradient differ), None before first use.
+    """
+
+    def __init__(self, loop, weights=(1.0, 1.0), setpoints=None, backend: str = "auto",
+                 workers: int | None = None):
+        self.loop = loop if isinstance(loop, ParametricLoop) else ParametricLoop(loop)
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (2,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"weights must be two non-negative numbers (w1, w2), got {weights!r}")
+        n = self.loop.n
+        r = np.ones(n) if setpoints is None else np.asarray(setpoints, dtype=float)
+        if r.shape != (n,) or not np.all(np.isfinite(r)):
+            raise ValueError(f"setpoints must be {n} finite numbers, got {setpoints!r}")
+        if backend not in ("auto", "compiled", "vm"):
+            raise ValueError(f"backend must be 'auto', 'compiled' or 'vm', got {backend!r}")
+        if workers is not None and (isinstance(workers, bool) or not isinstance(workers, numbers.Integral)
+                                    or workers < 1):
+            raise ValueError(f"workers must be a positive int (or None: every CPU), got {workers!r}")
+        self.weights, self.setpoints, self.backend = w, r, backend
+        self.workers = int(workers) if workers else (os.cpu_count() or 1)
+        self.how = None
+        self._maps = {}
+        self._lock = threading.Lock()
+
+    @property
+    def K(self) -> int:
+        """Number of models."""
+        return self.loop.K
+
+    @property
+    def n_gains(self) -> int:
+        return self.loop.n_gains
+
+    def function(self, which: str = "cost") -> ca.Function:
+        """The single-model function (``"cost"`` or ``"grad"``), compiled once per structure and process.
+
+        Parameters
+        ----------
+        which : {"cost", "grad"}
+            :meth:`ParametricLoop.cost_function` or :meth:`ParametricLoop.gradient_function`.
+
+        Returns
+        -------
+        casadi.Function
+            Compiled (from the disk cache when there) unless the backend is ``"vm"``.
+        """
+        if which not in ("cost", "grad"):
+            raise ValueError(f"which must be 'cost' or 'grad', got {which!r}")
+        key = (self.loop.structure, which, self.backend)
+        with _LIB_LOCK:
+            hit = _LIBRARIES.get(key)
+            if hit is None:
+                lp = self.loop
+                f = lp.cost_function() if which == "cost" else lp.gradient_function()
+                how = "vm"
+                if self.backend != "vm":
+                    (f,), how = compile_functions([f])
+                    if self.backend == "compiled" and how == "vm":
+                        raise RuntimeError("backend='compiled' but no C compiler could be used")
+                hit = _LIBRARIES[key] = (f, how)
+                self._record(how)
+            elif self.how is None:
+                self._record("cached" if hit[1] != "vm" else "vm")
+        return hit[0]
+
+    def _record(self, how):
+        self.how = how if self.how in (None, how) else f"{self.how}+{how}"
+
+    def _mapped(self, which: str, count: int):
+        f = self.function(which)
+        nt = max(1, min(self.workers, count))
+        with self._lock:
+            fm = self._maps.get((which, count, nt))
+            if fm is None:
+                fm = f.map(count, "thread", nt) if nt > 1 else f.map(count)
+                self._maps[which, count, nt] = fm
+        return fm
+
+    def _check(self, G) -> np.ndarray:
+        G = np.asarray(G, dtype=float)
+        if G.ndim == 1:
+            G = G[None, :]
+        if G.ndim != 2 or G.shape[1] != self.n_gains:
+            raise ValueError(f"expected an (m, {self.n_gains}) array of gains, got shape {G.shape}")
+        return G
+
+    def costs(self, G) -> np.ndarray:
+        """``J`` of every row of ``G`` on every model: shape ``(m, K)``, in one mapped call.
+
+        Parameters
+        ----------
+        G : array_like, shape (m, 3n) or (3n,)
+            Gain vectors ``(Kp1, Ki1, Kd1, ...)``.
+
+        Returns
+        -------
+        ndarray, shape (m, K)
+            ``J``; non-finite values (and rows with a non-finite gain) are ``inf``.
+        """
+        G = self._check(G)
+        m, K = G.shape[0], self.K
+        if m == 0:
+            return np.zeros((0, K))
+        bad = ~np.all(np.isfinite(G), axis=1)
+        Gs = np.where(bad[:, None], 0.0, G)
+        fm = self._mapped("cost", m * K)
+        # column c = i*K + k: population member i on model k
+        J = np.array(fm(np.repeat(Gs, K, axis=0).T, np.tile(self.loop.params, (m, 1)).T,
+                        self.setpoints, self.weights)[0]).reshape(m, K)
+        return np.where(np.isfinite(J) & ~bad[:, None], J, np.inf)
+
+    def costs_and_gradients(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """``J`` and ``dJ/dgains`` of one gain vector on every model, by reverse-mode AD, in one mapped call.
+
+        Parameters
+        ----------
+        x : array_like, shape (3n,)
+            Gains.
+
+        Returns
+        -------
+        (ndarray (K,), ndarray (K, 3n))
+            Per model ``J`` and its gradient; where either is not finite, ``inf`` and zeros.
+        """
+        g = self._check(x)
+        if g.shape[0] != 1 or not np.all(np.isfinite(g)):
+            raise ValueError(f"expected {self.n_gains} finite gains, got {np.asarray(x).tolist()!r}")
+        K = self.K
+        fm = self._mapped("grad", K)
+        out = fm(np.repeat(g, K, axis=0).T, self.loop.params.T, self.setpoints, self.weights)
+        J = np.array(out[0]).ravel()
+        dJ = np.array(out[3]).T
+        ok = np.isfinite(J) & np.all(np.isfinite(dJ), axis=1)
+        return np.where(ok, J, np.inf), np.where(ok[:, None], dJ, 0.0)
+
+
+def _dot(coefs, xs):
+    acc = 0
+    for c, xv in zip(coefs, xs):
+        if not (isinstance(c, (int, float)) and c == 0):
+            acc = acc + c * xv
+    return acc
