@@ -123,6 +123,8 @@ def cmd_fidelity(args):
 
 
 def cmd_bench(args):
+    if args.ipopt and args.robust:
+        raise UsageError("--ipopt and --robust are two benchmarks: give one")
     if args.ipopt:
         from ..bench.ipopt_solvers import format_ipopt_bench, run_ipopt_bench
         libraries = {"hsllib": args.hsllib} if args.hsllib else {}
@@ -132,6 +134,11 @@ def cmd_bench(args):
         return
     if args.hsllib:
         raise UsageError("--hsllib goes with --ipopt")
+    if args.robust:
+        from ..bench.robust import format_robust_bench, run_robust_bench
+        res = run_robust_bench(plants=args.plants.split(",") if args.plants else None, quick=args.quick)
+        _emit(args, res, format_robust_bench(res))
+        return
     from ..bench.speed import run_bench, format_bench
     res = run_bench(plants=args.plants.split(",") if args.plants else None, quick=args.quick,
                     scaling=not args.no_scaling)
@@ -326,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ipopt", action="store_true",
                    help="instead: the Ipopt polish with each linear solver that loads, from one CA start per plant")
     p.add_argument("--hsllib", metavar="PATH", help="with --ipopt: HSL's library (for ma27, ma57, ...)")
+    p.add_argument("--robust", action="store_true",
+                   help="instead: one compiled cost over 16 models of each plant against 16 nominal evaluations")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -1,0 +1,216 @@
+"""``python -m toolkit bench --robust``: one compiled cost over a set of models against nominal costs.
+
+For each plant, a set of ``K`` models (the nominal plant and ``K - 1`` others
+with every gain and delay multiplied by a factor in ``[1 - rel, 1 + rel]``:
+``"corners"`` of that box, drawn at random, or ``"uniform"`` draws, whose
+delays fall off the step grid) is evaluated, in one process and side by side:
+
+* a population of ``m`` gain vectors on every model, one
+  :meth:`~toolkit.loop.parametric.ParametricCost.costs` call, against ``K``
+  :meth:`~toolkit.loop.problem.Problem.cost_batch` calls of the nominal plant
+  (the same population);
+* the ``K`` models' gradients at one point (the worst-case epigraph's
+  constraint Jacobian), one
+  :meth:`~toolkit.loop.parametric.ParametricCost.costs_and_gradients` call,
+  against ``K`` :meth:`~toolkit.loop.problem.Problem.gradient` calls;
+* the time to the first result of each (building the graph, generating C,
+  compiling it), in a fresh compile cache.
+
+Timings are the best of several repeats. Every model's ``J`` is also checked
+against its own :class:`~toolkit.loop.problem.Problem` (VM) at one point.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+
+import numpy as np
+
+__all__ = ["run_robust_bench", "format_robust_bench", "model_plants"]
+
+
+def _best_pair(a, b, reps: int, inner: int) -> tuple[float, float]:
+    """Best time per call of ``a`` and of ``b``, their repeats interleaved so that load shared by both cancels."""
+    best = [float("inf"), float("inf")]
+    for _ in range(reps):
+        for i, fn in enumerate((a, b)):
+            t0 = time.perf_counter()
+            for _ in range(inner):
+                fn()
+            best[i] = min(best[i], (time.perf_counter() - t0) / inner)
+    return best[0], best[1]
+
+
+def model_plants(plant, K: int, rel: float, kind: str, seed: int = 0) -> list:
+    """The nominal ``plant`` and ``K - 1`` perturbations of every nonzero element's gain and delay.
+
+    Parameters
+    ----------
+    plant : Plant
+        Nominal plant.
+    K : int
+        Number of models, the nominal one included.
+    rel : float
+        Relative size of the perturbation box.
+    kind : {"corners", "uniform"}
+        Factors ``1 +- rel`` (random signs) or uniform in ``[1 - rel, 1 + rel]``.
+    seed : int
+        Seed of the draws.
+
+    Returns
+    -------
+    list of Plant
+        ``K`` plants, the nominal first.
+    """
+    from ..analysis.robustness import perturbed_plant
+    if kind not in ("corners", "uniform"):
+        raise ValueError(f"kind must be 'corners' or 'uniform', got {kind!r}")
+    rng = np.random.default_rng(seed)
+    n, m = plant.shape
+    keys = [(i, j, what) for i in range(n) for j in range(m) if not plant[i, j].is_zero
+            for what in ("gain", "delay") if what == "gain" or plant[i, j].delay > 0]
+    out = [plant]
+    for _ in range(K - 1):
+        if kind == "corners":
+            f = 1 + rel * rng.choice([-1.0, 1.0], size=len(keys))
+        else:
+            f = 1 + rel * rng.uniform(-1.0, 1.0, size=len(keys))
+        out.append(perturbed_plant(plant, dict(zip(keys, f))))
+    return out
+
+
+def bench_plant(key: str, K: int = 16, m: int = 32, rel: float = 0.2, kind: str = "corners",
+                quick: bool = False) -> dict:
+    """One plant's row of :func:`run_robust_bench` (see there)."""
+    from ..loop.parametric import ParametricCost, ParametricLoop
+    from ..loop.problem import Problem
+    from ..plants.paper import GAINS
+
+    p = Problem(key)
+    name = p.plant.key or p.plant.name
+    g = np.asarray(GAINS[name]["ca"]) if name in GAINS else np.tile([0.1, 0.01, 0.0], p.n)
+    probs = [Problem(pl, step=p.step, horizon=p.horizon) for pl in model_plants(p.plant, K, rel, kind)]
+    t0 = time.perf_counter()
+    p.cost(g)
+    t_nominal_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pc = ParametricCost(ParametricLoop([q.loop for q in probs]))
+    pc.costs(g)
+    t_param_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    p.gradient(g)
+    t_nominal_grad_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pc.costs_and_gradients(g)
+    t_param_grad_compile = time.perf_counter() - t0
+
+    G = np.tile(g, (m, 1)) * (1 + 1e-3 * np.random.default_rng(0).standard_normal((m, p.n_gains)))
+    reps = 3 if quick else 7
+    p.cost_batch(G)
+    pc.costs(G)
+    t_nom, t_par = _best_pair(lambda: [p.cost_batch(G) for _ in range(K)], lambda: pc.costs(G), reps, 1)
+    inner = 1 if quick else 3
+    t_nom_g, t_par_g = _best_pair(lambda: [p.gradient(g) for _ in range(K)],
+                                  lambda: pc.costs_and_gradients(g), reps, inner)
+    pc1 = ParametricCost(pc.loop, workers=1)  # the same library, one thread: like for like with the serial calls
+    pc1.costs_and_gradients(g)
+    _, t_par_g1 = _best_pair(lambda: None, lambda: pc1.costs_and_gradients(g), reps, inner)
+    # every model's J at the CA gains against its own Problem (a fresh VM build per model)
+    J = pc.costs(g)[0]
+    ref = np.array([Problem(q.plant, step=p.step, horizon=p.horizon, backend="vm").cost(g) for q in probs])
+    return {"plant": name, "step": p.step, "steps": p.loop.N, "K": K, "m": m, "kind": kind, "rel": rel,
+            "block_nominal": p.loop.L, "block_parametric": pc.loop.L, "params": pc.loop.n_params,
+            "eval_nominal_s": t_nom, "eval_parametric_s": t_par, "eval_ratio": t_par / t_nom,
+            "grad_nominal_s": t_nom_g, "grad_parametric_s": t_par_g, "grad_ratio": t_par_g / t_nom_g,
+            "grad_parametric_1thread_s": t_par_g1, "grad_ratio_1thread": t_par_g1 / t_nom_g,
+            "compile_nominal_s": t_nominal_compile, "compile_parametric_s": t_param_compile,
+            "compile_ratio": t_param_compile / t_nominal_compile,
+            "grad_compile_nominal_s": t_nominal_grad_compile, "grad_compile_parametric_s": t_param_grad_compile,
+            "max_rel_diff_J": float(np.max(np.abs(J / ref - 1))), "how": pc.how}
+
+
+def run_robust_bench(plants=None, K: int = 16, m: int = 32, rel: float = 0.2, kinds=("corners", "uniform"),
+                     quick: bool = False) -> dict:
+    """Time ``K`` models' costs and gradients by one parametric library against ``K`` nominal ones.
+
+    Parameters
+    ----------
+    plants : sequence of str, optional
+        Plants (default the paper's four).
+    K : int
+        Models per set, the nominal one included.
+    m : int
+        Population size of the cost comparison.
+    rel : float
+        Relative size of the perturbations of gains and delays.
+    kinds : sequence of {"corners", "uniform"}
+        Which sets to time (see :func:`model_plants`).
+    quick : bool
+        Fewer repeats.
+
+    Returns
+    -------
+    dict
+        ``cpus`` and ``rows`` (one per plant and kind: times, ratios, compile
+        times, and ``max_rel_diff_J`` against each model's own Problem).
+
+    Notes
+    -----
+    Runs in a fresh temporary compile cache (``$TOOLKIT_CACHE``, restored
+    afterwards), so that the compile times are real compiles.
+    """
+    from ..plants.registry import PAPER_PLANTS
+    old = os.environ.get("TOOLKIT_CACHE")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="toolkit-robust-bench-") as tmp:
+        os.environ["TOOLKIT_CACHE"] = tmp
+        try:
+            for key in plants or PAPER_PLANTS:
+                for kind in kinds:
+                    rows.append(bench_plant(key, K, m, rel, kind, quick))
+        finally:
+            if old is None:
+                os.environ.pop("TOOLKIT_CACHE", None)
+            else:
+                os.environ["TOOLKIT_CACHE"] = old
+    return {"cpus": os.cpu_count(), "rows": rows}
+
+
+def format_robust_bench(res: dict) -> str:
+    """The table of :func:`run_robust_bench`.
+
+    Parameters
+    ----------
+    res : dict
+        Its result.
+
+    Returns
+    -------
+    str
+        One line per plant and set, the ratios against the nominal runs side by side.
+    """
+    rows = res["rows"]
+    if not rows:
+        return "no plants"
+    r0 = rows[0]
+    lines = [f"K = {r0['K']} models (nominal + {r0['K'] - 1} with gains and delays x [1 - {r0['rel']:g}, "
+             f"1 + {r0['rel']:g}]), population m = {r0['m']}, {res['cpus']} CPUs; one parametric library "
+             f"against K nominal calls",
+             f"{'plant':5} {'set':8} {'steps':>6} {'L nom/par':>9} {'eval nom s':>10} {'eval par s':>10} "
+             f"{'ratio':>6} {'grad nom s':>10} {'grad par s':>10} {'ratio':>6} {'1 thr':>6} "
+             f"{'compile nom s':>13} {'par s':>6} {'ratio':>6} {'|dJ/J| vs Problem':>17}"]
+    for r in rows:
+        lines.append(f"{r['plant']:5} {r['kind']:8} {r['steps']:6d} {r['block_nominal']:4d}/{r['block_parametric']:<4d} "
+                     f"{r['eval_nominal_s']:10.4f} {r['eval_parametric_s']:10.4f} {r['eval_ratio']:6.2f} "
+                     f"{r['grad_nominal_s']:10.4f} {r['grad_parametric_s']:10.4f} {r['grad_ratio']:6.2f} "
+                     f"{r['grad_ratio_1thread']:6.2f} "
+                     f"{r['compile_nominal_s']:13.1f} {r['compile_parametric_s']:6.1f} {r['compile_ratio']:6.2f} "
+                     f"{r['max_rel_diff_J']:17.1e}")
+    worst = max(r["eval_ratio"] for r in rows)
+    lines.append(f"largest cost-evaluation ratio: {worst:.2f} (target <= 1.2)")
+    lines.append(f"eval: K nominal cost_batch calls against one costs call, both on {res['cpus']} threads; grad: K "
+                 "serial Problem.gradient calls against one costs_and_gradients call (threads; '1 thr': on one); "
+                 "compile: time to the cost's first result (graph, C, gcc) in a fresh cache")
+    return "\n".join(lines)
