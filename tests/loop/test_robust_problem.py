@@ -83,3 +83,20 @@ def test_bad_arguments(wb_set):
     with pytest.raises(ValueError, match="model must be an index in 0..2"):
         rp.simulate(X_WB, model=3)
     assert math.isfinite(rp.simulate(X_WB, model=2).J)
+
+
+def test_one_library_for_the_set_and_its_cost_function(rp, wb_set):
+    assert rp.evaluator == "parametric"
+    J = rp.model_costs(X_WB)
+    assert rp.how in ("compiled", "cached")
+    f = rp.model_cost_function()
+    np.testing.assert_allclose(np.array(f(X_WB)).ravel(), J, rtol=1e-12)
+    # a set of other structure (here an element of another order) is evaluated model by model, the same J
+    from toolkit import Element, Plant, load_plant
+    wb = load_plant("WB")
+    two = Plant(((Element.from_lags(12.8, [16.7, 1.0], [], 1.0), wb[0, 1]), wb.elements[1]), name="WB2",
+                horizon=100.0)
+    mixed = RobustProblem(ModelSet.from_plants(wb, [two]), backend="vm")
+    assert mixed.evaluator.startswith("per-model: element (1,1) has order 2")
+    np.testing.assert_allclose(mixed.model_costs(X_WB), [Problem(p, step=mixed.step, backend="vm").cost(X_WB)
+                                                          for p in (wb, two)], rtol=1e-12)

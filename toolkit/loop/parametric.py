@@ -545,9 +545,9 @@ class ParametricCost:
     def _record(self, how):
         self.how = how if self.how in (None, how) else f"{self.how}+{how}"
 
-    def _mapped(self, which: str, count: int):
+    def _mapped(self, which: str, count: int, workers: int | None = None):
         f = self.function(which)
-        nt = max(1, min(self.workers, count))
+        nt = max(1, min(workers or self.workers, count))
         with self._lock:
             fm = self._maps.get((which, count, nt))
             if fm is None:
@@ -563,13 +563,15 @@ class ParametricCost:
             raise ValueError(f"expected an (m, {self.n_gains}) array of gains, got shape {G.shape}")
         return G
 
-    def costs(self, G) -> np.ndarray:
+    def costs(self, G, workers: int | None = None) -> np.ndarray:
         """``J`` of every row of ``G`` on every model: shape ``(m, K)``, in one mapped call.
 
         Parameters
         ----------
         G : array_like, shape (m, 3n) or (3n,)
             Gain vectors ``(Kp1, Ki1, Kd1, ...)``.
+        workers : int, optional
+            Threads for this call (default the evaluator's).
 
         Returns
         -------
@@ -582,19 +584,21 @@ class ParametricCost:
             return np.zeros((0, K))
         bad = ~np.all(np.isfinite(G), axis=1)
         Gs = np.where(bad[:, None], 0.0, G)
-        fm = self._mapped("cost", m * K)
+        fm = self._mapped("cost", m * K, workers)
         # column c = i*K + k: population member i on model k
         J = np.array(fm(np.repeat(Gs, K, axis=0).T, np.tile(self.loop.params, (m, 1)).T,
                         self.setpoints, self.weights)[0]).reshape(m, K)
         return np.where(np.isfinite(J) & ~bad[:, None], J, np.inf)
 
-    def costs_and_gradients(self, x) -> tuple[np.ndarray, np.ndarray]:
+    def costs_and_gradients(self, x, workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``J`` and ``dJ/dgains`` of one gain vector on every model, by reverse-mode AD, in one mapped call.
 
         Parameters
         ----------
         x : array_like, shape (3n,)
             Gains.
+        workers : int, optional
+            Threads for this call (default the evaluator's).
 
         Returns
         -------
@@ -605,7 +609,7 @@ class ParametricCost:
         if g.shape[0] != 1 or not np.all(np.isfinite(g)):
             raise ValueError(f"expected {self.n_gains} finite gains, got {np.asarray(x).tolist()!r}")
         K = self.K
-        fm = self._mapped("grad", K)
+        fm = self._mapped("grad", K, workers)
         out = fm(np.repeat(g, K, axis=0).T, self.loop.params.T, self.setpoints, self.weights)
         J = np.array(out[0]).ravel()
         dJ = np.array(out[3]).T

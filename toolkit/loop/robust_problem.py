@@ -8,6 +8,14 @@ gains count as stabilizing only if they stabilize every model
 (:meth:`RobustProblem.stable_on_all`, which :func:`toolkit.is_stable` and the
 optimizers' stability guard call).
 
+The models are evaluated by one compiled library for the whole set
+(:class:`~toolkit.loop.parametric.ParametricCost`: every model's numbers are
+an input, so the set costs one compile, shared by every set of the same
+structure). A set that is not one structure (an explicit list with elements
+of other orders, a delay that falls under two steps in one model) is
+evaluated model by model, each model its own :class:`~toolkit.Problem`;
+:attr:`RobustProblem.evaluator` says which, and why.
+
 A :class:`RobustProblem` has the face of a :class:`~toolkit.Problem` (``cost``,
 ``cost_batch``, ``gradient``, ``bounds``, ``n_gains``, ``check_gains``, ``plant``
 and ``loop`` of the nominal model), so every optimizer, :func:`toolkit.tune` and
@@ -25,6 +33,7 @@ import numpy as np
 
 from ..plants.model_set import ModelSet
 from .graph import SampledLoop
+from .parametric import ParametricCost, ParametricLoop
 from .problem import Problem
 
 __all__ = ["RobustProblem", "AGGREGATES"]
@@ -66,6 +75,8 @@ class RobustProblem:
         Number of models.
     loops : tuple of SampledLoop
         Each model's sampled loop (the stability verdicts use them).
+    evaluator : str
+        ``"parametric"`` (one library for the set) or ``"per-model: <why>"``.
 
     Raises
     ------
@@ -89,16 +100,23 @@ class RobustProblem:
         self.loops = (nom.loop,) + tuple(
             SampledLoop(p.paired(models.pairing), nom.step, nom.horizon, nom.loop.derivative_filter)
             for p in models.plants[1:])
+        try:
+            self._set_loop = ParametricLoop(self.loops)
+            self.evaluator = "parametric"
+        except ValueError as exc:  # not one structure: every model its own Problem
+            self._set_loop = None
+            self.evaluator = f"per-model: {exc}"
         self._lock = threading.Lock()
         self._reset()
 
     def _reset(self):
         self._problems = None
+        self._set_cost = None
         self._order = list(range(self.K))
 
     def __getstate__(self):
         d = self.__dict__.copy()
-        for k in ("_problems", "_lock"):
+        for k in ("_problems", "_set_cost", "_lock"):
             d.pop(k, None)
         return d
 
@@ -106,6 +124,7 @@ class RobustProblem:
         self.__dict__.update(d)
         self._lock = threading.Lock()
         self._problems = None
+        self._set_cost = None
 
     # ------------------------------------------------------------------ the Problem face
     @property
@@ -158,6 +177,9 @@ class RobustProblem:
 
     @property
     def how(self):
+        """How the models' costs run (``"compiled"``, ``"cached"``, ``"vm"``), None before first use."""
+        if self._set_loop is not None:
+            return None if self._set_cost is None else self._set_cost.how
         return self.nominal.how
 
     def __repr__(self):
@@ -169,6 +191,17 @@ class RobustProblem:
         return self.nominal.check_gains(gains)
 
     # ------------------------------------------------------------------ per-model evaluation
+    def _parametric(self) -> ParametricCost | None:
+        """The set's one-library evaluator, or None for a set evaluated model by model."""
+        if self._set_loop is None:
+            return None
+        with self._lock:
+            if self._set_cost is None:
+                nom = self.nominal
+                self._set_cost = ParametricCost(self._set_loop, weights=nom.weights, setpoints=nom.setpoints,
+                                                backend=nom.backend, workers=nom.workers)
+            return self._set_cost
+
     def _model_problems(self) -> list[Problem]:
         # One Problem per model (each its own compiled library, cached on disk by graph).
         with self._lock:
@@ -199,6 +232,9 @@ class RobustProblem:
         G = np.asarray(G, dtype=float)
         if G.ndim != 2 or G.shape[1] != self.n_gains:
             raise ValueError(f"expected an (m, {self.n_gains}) array of gains, got shape {G.shape}")
+        pc = self._parametric()
+        if pc is not None:
+            return pc.costs(G, workers=workers)
         return np.column_stack([p.cost_batch(G, workers=workers) for p in self._model_problems()]) \
             if G.shape[0] else np.zeros((0, self.K))
 
@@ -235,6 +271,9 @@ class RobustProblem:
         A model whose J is not finite gets ``inf`` and a zero row.
         """
         g = self.check_gains(gains)
+        pc = self._parametric()
+        if pc is not None:
+            return pc.costs_and_gradients(g)
         out = [p.gradient(g) for p in self._model_problems()]
         return np.array([J for J, _ in out]), np.vstack([dJ for _, dJ in out])
 
@@ -251,10 +290,15 @@ class RobustProblem:
     def model_cost_function(self) -> ca.Function:
         """CasADi function ``gains (3n) -> J (K)`` of every model, differentiable (for the Ipopt polish).
 
-        Built from each model's MX cost graph (CasADi VM, not compiled).
+        Built from the set's parametric MX graph mapped over the models' parameters (or, for a set
+        evaluated model by model, from each model's MX cost graph); CasADi VM, not compiled.
         """
         g = ca.MX.sym("gains", self.n_gains)
         r, w = ca.DM(self.setpoints), ca.DM(self.weights)
+        if self._set_loop is not None:
+            F = self._set_loop.cost_function("set_cost").map(self.K)
+            J = F(ca.repmat(g, 1, self.K), ca.DM(self._set_loop.params.T), r, w)[0]
+            return ca.Function("model_costs", [g], [J.T], ["gains"], ["J"])
         Js = [loop.cost_function(f"model{k}_cost")(g, r, w)[0] for k, loop in enumerate(self.loops)]
         return ca.Function("model_costs", [g], [ca.vertcat(*Js)], ["gains"], ["J"])
 
