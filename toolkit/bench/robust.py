@@ -1,23 +1,28 @@
 """``python -m toolkit bench --robust``: one compiled cost over a set of models against nominal costs.
 
-For each plant, a set of ``K`` models (the nominal plant and ``K - 1`` others
-with every gain and delay multiplied by a factor in ``[1 - rel, 1 + rel]``:
-``"corners"`` of that box, drawn at random, or ``"uniform"`` draws, whose
-delays fall off the step grid) is evaluated, in one process and side by side:
+For each plant, a set of ``K`` models (the nominal plant and ``K - 1``
+stabilizable models of a :class:`~toolkit.plants.model_set.ModelSet` box of
+``+-rel`` on every gain and delay: random ``"corners"``, whose delays stay on the
+step grid, or a Latin hypercube, ``"lhs"``, whose delays fall off it) is
+evaluated by a :class:`~toolkit.loop.robust_problem.RobustProblem` (one
+parametric library for the set), in one process and side by side with the
+nominal :class:`~toolkit.loop.problem.Problem`:
 
 * a population of ``m`` gain vectors on every model, one
-  :meth:`~toolkit.loop.parametric.ParametricCost.costs` call, against ``K``
+  :meth:`~toolkit.loop.robust_problem.RobustProblem.costs` call, against ``K``
   :meth:`~toolkit.loop.problem.Problem.cost_batch` calls of the nominal plant
   (the same population);
 * the ``K`` models' gradients at one point (the worst-case epigraph's
   constraint Jacobian), one
-  :meth:`~toolkit.loop.parametric.ParametricCost.costs_and_gradients` call,
-  against ``K`` :meth:`~toolkit.loop.problem.Problem.gradient` calls;
+  :meth:`~toolkit.loop.robust_problem.RobustProblem.model_gradients` call
+  (and the same library on one thread), against ``K``
+  :meth:`~toolkit.loop.problem.Problem.gradient` calls;
 * the time to the first result of each (building the graph, generating C,
-  compiling it), in a fresh compile cache.
+  compiling it), each row in a fresh compile cache.
 
-Timings are the best of several repeats. Every model's ``J`` is also checked
-against its own :class:`~toolkit.loop.problem.Problem` (VM) at one point.
+Timings are the best of several repeats, the two sides' repeats interleaved.
+Every model's ``J`` is also checked against its own
+:class:`~toolkit.loop.problem.Problem` (VM) at one point.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import time
 
 import numpy as np
 
-__all__ = ["run_robust_bench", "format_robust_bench", "model_plants"]
+__all__ = ["run_robust_bench", "format_robust_bench"]
 
 
 def _best_pair(a, b, reps: int, inner: int) -> tuple[float, float]:
@@ -43,83 +48,52 @@ def _best_pair(a, b, reps: int, inner: int) -> tuple[float, float]:
     return best[0], best[1]
 
 
-def model_plants(plant, K: int, rel: float, kind: str, seed: int = 0) -> list:
-    """The nominal ``plant`` and ``K - 1`` perturbations of every nonzero element's gain and delay.
-
-    Parameters
-    ----------
-    plant : Plant
-        Nominal plant.
-    K : int
-        Number of models, the nominal one included.
-    rel : float
-        Relative size of the perturbation box.
-    kind : {"corners", "uniform"}
-        Factors ``1 +- rel`` (random signs) or uniform in ``[1 - rel, 1 + rel]``.
-    seed : int
-        Seed of the draws.
-
-    Returns
-    -------
-    list of Plant
-        ``K`` plants, the nominal first.
-    """
-    from ..analysis.robustness import perturbed_plant
-    if kind not in ("corners", "uniform"):
-        raise ValueError(f"kind must be 'corners' or 'uniform', got {kind!r}")
-    rng = np.random.default_rng(seed)
-    n, m = plant.shape
-    keys = [(i, j, what) for i in range(n) for j in range(m) if not plant[i, j].is_zero
-            for what in ("gain", "delay") if what == "gain" or plant[i, j].delay > 0]
-    out = [plant]
-    for _ in range(K - 1):
-        if kind == "corners":
-            f = 1 + rel * rng.choice([-1.0, 1.0], size=len(keys))
-        else:
-            f = 1 + rel * rng.uniform(-1.0, 1.0, size=len(keys))
-        out.append(perturbed_plant(plant, dict(zip(keys, f))))
-    return out
-
-
 def bench_plant(key: str, K: int = 16, m: int = 32, rel: float = 0.2, kind: str = "corners",
                 quick: bool = False) -> dict:
-    """One plant's row of :func:`run_robust_bench` (see there)."""
+    """One plant's row of :func:`run_robust_bench` (see there), in the current compile cache."""
     from ..loop.parametric import ParametricCost, ParametricLoop
     from ..loop.problem import Problem
+    from ..loop.robust_problem import RobustProblem
+    from ..plants.model_set import ModelSet
     from ..plants.paper import GAINS
 
     p = Problem(key)
     name = p.plant.key or p.plant.name
     g = np.asarray(GAINS[name]["ca"]) if name in GAINS else np.tile([0.1, 0.01, 0.0], p.n)
-    probs = [Problem(pl, step=p.step, horizon=p.horizon) for pl in model_plants(p.plant, K, rel, kind)]
+    # draw more than K - 1: the models no controller stabilizes are left out of a ModelSet
+    drawn = ModelSet.box(p.plant, rel, ("gain", "delay"), sample=kind, n=3 * (K - 1), seed=0)
+    models = ModelSet.from_plants(p.plant, drawn.plants[1:K])
+    rp = RobustProblem(models, step=p.step, horizon=p.horizon)
+    if rp.evaluator != "parametric":
+        raise ValueError(f"{name}: the set is evaluated model by model ({rp.evaluator})")
     t0 = time.perf_counter()
     p.cost(g)
     t_nominal_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pc = ParametricCost(ParametricLoop([q.loop for q in probs]))
-    pc.costs(g)
+    rp.costs(g[None, :])
     t_param_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
     p.gradient(g)
     t_nominal_grad_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pc.costs_and_gradients(g)
+    rp.model_gradients(g)
     t_param_grad_compile = time.perf_counter() - t0
+    K = rp.K
+    pc = ParametricCost(ParametricLoop(rp.loops))
 
     G = np.tile(g, (m, 1)) * (1 + 1e-3 * np.random.default_rng(0).standard_normal((m, p.n_gains)))
-    reps = 3 if quick else 7
+    reps = 3 if quick else 9
     p.cost_batch(G)
-    pc.costs(G)
-    t_nom, t_par = _best_pair(lambda: [p.cost_batch(G) for _ in range(K)], lambda: pc.costs(G), reps, 1)
+    rp.costs(G)
+    t_nom, t_par = _best_pair(lambda: [p.cost_batch(G) for _ in range(K)], lambda: rp.costs(G), reps, 1)
     inner = 1 if quick else 3
     t_nom_g, t_par_g = _best_pair(lambda: [p.gradient(g) for _ in range(K)],
-                                  lambda: pc.costs_and_gradients(g), reps, inner)
-    pc1 = ParametricCost(pc.loop, workers=1)  # the same library, one thread: like for like with the serial calls
-    pc1.costs_and_gradients(g)
-    _, t_par_g1 = _best_pair(lambda: None, lambda: pc1.costs_and_gradients(g), reps, inner)
+                                  lambda: rp.model_gradients(g), reps, inner)
+    # the same library on one thread: like for like with the serial gradient calls
+    t_par_g1 = _best_pair(lambda: None, lambda: pc.costs_and_gradients(g, workers=1), reps, inner)[1]
     # every model's J at the CA gains against its own Problem (a fresh VM build per model)
-    J = pc.costs(g)[0]
-    ref = np.array([Problem(q.plant, step=p.step, horizon=p.horizon, backend="vm").cost(g) for q in probs])
+    J = rp.model_costs(g)
+    ref = np.array([Problem(q.plant, step=p.step, horizon=p.horizon, backend="vm").cost(g) for q in rp.loops])
     return {"plant": name, "step": p.step, "steps": p.loop.N, "K": K, "m": m, "kind": kind, "rel": rel,
             "block_nominal": p.loop.L, "block_parametric": pc.loop.L, "params": pc.loop.n_params,
             "eval_nominal_s": t_nom, "eval_parametric_s": t_par, "eval_ratio": t_par / t_nom,
@@ -128,10 +102,10 @@ def bench_plant(key: str, K: int = 16, m: int = 32, rel: float = 0.2, kind: str 
             "compile_nominal_s": t_nominal_compile, "compile_parametric_s": t_param_compile,
             "compile_ratio": t_param_compile / t_nominal_compile,
             "grad_compile_nominal_s": t_nominal_grad_compile, "grad_compile_parametric_s": t_param_grad_compile,
-            "max_rel_diff_J": float(np.max(np.abs(J / ref - 1))), "how": pc.how}
+            "max_rel_diff_J": float(np.max(np.abs(J / ref - 1))), "how": rp.how}
 
 
-def run_robust_bench(plants=None, K: int = 16, m: int = 32, rel: float = 0.2, kinds=("corners", "uniform"),
+def run_robust_bench(plants=None, K: int = 16, m: int = 32, rel: float = 0.2, kinds=("corners", "lhs"),
                      quick: bool = False) -> dict:
     """Time ``K`` models' costs and gradients by one parametric library against ``K`` nominal ones.
 
@@ -145,8 +119,8 @@ def run_robust_bench(plants=None, K: int = 16, m: int = 32, rel: float = 0.2, ki
         Population size of the cost comparison.
     rel : float
         Relative size of the perturbations of gains and delays.
-    kinds : sequence of {"corners", "uniform"}
-        Which sets to time (see :func:`model_plants`).
+    kinds : sequence of {"corners", "lhs"}
+        Which sets to time: random corners of the box, or a Latin-hypercube sample of it.
     quick : bool
         Fewer repeats.
 
@@ -158,23 +132,23 @@ def run_robust_bench(plants=None, K: int = 16, m: int = 32, rel: float = 0.2, ki
 
     Notes
     -----
-    Runs in a fresh temporary compile cache (``$TOOLKIT_CACHE``, restored
-    afterwards), so that the compile times are real compiles.
+    Each row runs in a fresh temporary compile cache (``$TOOLKIT_CACHE``,
+    restored afterwards), so that the compile times are real compiles.
     """
     from ..plants.registry import PAPER_PLANTS
     old = os.environ.get("TOOLKIT_CACHE")
     rows = []
-    with tempfile.TemporaryDirectory(prefix="toolkit-robust-bench-") as tmp:
-        os.environ["TOOLKIT_CACHE"] = tmp
-        try:
-            for key in plants or PAPER_PLANTS:
-                for kind in kinds:
+    try:
+        for key in plants or PAPER_PLANTS:
+            for kind in kinds:
+                with tempfile.TemporaryDirectory(prefix="toolkit-robust-bench-") as tmp:
+                    os.environ["TOOLKIT_CACHE"] = tmp
                     rows.append(bench_plant(key, K, m, rel, kind, quick))
-        finally:
-            if old is None:
-                os.environ.pop("TOOLKIT_CACHE", None)
-            else:
-                os.environ["TOOLKIT_CACHE"] = old
+    finally:
+        if old is None:
+            os.environ.pop("TOOLKIT_CACHE", None)
+        else:
+            os.environ["TOOLKIT_CACHE"] = old
     return {"cpus": os.cpu_count(), "rows": rows}
 
 
@@ -195,8 +169,8 @@ def format_robust_bench(res: dict) -> str:
     if not rows:
         return "no plants"
     r0 = rows[0]
-    lines = [f"K = {r0['K']} models (nominal + {r0['K'] - 1} with gains and delays x [1 - {r0['rel']:g}, "
-             f"1 + {r0['rel']:g}]), population m = {r0['m']}, {res['cpus']} CPUs; one parametric library "
+    lines = [f"K = {r0['K']} models (nominal + {r0['K'] - 1} stabilizable ones of the box +-{r0['rel']:g} on gains "
+             f"and delays), population m = {r0['m']}, {res['cpus']} CPUs; one parametric library (RobustProblem) "
              f"against K nominal calls",
              f"{'plant':5} {'set':8} {'steps':>6} {'L nom/par':>9} {'eval nom s':>10} {'eval par s':>10} "
              f"{'ratio':>6} {'grad nom s':>10} {'grad par s':>10} {'ratio':>6} {'1 thr':>6} "
