@@ -159,8 +159,6 @@ def test_one_compile_serves_two_sets_of_one_structure(tmp_path, monkeypatch, pap
      "element (1,2) is zero"),
     (lambda pl, h: SampledLoop(Plant(((Element.from_lags(12.8, [16.7, 1.0], [], 1.0), pl[0, 1]), pl.elements[1]),
                                      horizon=100.0), h, 20.0), "element (1,1) has order 2"),
-    (lambda pl, h: SampledLoop(Plant(((Element.from_lags(12.8, [16.7], [], 0.01), pl[0, 1]), pl.elements[1]),
-                                     horizon=100.0), h, 20.0), "element (1,1): its delay is under one step"),
 ])
 def test_mixed_structures_are_refused_in_one_line(change, words):
     pl = toolkit.load_plant("WB")
@@ -171,18 +169,38 @@ def test_mixed_structures_are_refused_in_one_line(change, words):
     assert words in msg and "\n" not in msg
 
 
+def test_short_and_crossing_delays_are_tapped(paper_gains):
+    """Delays of one step, under one step, and crossing from under a step to many: tapped, the same J."""
+    wb = toolkit.load_plant("WB")
+    h, T = 0.05, 20.0
+
+    def with_11(delay):
+        return Plant(((Element.from_lags(12.8, [16.7], [], delay), wb[0, 1]), wb.elements[1]), horizon=100.0)
+    plants = [with_11(dl) for dl in (0.07, 0.0, 0.03, 0.05, 0.6)]
+    loops = [SampledLoop(pl, h, T) for pl in plants]
+    pl = ParametricLoop(loops)
+    lay = {x.key: x for x in pl._layout}
+    assert not lay[0, 0].gathered and lay[1, 0].gathered
+    g = paper_gains["WB"]["ca"]
+    pc = ParametricCost(pl, backend="vm")
+    ref = [toolkit.Problem(p, step=h, horizon=T, backend="vm").cost(g) for p in plants]
+    np.testing.assert_allclose(pc.costs(g)[0], ref, rtol=1e-12)
+    # a block longer than the 1.0 delay (20 steps) allows gathering: that element is tapped instead
+    loop = SampledLoop(wb, h, T)
+    long = ParametricLoop([loop], block=40)
+    assert long.L == 40 and not {x.key: x for x in long._layout}[0, 0].gathered
+    assert ParametricLoop([loop]).L <= 19
+    J = ParametricCost(long, backend="vm").costs(g)[0, 0]
+    assert J == pytest.approx(toolkit.Problem(wb, step=h, horizon=T, backend="vm").cost(g), rel=1e-12)
+
+
 def test_bad_input_is_refused():
     pl = toolkit.load_plant("WB")
-    short = Plant(((Element.from_lags(12.8, [16.7], [], 0.07), pl[0, 1]), pl.elements[1]), horizon=100.0)
-    with pytest.raises(ValueError, match="between one and two steps"):
-        ParametricLoop([SampledLoop(short, 0.05, 20.0)])
     with pytest.raises(ValueError, match="at least one model"):
         ParametricLoop([])
     loop = SampledLoop(pl, 0.05, 20.0)
-    with pytest.raises(ValueError, match="longer than the shortest delay allows"):
-        ParametricLoop([loop], block=40)  # the 1.0 delay is 20 steps: at most 19
-    assert ParametricLoop([loop], block=19).L == 19
-    assert ParametricLoop([loop]).L <= 19
+    with pytest.raises(ValueError, match="block must be a positive int"):
+        ParametricLoop([loop], block=0)
     pc = ParametricCost([loop], backend="vm")
     with pytest.raises(ValueError, match=r"\(m, 6\)"):
         pc.costs(np.zeros((2, 5)))

@@ -8,26 +8,31 @@ model), so one library serves every set of the same :attr:`~ParametricLoop.struc
 
 Formulation
 -----------
-Every element with a delay of at least one step reads, at node ``k``, four
-delayed one-sided inputs, its *slots*::
+An element whose lags ``d`` (its delay in whole steps, :func:`~toolkit.loop.sampling.split_delay`)
+are long over the whole set is *gathered*: at node ``k`` it reads four delayed
+one-sided inputs, its *slots*::
 
-    a = u+[k-d-1],  b = u+[k-d],  c = u-[k-d],  dd = u-[k-d+1]      (d = its lag, in P)
+    a = u+[k-d-1],  b = u+[k-d],  c = u-[k-d],  dd = u-[k-d+1]      (d in P)
 
-(the terms of :func:`~toolkit.loop.sampling.discretize`, whatever ``eps``), and
-an element with a delay under one step reads ``u+[k-1]`` and ``u+[k]`` as in
-the nominal graph. Per element, ``P`` holds ``d``, ``Phi``, the slot
-coefficients of the state update, ``C``, ``CA`` and the slot coefficients of
-``y+-`` (``D v+-``) and of ``dy/dt+-`` (``CB v+- + D s+-``). A coefficient that
-is zero in every model of the set is left out of ``P`` and of the arithmetic
-(the zero pattern is part of the structure), so a set of models on the step
-grid costs the nominal graph's arithmetic per step.
+(the terms of :func:`~toolkit.loop.sampling.discretize`, whatever ``eps``). Any
+other element (a delay under :data:`GATHER_MIN` steps, under one step, or
+crossing between) is *tapped*: it reads, at constant lags as the nominal graph
+does, every ``(sign, lag)`` some model of the set uses. Per element, ``P``
+holds ``d`` (gathered), ``Phi``, the slot or tap coefficients of the state
+update, ``C``, ``CA`` and the coefficients of ``y+-`` (``D v+-``) and of
+``dy/dt+-`` (``CB v+- + D s+-``). A coefficient that is zero in every model of
+the set is left out of ``P`` and of the arithmetic (the zero pattern is part
+of the structure), so a set of models on the step grid costs about the
+nominal graph's arithmetic per step.
 
-The block length ``L`` is at most the smallest ``d - 1`` of any delayed
-element over the set, so that inside a block every delayed read predates the
-block. The MX chain keeps, per plant input and side, the last ``W_j`` inputs
-(``W_j`` = the set's largest ``d + 1`` on input ``j``) and, per block, gathers
-each element's ``2 (L + 1)`` delayed inputs from it with indices computed from
-the lags in ``P`` (an MX index, which CasADi generates as C and differentiates).
+The block length ``L`` is at most the smallest ``d - 1`` of any gathered
+element over the set, so that inside a block every gathered read predates the
+block. The cost's MX chain writes every input, block by block and in place,
+into one buffer that is never shifted, and per block gathers each gathered
+element's ``2 (L + 1)`` delayed inputs from it with indices computed from the
+lags in ``P`` (an MX index, which CasADi generates as C and differentiates)
+and the tapped elements' recent inputs at constant indices. The gradient keeps
+only a window of the last ``W_j`` inputs (see :meth:`ParametricLoop._chain`).
 """
 
 from __future__ import annotations
@@ -48,23 +53,29 @@ from .sampling import MINUS, PLUS
 
 __all__ = ["ParametricLoop", "ParametricCost"]
 
-#: Coefficient arrays of an element, in the order they sit in ``P``.
-_DELAYED_SLOTS = 4   # a = u+[k-d-1], b = u+[k-d], c = u-[k-d], dd = u-[k-d+1]
-_INSTANT_SLOTS = 2   # u+[k-1], u+[k] (the state update only; the outputs read u+[k-1])
+#: An element is *gathered* (its delayed inputs read by index at the lag in P) when the
+#: shortest of its lags over the set, less one, is at least this and at least the block
+#: length; else it is *tapped*.
+GATHER_MIN = 12
 
 
-def _slots(de) -> tuple[dict, bool]:
-    """Slot index of each ``(sign, lag)`` term of ``de``, and whether it is a delayed element."""
+def _terms(de):
+    """Every ``(sign, lag)`` that ``de``'s state update and outputs read."""
+    out = {(sign, lag) for sign, lag, _ in de.x_terms}
+    for side in (PLUS, MINUS):
+        out |= {(sign, lag) for sign, lag, _ in de.v_terms[side]}
+        out |= {(sign, lag) for sign, lag, _ in de.s_terms[side]}
+    return out
+
+
+def _gather_slots(de) -> dict:
+    """The four slots of a gathered element, relative to its lag ``d``."""
     d = de.d
-    if d == 0:
-        return {(PLUS, 1): 0, (PLUS, 0): 1}, False
-    return {(PLUS, d + 1): 0, (PLUS, d): 1, (MINUS, d): 2, (MINUS, d - 1): 3}, True
+    return {(PLUS, d + 1): 0, (PLUS, d): 1, (MINUS, d): 2, (MINUS, d - 1): 3}
 
 
-def _arrays(de, Tf: float) -> dict[str, np.ndarray]:
-    """Every coefficient of ``de`` the parametric block reads, by name (flat arrays)."""
-    slots, delayed = _slots(de)
-    ns = _DELAYED_SLOTS if delayed else _INSTANT_SLOTS
+def _arrays(de, Tf: float, slots: dict, ns: int) -> dict[str, np.ndarray]:
+    """Every coefficient of ``de`` the parametric block reads, by name (flat arrays over ``ns`` slots)."""
     o = de.order
     X = np.zeros((ns, o))
     for sign, lag, c in de.x_terms:
@@ -74,7 +85,7 @@ def _arrays(de, Tf: float) -> dict[str, np.ndarray]:
         v = np.zeros(ns)
         for sign, lag, c in terms:
             v[slots[sign, lag]] += c
-        return v if delayed else v[:1]  # an instant element's outputs read u+[k-1] only
+        return v
 
     out = {"Phi": np.asarray(de.Phi, dtype=float).ravel(), "X": X.ravel(),
            "C": np.asarray(de.C, dtype=float).ravel()}
@@ -91,8 +102,9 @@ def _arrays(de, Tf: float) -> dict[str, np.ndarray]:
 class _ElementLayout:
     key: tuple[int, int]
     order: int
-    delayed: bool
-    d_pos: int | None                     # position of the lag d in P (delayed elements)
+    gathered: bool
+    d_pos: int | None                     # position of the lag d in P (gathered elements)
+    taps: tuple                           # the (sign, lag) read, constant lags (tapped elements)
     arrays: tuple                         # (name, size, positions: tuple of (index in array, index in P))
 
 
@@ -103,20 +115,18 @@ class ParametricLoop:
     ----------
     loops : sequence of SampledLoop
         One per model, all with the same ``n``, step ``h``, horizon and
-        derivative filter, the same nonzero elements of the same orders, and
-        every element either delayed by at least two steps in every model or
-        by less than one step in every model. Gains, delays (on or off the
-        step grid) and time constants may differ.
+        derivative filter, and the same nonzero elements of the same orders.
+        Gains, delays (on or off the step grid, under a step or not) and time
+        constants may differ.
     block : int, optional
-        Steps per block; default the largest that keeps every delayed read
-        before its block (at most the smallest lag ``d - 1`` of the set and
-        :data:`~toolkit.loop.graph.MAX_BLOCK`).
+        Steps per block; default the largest that keeps the delayed reads of
+        every element whose lags are all at least :data:`GATHER_MIN` steps
+        before its block (at most :data:`~toolkit.loop.graph.MAX_BLOCK`).
 
     Raises
     ------
     ValueError
-        The loops differ in structure (one line naming the first mismatch), or
-        ``block`` is larger than the delays allow.
+        The loops differ in structure (one line naming the first mismatch).
 
     Notes
     -----
@@ -124,6 +134,14 @@ class ParametricLoop:
     row as their ``P`` input. Two sets with equal :attr:`structure` generate
     the same C, so :func:`~toolkit.loop.compile.compile_functions` compiles it
     once and finds it in its disk cache afterwards.
+
+    An element whose lags over the set, less one, are all at least the block
+    length (and :data:`GATHER_MIN`) is *gathered*: it reads four slots at its
+    lag ``d`` (in ``P``) from the inputs before the block. Any other element is
+    *tapped*: it reads every ``(sign, lag)`` that some model of the set uses
+    at constant lags, with a coefficient in ``P`` for each (zero where a model
+    does not use it), as the nominal graph does; its arithmetic grows with the
+    spread of its lags over the set.
     """
 
     def __init__(self, loops: Sequence[SampledLoop], block: int | None = None):
@@ -149,71 +167,80 @@ class ParametricLoop:
         self.derivative_filter = first.derivative_filter
         self.N = first.N
         keys = list(first.elements)
-        h = self.h
         for key in keys:
             des = [lp.elements[key] for lp in loops]
-            where = f"element ({key[0] + 1},{key[1] + 1})"
             for k, de in enumerate(des):
                 if de.order != des[0].order:
-                    raise ValueError(f"{where} has order {de.order} in model {k} but {des[0].order} in model 0")
-                if (de.d == 0) != (des[0].d == 0):
-                    raise ValueError(f"{where}: its delay is under one step (h = {h:g}) in one of models 0 "
-                                     f"and {k} but not in the other")
-                if de.d == 1:
-                    raise ValueError(f"{where}: delay {de.d * h + de.eps:g} in model {k} is between one and "
-                                     f"two steps (h = {h:g}); the parametric loop needs 0 or >= 2 steps "
-                                     "(a shorter step)")
-        # ---- layout of P: per element its lag, then each coefficient nonzero in some model
-        per_model = [[_arrays(lp.elements[key], self.derivative_filter) for key in keys] for lp in loops]
-        layouts, pos = [], 0
-        for e, key in enumerate(keys):
-            des = [lp.elements[key] for lp in loops]
-            delayed = des[0].d > 0
-            d_pos = None
-            if delayed:
-                d_pos, pos = pos, pos + 1
-            arrays = []
-            for name, a0 in per_model[0][e].items():
-                stack = np.array([pm[e][name] for pm in per_model]).reshape(len(loops), a0.size)
-                nz = np.flatnonzero(np.any(stack != 0.0, axis=0))
-                arrays.append((name, a0.size, tuple((int(i), pos + t) for t, i in enumerate(nz))))
-                pos += nz.size
-            layouts.append(_ElementLayout(key, des[0].order, delayed, d_pos, tuple(arrays)))
-        self._layout = tuple(layouts)
-        self.n_params = pos
-        P = np.zeros((len(loops), pos))
-        for k, lp in enumerate(loops):
-            for e, lay in enumerate(layouts):
-                if lay.delayed:
-                    P[k, lay.d_pos] = lp.elements[lay.key].d
-                for name, _, where in lay.arrays:
-                    vals = per_model[k][e][name]
-                    for i, p in where:
-                        P[k, p] = vals[i]
-        self._params = P
-        # ---- delays: history window per input, block length
-        lags = {lay.key: [lp.elements[lay.key].d for lp in loops] for lay in layouts if lay.delayed}
-        W = [1] * self.n
-        for (_, j), ds in lags.items():
-            W[j] = max(W[j], max(ds) + 1)
-        self.window = tuple(W)
-        cap = min((min(ds) - 1 for ds in lags.values()), default=None)
+                    raise ValueError(f"element ({key[0] + 1},{key[1] + 1}) has order {de.order} in model {k} "
+                                     f"but {des[0].order} in model 0")
+        if block is not None and (isinstance(block, bool) or not isinstance(block, numbers.Integral)
+                                  or block < 1):
+            raise ValueError(f"block must be a positive int, got {block!r}")
+        dmin = {key: min(lp.elements[key].d for lp in loops) for key in keys}
+        # ---- block length: as long as the gatherable elements allow
         if block is not None:
-            if isinstance(block, bool) or not isinstance(block, numbers.Integral) or block < 1:
-                raise ValueError(f"block must be a positive int, got {block!r}")
-            if cap is not None and block > cap:
-                raise ValueError(f"block {block} is longer than the shortest delay allows ({cap} steps: every "
-                                 "delayed read must come from before its block)")
             L = min(int(block), self.N + 1)
         else:
-            want = min(max(max(self.window), MIN_BLOCK), MAX_BLOCK)
-            if cap is not None:
-                want = min(want, cap)
+            reach = max([max(lp.elements[key].lookback for lp in loops) for key in keys] + [1])
+            want = min(max(reach, MIN_BLOCK), MAX_BLOCK)
+            want = min([want] + [dm - 1 for dm in dmin.values() if dm - 1 >= GATHER_MIN])
             nb = math.ceil((self.N + 1) / want)
             L = math.ceil((self.N + 1) / nb)
         self.L = L
+        # ---- layout of P: per element its lag (gathered), then each coefficient nonzero in some model
+        Tf = self.derivative_filter
+        layouts, per_model, pos = [], [], 0
+        for key in keys:
+            des = [lp.elements[key] for lp in loops]
+            gathered = dmin[key] - 1 >= max(L, GATHER_MIN)
+            if gathered:
+                taps = ()
+                arrs = [_arrays(de, Tf, _gather_slots(de), 4) for de in des]
+                d_pos, pos = pos, pos + 1
+            else:
+                taps = tuple(sorted(set().union(*(_terms(de) for de in des)), key=lambda t: (t[1], t[0])))
+                index = {t: i for i, t in enumerate(taps)}
+                arrs = [_arrays(de, Tf, index, len(taps)) for de in des]
+                d_pos = None
+                now = [i for i, (_, lag) in enumerate(taps) if lag == 0]
+                for name in ("Y+", "Y-", "YD+", "YD-"):
+                    if name in arrs[0] and any(a[name][i] != 0.0 for a in arrs for i in now):
+                        raise ValueError(f"element ({key[0] + 1},{key[1] + 1}): its output's slope reads the "
+                                         f"input of the same step (a biproper element delayed by one step of "
+                                         f"{self.h:g}); use a shorter step")
+            per_model.append(arrs)
+            arrays = []
+            for name, a0 in arrs[0].items():
+                stack = np.array([a[name] for a in arrs]).reshape(len(loops), a0.size)
+                nz = np.flatnonzero(np.any(stack != 0.0, axis=0))
+                arrays.append((name, a0.size, tuple((int(i), pos + t) for t, i in enumerate(nz))))
+                pos += nz.size
+            layouts.append(_ElementLayout(key, des[0].order, gathered, d_pos, taps, tuple(arrays)))
+        self._layout = tuple(layouts)
+        self.n_params = pos
+        P = np.zeros((len(loops), pos))
+        for e, lay in enumerate(layouts):
+            for k, lp in enumerate(loops):
+                if lay.gathered:
+                    P[k, lay.d_pos] = lp.elements[lay.key].d
+                for name, _, where in lay.arrays:
+                    vals = per_model[e][k][name]
+                    for i, p in where:
+                        P[k, p] = vals[i]
+        self._params = P
+        # ---- the inputs kept per plant input: the gathered elements' d + 1, the tapped ones' largest lag
+        tapped = [0] * self.n
+        W = [1] * self.n
+        for lay in layouts:
+            j = lay.key[1]
+            if lay.gathered:
+                W[j] = max(W[j], max(lp.elements[lay.key].d for lp in loops) + 1)
+            else:
+                tapped[j] = max([tapped[j]] + [lag for _, lag in lay.taps])
+        self.tapped = tuple(tapped)
+        self.window = tuple(max(w, t) for w, t in zip(W, tapped))
         # The frame: the nominal loop's state layout, initial state and per-sample weights at this L.
-        self._frame = SampledLoop(first.plant, h, self.horizon, self.derivative_filter, block=L)
+        self._frame = SampledLoop(first.plant, self.h, self.horizon, self.derivative_filter, block=L)
         self.n_blocks = self._frame.n_blocks
 
     # ------------------------------------------------------------------ layout
@@ -231,9 +258,8 @@ class ParametricLoop:
     def structure(self) -> tuple:
         """What the generated code depends on: equal structure, same library, whatever the numbers."""
         return ("parametric-loop", self.n, float(self.h), self.N, float(self.derivative_filter), self.L,
-                self.window, tuple((lay.key, lay.order, lay.delayed, lay.d_pos,
-                                    tuple((name, size, where) for name, size, where in lay.arrays))
-                                   for lay in self._layout))
+                self.window, self.tapped, tuple((lay.key, lay.order, lay.gathered, lay.d_pos, lay.taps, lay.arrays)
+                                                for lay in self._layout))
 
     @property
     def n_gains(self) -> int:
@@ -258,27 +284,30 @@ class ParametricLoop:
         parts = []
         q = ca.DM(np.arange(L + 1, dtype=float))
         for lay in self._layout:
-            if not lay.delayed:
+            if not lay.gathered:
                 continue
             j = lay.key[1]
             d = P[lay.d_pos]
             parts.append(q + float(off[j, PLUS] + W[j] - 1) - d)   # u+[-d - 1 + q']
             parts.append(q + float(off[j, MINUS] + W[j]) - d)      # u-[-d + q']
-        tail = ca.DM([float(off[j, PLUS] + W[j] - 1) for j in range(self.n)])  # u+[-1]
-        return ca.vertcat(*parts, tail)
+        # the tapped elements' history: u<sign>_j[-H_j .. -1]
+        tail = [float(off[j, sign] + W[j] - H + t) for j, H in enumerate(self.tapped) for sign in (PLUS, MINUS)
+                for t in range(H)]
+        return ca.vertcat(*parts, ca.DM(tail)) if tail else ca.vertcat(*parts)
 
     # ------------------------------------------------------------------ graph
     def block_function(self) -> ca.Function:
         """SX function ``(s, dl, P, gains, r, w) -> (s_next, u_new)`` for one block of ``L`` steps.
 
-        ``dl`` holds, per delayed element, its ``L + 1`` inputs ``u+[k0-d-1+q]``
-        and ``L + 1`` inputs ``u-[k0-d+q]``, then ``u+_j[k0-1]`` per input ``j``;
+        ``dl`` holds, per gathered element, its ``L + 1`` inputs ``u+[k0-d-1+q]``
+        and ``L + 1`` inputs ``u-[k0-d+q]``, then per input ``j`` the last
+        ``H_j`` (:attr:`tapped`) inputs ``u+_j`` and ``u-_j`` before the block;
         the rest as :meth:`SampledLoop.block_function`.
         """
         n, L, h, Tf = self.n, self.L, self.h, self.derivative_filter
         frame = self._frame
         lay_s = frame.state_layout
-        n_dl = sum(2 * (L + 1) for lay in self._layout if lay.delayed) + n
+        n_dl = sum(2 * (L + 1) for lay in self._layout if lay.gathered) + 2 * sum(self.tapped)
         s = ca.SX.sym("s", frame.n_state)
         dl = ca.SX.sym("dl", n_dl)
         P = ca.SX.sym("P", self.n_params)
@@ -298,22 +327,29 @@ class ParametricLoop:
                     a[i] = P[p]
                 arrs[name] = a
             coef[lay.key] = arrs
-            if lay.delayed:
+            if lay.gathered:
                 win[lay.key] = ([dl[pos + t] for t in range(L + 1)], [dl[pos + L + 1 + t] for t in range(L + 1)])
                 pos += 2 * (L + 1)
             x[lay.key] = part(f"el{lay.key[0]}_{lay.key[1]}")
-        # ubuf[j][q] is u+_j[k0 + q - 1]: the instant elements' in-block reads
-        ubuf = [[dl[pos + j]] for j in range(n)]
+        # buf[j][sign][H_j + q - lag] is u<sign>_j[k - lag] at block step q (the tapped elements' reads)
+        H = self.tapped
+        buf = []
+        for j in range(n):
+            buf.append({})
+            for sign in (PLUS, MINUS):
+                buf[j][sign] = [dl[pos + t] for t in range(H[j])]
+                pos += H[j]
         I, ep, xi, itse, isco = (part(k) for k in ("I", "eprev", "xi", "itse", "isco"))
         pid = pid_step(n, L, h, Tf, g, r, w)
         new = [{PLUS: [], MINUS: []} for _ in range(n)]
 
         def slot_values(lay, q, late: bool):
-            if lay.delayed:
+            if lay.gathered:
                 Up, Um = win[lay.key]
                 return [Up[q], Up[q + 1], Um[q], Um[q + 1]]
             j = lay.key[1]
-            return [ubuf[j][q], ubuf[j][q + 1]] if late else [ubuf[j][q]]
+            # before this step's inputs exist (late=False) a lag-0 tap has a zero coefficient (checked)
+            return [buf[j][sign][H[j] + q - lag] if (late or lag) else 0 for sign, lag in lay.taps]
 
         for q in range(L):
             y = {PLUS: [0] * n, MINUS: [0] * n}
@@ -332,7 +368,8 @@ class ParametricLoop:
             for i in range(n):
                 new[i][MINUS].append(ums[i])
                 new[i][PLUS].append(ups[i])
-                ubuf[i].append(ups[i])
+                buf[i][MINUS].append(ums[i])
+                buf[i][PLUS].append(ups[i])
             for lay in self._layout:
                 c, xo, o = coef[lay.key], x[lay.key], lay.order
                 vals = slot_values(lay, q, late=True)
