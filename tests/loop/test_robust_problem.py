@@ -91,6 +91,9 @@ def test_one_library_for_the_set_and_its_cost_function(rp, wb_set):
     assert rp.how in ("compiled", "cached")
     f = rp.model_cost_function()
     np.testing.assert_allclose(np.array(f(X_WB)).ravel(), J, rtol=1e-12)
+    import pickle
+    again = pickle.loads(pickle.dumps(rp))   # process pools: the library is reloaded from the cache
+    assert again.evaluator == "parametric" and np.array_equal(again.model_costs(X_WB), J)
     # a set of other structure (here an element of another order) is evaluated model by model, the same J
     from toolkit import Element, Plant, load_plant
     wb = load_plant("WB")
