@@ -123,6 +123,9 @@ def cmd_fidelity(args):
 
 
 def cmd_bench(args):
+    chosen = [f"--{k}" for k in ("ipopt", "robust", "breakdown") if getattr(args, k)]
+    if len(chosen) > 1:
+        raise UsageError(f"{' and '.join(chosen)} are separate benchmarks: give one")
     if args.breakdown:
         from ..bench.breakdown import format_breakdown, run_breakdown
         rows = run_breakdown(args.parser, args)
@@ -137,6 +140,11 @@ def cmd_bench(args):
         return
     if args.hsllib:
         raise UsageError("--hsllib goes with --ipopt")
+    if args.robust:
+        from ..bench.robust import format_robust_bench, run_robust_bench
+        res = run_robust_bench(plants=args.plants.split(",") if args.plants else None, quick=args.quick)
+        _emit(args, res, format_robust_bench(res))
+        return
     from ..bench.speed import run_bench, format_bench
     res = run_bench(plants=args.plants.split(",") if args.plants else None, quick=args.quick,
                     scaling=not args.no_scaling)
@@ -336,6 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "checks), per plant (--plants, default all) and algorithm (--algorithms, default ga,es)")
     p.add_argument("--algorithms", default=None, help="with --breakdown: comma-separated (default ga,es)")
     p.add_argument("--budget", type=budget_int, default=None, help="with --breakdown: evaluations per EA run")
+    p.add_argument("--robust", action="store_true",
+                   help="instead: one compiled cost over 16 models of each plant against 16 nominal evaluations")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench, parser=p)
 
