@@ -329,3 +329,129 @@ def test_ipopt_options_reach_ipopt():
     # acceptable_* stop the exact-Hessian polish earlier than tol = 1e-10 does
     loose = polish(p, PAPER_GAINS["WB"], acceptable_tol=1e-2, acceptable_iter=1)
     assert loose.status == "Solved_To_Acceptable_Level"
+
+
+# --------------------------------------------------------------- a set of models: the epigraph and the mean
+from toolkit.optimize.ipopt_polish import ACTIVE_TOL, minimize_epigraph  # noqa: E402
+
+
+def three_bowls():
+    """F(x) = (|x - a|^2, |x - b|^2, |x - c|^2): the max is least at the midpoint of a and b, (0, 0),
+    where both are 1 and the third, 0.05^2 + 0.1^2, is inactive."""
+    x = ca.MX.sym("x", 2)
+    pts = [(1.0, 0.0), (-1.0, 0.0), (0.05, 0.1)]
+    return ca.Function("bowls", [x], [ca.vertcat(*[ca.sumsqr(x - ca.DM(p)) for p in pts])])
+
+
+@pytest.mark.parametrize("hessian", ["exact", "limited-memory"])
+def test_epigraph_reaches_the_minimax_point(hessian):
+    r = minimize_epigraph(three_bowls(), [0.7, -0.4], [-2.0, -2.0], [2.0, 2.0], hessian=hessian)
+    assert r.success, r.message
+    np.testing.assert_allclose(r.x, [0.0, 0.0], atol=1e-6)
+    assert r.fun == pytest.approx(1.0, rel=1e-9) and r.t == pytest.approx(1.0, rel=1e-8)
+    np.testing.assert_allclose(r.model_fun, [1.0, 1.0, 0.0125], rtol=1e-6, atol=1e-6)
+    # KKT of the epigraph: the multipliers are a convex combination of the active models' gradients
+    np.testing.assert_allclose(r.multipliers, [0.5, 0.5, 0.0], atol=1e-6)
+    assert r.multipliers.sum() == pytest.approx(1.0, abs=1e-8)
+
+
+def test_epigraph_with_an_active_bound():
+    # x0 <= -0.5 moves the minimax point to the bound; there the first bowl alone is the max
+    r = minimize_epigraph(three_bowls(), [-1.0, 0.5], [-2.0, -2.0], [-0.5, 2.0])
+    assert r.success, r.message
+    np.testing.assert_allclose(r.x, [-0.5, 0.0], atol=1e-7)
+    assert r.x[0] == -0.5                                   # snapped onto the bound
+    assert r.fun == pytest.approx(2.25, rel=1e-9)
+    np.testing.assert_allclose(r.multipliers, [1.0, 0.0, 0.0], atol=1e-6)
+    assert r.lam_x[0] > 0                                   # the upper bound pushes back
+
+
+def test_epigraph_refuses_a_scalar_or_matrix_function():
+    x = ca.MX.sym("x", 2)
+    bad = ca.Function("m", [x], [ca.repmat(x, 1, 2)])
+    r = minimize_epigraph(bad, [0.1, 0.2], -1.0, 1.0)
+    assert r.status == "exception" and not r.success and "dense column" in r.message
+    np.testing.assert_array_equal(r.x, [0.1, 0.2])
+
+
+@pytest.fixture(scope="module")
+def wb_models():
+    """WB and two perturbed models, and the polished nominal optimum (the start of a robust polish)."""
+    from toolkit.plants.model_set import perturbed
+    wb = toolkit.load_plant("WB")
+    models = [perturbed(wb, {(0, 0, "gain"): 1.2, (1, 0, "delay"): 1.2, (0, 1, "gain"): 0.8}),
+              perturbed(wb, {(1, 1, "gain"): 0.8, (0, 1, "delay"): 0.8, (1, 0, "gain"): 1.2})]
+    ms = toolkit.ModelSet.from_plants(wb, models)
+    x_nom = polish(problem("WB"), PAPER_GAINS["WB"]).x
+    return ms, x_nom
+
+
+def model_gradients_vm(rp, x):
+    """Every model's dJ/dgains by reverse mode on the VM, independently of the polish's graph."""
+    g = ca.MX.sym("g", rp.n_gains)
+    rows = [ca.gradient(loop.cost_function()(g, ca.DM(rp.setpoints), ca.DM(rp.weights))[0], g)
+            for loop in rp.loops]
+    return np.array(ca.Function("grads", [g], [ca.horzcat(*rows).T])(x))
+
+
+def test_robust_polish_worst_case_is_the_epigraph_kkt_point(wb_models):
+    from toolkit.loop.stability import is_stable
+    ms, x_nom = wb_models
+    rp = toolkit.RobustProblem(ms)
+    J0 = rp.model_costs(x_nom)
+    r = polish(rp, x_nom, require_stable=True)
+    assert r.success, r.message
+    assert r.fun0 == J0.max() and r.fun < r.fun0 and r.fun == rp.cost(r.x)
+    assert r.aggregate == "max" and r.stable is True and is_stable(rp, r.x)
+    np.testing.assert_array_equal(r.model_fun, rp.model_costs(r.x))
+    assert r.worst_model == int(np.argmax(r.model_fun)) and r.worst_fun == r.fun
+    # the active models tie at the max, the others are below it
+    assert len(r.active) >= 2 and r.worst_model in r.active
+    top = r.model_fun.max()
+    assert all((r.model_fun[k] >= (1 - ACTIVE_TOL) * top) == (k in r.active) for k in range(rp.K))
+    # multipliers: a convex combination of the active models' gradients vanishes on free gains
+    lam = r.multipliers
+    assert lam.shape == (rp.K,) and np.all(lam > -1e-9) and lam.sum() == pytest.approx(1.0, abs=1e-6)
+    assert set(np.flatnonzero(lam > 1e-4)) <= set(r.active)
+    lb, ub = rp.bounds
+    grad = lam @ model_gradients_vm(rp, r.x) * variable_scale(r.x, lb, ub) / r.fun
+    free = (r.x > lb) & (r.x < ub)
+    assert np.max(np.abs(grad[free])) < 1e-5, grad
+    # the nominal optimum is not the robust one: its worst model costs more, its nominal J less
+    assert r.model_fun[0] > J0[0]
+
+
+def test_robust_polish_mean(wb_models):
+    ms, x_nom = wb_models
+    rp = toolkit.RobustProblem(ms, aggregate="mean")
+    r = polish(rp, x_nom, require_stable=True)
+    assert r.success, r.message
+    assert r.aggregate == "mean" and r.active is None and r.multipliers is None
+    assert r.fun0 == pytest.approx(rp.model_costs(x_nom).mean(), rel=1e-15)
+    assert r.fun < r.fun0 and r.fun == rp.cost(r.x) and r.stable is True
+    lb, ub = rp.bounds
+    grad = model_gradients_vm(rp, r.x).mean(axis=0) * variable_scale(r.x, lb, ub) / r.fun
+    free = (r.x > lb) & (r.x < ub)
+    assert np.max(np.abs(grad[free])) < 1e-6, grad
+
+
+def test_robust_polish_of_bad_starts(wb_models):
+    ms, _ = wb_models
+    rp = toolkit.RobustProblem(ms)
+    r = polish(rp, [0.1, 0.2])
+    assert r.status == "invalid start" and r.model_fun is None and r.aggregate == "max"
+    r = polish(rp, [6.0, 6.0, 6.0, 6.0, 6.0, 6.0], max_iter=1)
+    assert r.model_fun.shape == (3,) and r.worst_model == int(np.argmax(r.model_fun))
+
+
+def test_robust_polish_keeps_every_olmr_model_stable():
+    # OLMR, its nominal plant and a +-10 % corner (on the VM: no compile): the polish of the worst case
+    # from a stable start leaves no model unstable
+    from toolkit.loop.stability import is_stable
+    ms = toolkit.ModelSet.box("OLMR", 0.1, sample="corners", n=1, seed=3)
+    rp = toolkit.RobustProblem(ms, step=0.05, backend="vm")
+    assert is_stable(rp, OLMR_STABLE)
+    r = polish(rp, OLMR_STABLE, require_stable=True)
+    assert r.stable is True and all(is_stable(loop, r.x) for loop in rp.loops)
+    assert r.fun < r.fun0 and r.fun == rp.cost(r.x)
+    assert r.model_fun.shape == (rp.K,) and r.active

@@ -102,7 +102,8 @@ from scipy.optimize import OptimizeResult
 from .ipopt_options import IPOPT_LOCK as _IPOPT_LOCK
 from .ipopt_options import LIBRARY_OPTIONS, check_ipopt_options, ipopt_info
 
-__all__ = ["polish", "polish_many", "minimize_bounded", "build_solver", "variable_scale",
+__all__ = ["polish", "polish_many", "minimize_bounded", "minimize_epigraph", "build_solver",
+           "build_epigraph_solver", "variable_scale", "ACTIVE_TOL",
            "check_polish_options"]
 
 #: :func:`polish` restarts Ipopt, rescaled, after a pass that ends below
@@ -177,12 +178,15 @@ def _ipopt_options(*, max_iter, tol, hessian, print_level, extra=None) -> dict:
             "verbose_init": False}
 
 
-def _check_function(f: ca.Function, d: int | None = None) -> None:
+def _check_function(f: ca.Function, d: int | None = None, vector: bool = False) -> None:
     if f.n_in() != 1 or not f.sparsity_in(0).is_dense() or f.size2_in(0) != 1:
         raise ValueError("f must take one dense column vector")
     if d is not None and f.size1_in(0) != d:
         raise ValueError(f"f takes {f.size1_in(0)} variables, x0 has {d}")
-    if f.n_out() < 1 or f.numel_out(0) != 1:
+    if vector:
+        if f.n_out() < 1 or not f.sparsity_out(0).is_dense() or f.size2_out(0) != 1 or f.numel_out(0) < 1:
+            raise ValueError("F's first output must be a dense column of the models' costs")
+    elif f.n_out() < 1 or f.numel_out(0) != 1:
         raise ValueError("f's first output must be a scalar")
 
 
@@ -234,6 +238,32 @@ def build_solver(f: ca.Function, *, max_iter: int = 200, tol: float = 1e-10,
     return ca.nlpsol(name, "ipopt", {"x": z, "p": par, "f": J / par[d]}, opts)
 
 
+def build_epigraph_solver(F: ca.Function, *, max_iter: int = 200, tol: float = 1e-10,
+                          hessian: str = "exact", print_level: int = 0, name: str = "polish_epigraph",
+                          ipopt_options: dict | None = None) -> ca.Function:
+    """The Ipopt NLP ``min_{z, t} t  s.t.  F_k(s * z) / fscale <= t`` for ``F(x) -> (J_1, ..., J_K)``.
+
+    The epigraph form of ``min_x max_k F_k(x)``: smooth, with one inequality
+    per model, so that Ipopt's exact derivatives apply where the max itself
+    has kinks. ``F`` has one input, a dense column of length ``d``, and the
+    models' costs as a dense column (its first output). The variables are
+    ``[z (d values), t]``, ``t`` in units of ``fscale`` (like ``J / fscale`` of
+    :func:`build_solver`); the parameter is ``p = [s (d values), fscale]``, as
+    there. ``ipopt_options`` as for :func:`build_solver`.
+    """
+    _check_function(F, vector=True)
+    d = F.size1_in(0)
+    z = ca.MX.sym("z", d)
+    t = ca.MX.sym("t")
+    par = ca.MX.sym("p", d + 1)
+    Jk = F.call([par[:d] * z])[0]
+    opts = _ipopt_options(max_iter=max_iter, tol=tol, hessian=hessian, print_level=print_level,
+                          extra=ipopt_options)
+    # t repeated explicitly: "column - scalar" of MX can leave t out of the Jacobian's rows after the first
+    return ca.nlpsol(name, "ipopt", {"x": ca.vertcat(z, t), "p": par, "f": t,
+                                     "g": Jk / par[d] - ca.repmat(t, F.numel_out(0), 1)}, opts)
+
+
 def minimize_bounded(f: ca.Function, x0, lb, ub, *, max_iter: int = 200, tol: float = 1e-10,
                      scale=None, fscale: float | None = None, hessian: str = "exact",
                      print_level: int = 0, solver: ca.Function | None = None,
@@ -282,6 +312,63 @@ def minimize_bounded(f: ca.Function, x0, lb, ub, *, max_iter: int = 200, tol: fl
         Exceptions from CasADi/Ipopt are caught: then ``x = x0``,
         ``status = "exception"`` and the error is in ``message``.
     """
+    return _minimize(f, x0, lb, ub, False, max_iter=max_iter, tol=tol, scale=scale, fscale=fscale,
+                     hessian=hessian, print_level=print_level, solver=solver, ipopt_options=ipopt_options)
+
+
+def minimize_epigraph(F: ca.Function, x0, lb, ub, *, max_iter: int = 200, tol: float = 1e-10,
+                      scale=None, fscale: float | None = None, hessian: str = "exact",
+                      print_level: int = 0, solver: ca.Function | None = None,
+                      ipopt_options: dict | None = None) -> OptimizeResult:
+    """Minimize ``max_k F_k(x)`` over the box ``lb <= x <= ub`` with Ipopt, as its epigraph NLP.
+
+    ``min_{x, t} t`` subject to ``F_k(x) <= t`` for every ``k``
+    (:func:`build_epigraph_solver`), started at ``t = max_k F_k(x0)``.
+
+    Parameters
+    ----------
+    F : casadi.Function
+        One input (a dense column of length ``d``), first output the dense
+        column of the ``K`` costs. MX or SX; derivatives come from CasADi's AD.
+    x0, lb, ub : array_like, shape (d,)
+        Start and bounds of ``x`` (``t`` is free). A start outside the box is
+        clipped into it.
+    scale : array_like or float, optional
+        Variable scale ``s`` of ``x``, as for :func:`minimize_bounded`.
+    fscale : float, optional
+        ``t`` and the constraints are in units of ``fscale``; default
+        ``|max_k F_k(x0)|`` when positive and finite, else 1.
+    hessian : {"exact", "limited-memory"}
+        Exact Hessian of the Lagrangian (every model's) by AD, or Ipopt's L-BFGS.
+    max_iter, tol, print_level
+        Ipopt's options of the same names.
+    solver : casadi.Function, optional
+        A :func:`build_epigraph_solver` result for ``F`` to reuse.
+    ipopt_options : dict, optional
+        Further Ipopt options by Ipopt's names (see :func:`build_solver`).
+
+    Returns
+    -------
+    OptimizeResult
+        The fields of :func:`minimize_bounded` (``fun`` is ``max_k F_k(x)``,
+        ``nfev`` counts evaluations of ``F``, ``njev`` of its Jacobian), and
+        ``t`` (Ipopt's epigraph variable at its end, units of ``F``),
+        ``model_fun`` (``F(x)``, shape ``(K,)``) and ``multipliers`` (the
+        constraints' multipliers, shape ``(K,)``: nonnegative, summing to 1 at
+        a KKT point, so ``sum_k multipliers_k grad F_k + lam_x = 0``; a model
+        whose multiplier is positive is an active one, the worst case there).
+    """
+    return _minimize(F, x0, lb, ub, True, max_iter=max_iter, tol=tol, scale=scale, fscale=fscale,
+                     hessian=hessian, print_level=print_level, solver=solver, ipopt_options=ipopt_options)
+
+
+def _values(f, x) -> np.ndarray:
+    return np.array(f.call([ca.DM(x)])[0], dtype=float).ravel()
+
+
+def _minimize(f, x0, lb, ub, epigraph: bool, *, max_iter, tol, scale, fscale, hessian, print_level, solver,
+              ipopt_options) -> OptimizeResult:
+    """:func:`minimize_bounded` (``epigraph=False``) or :func:`minimize_epigraph` (True)."""
     t0 = time.perf_counter()
     x0 = np.asarray(x0, dtype=float).ravel()
     d = x0.size
@@ -291,56 +378,99 @@ def minimize_bounded(f: ca.Function, x0, lb, ub, *, max_iter: int = 200, tol: fl
         raise ValueError("lower bound above upper bound")
     s = _check_scale(scale, x0, lb, ub)
     xstart = np.clip(x0, lb, ub)
+    extra = {}
     try:
-        _check_function(f, d)
+        _check_function(f, d, vector=epigraph)
         if fscale is None:
-            J0 = float(f.call([ca.DM(xstart)])[0])
+            J0 = float(np.max(_values(f, xstart)))
             fscale = abs(J0) if math.isfinite(J0) and J0 != 0 else 1.0
         fscale = float(fscale)
         if not (math.isfinite(fscale) and fscale > 0):
             raise ValueError(f"fscale must be positive and finite, got {fscale}")
+        build = build_epigraph_solver if epigraph else build_solver
         if solver is None:
-            solver = build_solver(f, max_iter=max_iter, tol=tol, hessian=hessian,
-                                  print_level=print_level, ipopt_options=ipopt_options)
-        with _IPOPT_LOCK:
-            sol = solver(x0=xstart / s, p=np.append(s, fscale), lbx=lb / s, ubx=ub / s)
-            stats = solver.stats()
+            solver = build(f, max_iter=max_iter, tol=tol, hessian=hessian, print_level=print_level,
+                           ipopt_options=ipopt_options)
+        if epigraph:
+            t_start = float(np.max(_values(f, xstart))) / fscale
+            if not math.isfinite(t_start):
+                raise ValueError("F(x0) is not finite")
+            with _IPOPT_LOCK:
+                sol = solver(x0=np.append(xstart / s, t_start), p=np.append(s, fscale),
+                             lbx=np.append(lb / s, -np.inf), ubx=np.append(ub / s, np.inf),
+                             lbg=-np.inf, ubg=0.0)
+                stats = solver.stats()
+        else:
+            with _IPOPT_LOCK:
+                sol = solver(x0=xstart / s, p=np.append(s, fscale), lbx=lb / s, ubx=ub / s)
+                stats = solver.stats()
     except Exception as e:  # CasADi raises RuntimeError; be broad: never crash a study
+        if epigraph:
+            extra = {"t": math.nan, "model_fun": None, "multipliers": None}
         return OptimizeResult(x=x0.copy(), fun=math.nan, nit=0, nfev=0, njev=0, nhev=0,
                               status="exception", success=False,
                               message=f"Ipopt/CasADi failed: {type(e).__name__}: {e}",
                               wall_time=time.perf_counter() - t0, scale=s, fscale=fscale,
-                              lam_x=np.zeros(d))
-    x = np.clip(np.array(sol["x"]).ravel() * s, lb, ub)
-    # lam_x multiplies the z-bounds of J/fscale; back to x and J
-    lam = np.array(sol["lam_x"]).ravel() * fscale / s
-    x, J = _snap_to_bounds(f, x, lam, lb, ub, float(sol["f"]) * fscale)
+                              lam_x=np.zeros(d), **extra)
+    w = np.array(sol["x"]).ravel()
+    x = np.clip(w[:d] * s, lb, ub)
+    # lam_x multiplies the z-bounds of J/fscale (or of t, in the same units); back to x and J
+    lam = np.array(sol["lam_x"]).ravel()[:d] * fscale / s
+    if epigraph:
+        xs = ca.MX.sym("x", d)
+        worst = ca.Function("worst", [xs], [ca.mmax(f.call([xs])[0])])
+        x, J = _snap_to_bounds(worst, x, lam, lb, ub, float(np.max(_values(f, x))))
+        extra = {"t": float(w[d]) * fscale, "model_fun": _values(f, x),
+                 "multipliers": np.array(sol["lam_g"], dtype=float).ravel()}
+        evaluations = ("n_call_nlp_g", "n_call_nlp_jac_g")
+    else:
+        x, J = _snap_to_bounds(f, x, lam, lb, ub, float(sol["f"]) * fscale)
+        evaluations = ("n_call_nlp_f", "n_call_nlp_grad_f")
     status = str(stats.get("return_status", "unknown"))
     return OptimizeResult(
         x=x, fun=J,
         nit=int(stats.get("iter_count", 0)),
-        nfev=int(stats.get("n_call_nlp_f", 0)),
-        njev=int(stats.get("n_call_nlp_grad_f", 0)),
+        nfev=int(stats.get(evaluations[0], 0)),
+        njev=int(stats.get(evaluations[1], 0)),
         nhev=int(stats.get("n_call_nlp_hess_l", 0)),
         status=status, success=status in CONVERGED,
         message=f"Ipopt: {status}.",
-        wall_time=time.perf_counter() - t0, scale=s, fscale=fscale, lam_x=lam,
+        wall_time=time.perf_counter() - t0, scale=s, fscale=fscale, lam_x=lam, **extra,
     )
 
 
+def _robust(problem) -> bool:
+    """Is ``problem`` a RobustProblem (a set of models)?"""
+    return getattr(problem, "models", None) is not None
+
+
+def _epigraph(problem) -> bool:
+    """Is ``problem``'s polish the epigraph NLP (the worst case over a set of models)?"""
+    return _robust(problem) and problem.aggregate == "max"
+
+
 def _objective(problem) -> ca.Function:
-    """``problem``'s closed-loop cost as ``f(gains) -> J`` (the MX graph, VM-evaluated)."""
-    F = problem.loop.cost_function("polish_cost")
+    """``problem``'s closed-loop cost as ``f(gains) -> J`` (the MX graph, VM-evaluated): for a
+    RobustProblem of the worst case every model's J (the epigraph's constraints), of the mean their mean."""
     g = ca.MX.sym("gains", problem.n_gains)
+    if _robust(problem):
+        F = problem.model_cost_function()
+        if _epigraph(problem):
+            return F
+        return ca.Function("polish_mean_J", [g], [ca.sum1(F(g)) / problem.K], ["gains"], ["J"])
+    F = problem.loop.cost_function("polish_cost")
     J = F(g, ca.DM(problem.setpoints), ca.DM(problem.weights))[0]
     return ca.Function("polish_J", [g], [J], ["gains"], ["J"])
 
 
 def _problem_solver(problem, **opts) -> tuple[ca.Function, ca.Function]:
     """``(f, solver)`` for ``problem``, built on first use and cached per problem and options."""
-    key = (id(problem.loop), np.asarray(problem.setpoints, float).tobytes(),
-           np.asarray(problem.weights, float).tobytes(),
-           tuple(sorted((k, repr(v)) for k, v in opts.items())))
+    if _robust(problem):  # its models, set-points and weights are fixed at construction
+        key = ("models", problem.aggregate, tuple(sorted((k, repr(v)) for k, v in opts.items())))
+    else:
+        key = (id(problem.loop), np.asarray(problem.setpoints, float).tobytes(),
+               np.asarray(problem.weights, float).tobytes(),
+               tuple(sorted((k, repr(v)) for k, v in opts.items())))
     with _CACHE_LOCK:
         try:
             cache = _SOLVERS.setdefault(problem, {})
@@ -349,7 +479,7 @@ def _problem_solver(problem, **opts) -> tuple[ca.Function, ca.Function]:
         hit = cache.get(key)
     if hit is None:
         f = _objective(problem)
-        hit = (f, build_solver(f, **opts))
+        hit = (f, (build_epigraph_solver if _epigraph(problem) else build_solver)(f, **opts))
         with _CACHE_LOCK:
             cache[key] = hit
     return hit
@@ -476,18 +606,23 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
         rejects, or a linear solver that does not load
         (:func:`check_polish_options` checks the same before a long run).
     """
-    if getattr(problem, "models", None) is not None:
-        raise NotImplementedError("polish of a RobustProblem (the epigraph over its models) is not built yet")
     t0 = time.perf_counter()
     extra = _ipopt_extra(int(max_iter), float(tol), hessian, linear_solver, ipopt)
     x0 = np.asarray(x0, dtype=float).ravel()
 
     def early(status, message, fun0=math.nan):
-        return OptimizeResult(x=x0.copy(), fun=fun0, fun0=fun0, nit=0, nfev=0, njev=0, nhev=0,
-                              status=status, success=False, message=message,
-                              wall_time=time.perf_counter() - t0, lam_x=np.zeros(x0.size),
-                              hessian=hessian, restarts=0, algorithm="ipopt", stable=None,
-                              ipopt_version=None, linear_solver=None)
+        res = OptimizeResult(x=x0.copy(), fun=fun0, fun0=fun0, nit=0, nfev=0, njev=0, nhev=0,
+                             status=status, success=False, message=message,
+                             wall_time=time.perf_counter() - t0, lam_x=np.zeros(x0.size),
+                             hessian=hessian, restarts=0, algorithm="ipopt", stable=None,
+                             ipopt_version=None, linear_solver=None)
+        if _robust(problem):
+            if status == "invalid start":
+                res.update(aggregate=problem.aggregate, model_fun=None, worst_model=None, worst_fun=None,
+                           active=None, multipliers=None)
+            else:
+                _add_models(problem, res)
+        return res
 
     if x0.size != problem.n_gains:
         return early("invalid start", f"expected {problem.n_gains} gains, got {x0.size}; "
@@ -506,8 +641,8 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
     except Exception as e:
         return early("exception", f"could not build the NLP: {type(e).__name__}: {e}; "
                                   "returning x0.", J0)
-    res = minimize_bounded(f, x0, lb, ub, scale=scale, fscale=abs(J0) if J0 > 0 else 1.0,
-                           solver=solver)
+    minimize = minimize_epigraph if _epigraph(problem) else minimize_bounded
+    res = minimize(f, x0, lb, ub, scale=scale, fscale=abs(J0) if J0 > 0 else 1.0, solver=solver)
     # Ipopt's tol applies to J / fscale. A pass that lowers J by orders of
     # magnitude (only seen from unstable starts, J ~ 1e40..1e300) "converges"
     # long before the point is stationary relative to the new J: restart
@@ -515,7 +650,7 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
     restarts = 0
     while (res.status in CONVERGED and 0 < res.fun < RESTART_DROP * res.fscale
            and restarts < MAX_RESTARTS):
-        nxt = minimize_bounded(f, res.x, lb, ub, scale=scale, fscale=res.fun, solver=solver)
+        nxt = minimize(f, res.x, lb, ub, scale=scale, fscale=res.fun, solver=solver)
         if nxt.status == "exception" or not nxt.fun <= res.fun:
             break
         for k in ("nit", "nfev", "njev", "nhev"):
@@ -547,8 +682,26 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
         res["message"] = (f"Ipopt: {res.status}; J {J0:.12g} -> {J:.12g} "
                           f"({res.nit} iterations{again}).{note}")
     res["stable"] = _keep_stable(problem, x0, J0, res, float(decay)) if require_stable else None
+    if _robust(problem):
+        _add_models(problem, res)
     res["wall_time"] = time.perf_counter() - t0
     return res
+
+
+#: A model is active at the polished point of the worst case when its J is within this fraction of the max.
+ACTIVE_TOL = 1e-6
+
+
+def _add_models(problem, res) -> None:
+    """The per-model fields of a RobustProblem's polish (see :func:`polish`, "Returns")."""
+    Jk = problem.model_costs(res.x)
+    res["aggregate"] = problem.aggregate
+    res["model_fun"] = Jk
+    res["worst_model"] = int(np.argmax(Jk))
+    res["worst_fun"] = float(Jk[res["worst_model"]])
+    res["active"] = ([int(k) for k in np.flatnonzero(Jk >= (1.0 - ACTIVE_TOL) * Jk.max())]
+                     if problem.aggregate == "max" and np.all(np.isfinite(Jk)) else None)
+    res.setdefault("multipliers", None)
 
 
 #: :func:`polish`'s parameters: the options :func:`check_polish_options` does not pass to Ipopt.
