@@ -12,7 +12,7 @@ __all__ = ["de"]
 
 @fill_doc
 def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, popsize: int = 15,
-       strategy: str = "best1bin", mutation=(0.5, 1.0), recombination: float = 0.7) -> OptimizeResult:
+       strategy: str = "best1bin", mutation=(0.5, 1.0), recombination: float = 0.7, x0=None) -> OptimizeResult:
     """Differential evolution (:func:`scipy.optimize.differential_evolution`) on a box.
 
     Vectorized: each generation is one ``fun`` call with the population
@@ -33,6 +33,11 @@ def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, p
     popsize, strategy, mutation, recombination
         As for :func:`scipy.optimize.differential_evolution` (``popsize`` is
         the largest multiplier ``m``).
+    x0 : array_like, shape (d,), optional
+        A start: it takes the place of the first member of the initial
+        population (scipy's ``x0``, clipped to the box; to rounding, since scipy
+        maps it to its unit cube and back). None: the Latin
+        hypercube alone.
 
     Returns
     -------
@@ -47,6 +52,10 @@ def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, p
     if run.budget < 2 * S:
         raise ValueError(f"budget {run.budget} is less than two generations of {S} for differential evolution")
     maxiter = run.budget // S - 1
+    if x0 is not None:
+        x0 = np.clip(np.asarray(x0, dtype=float).ravel(), run.lo, run.hi)
+        if x0.size != d:
+            raise ValueError(f"x0 must have {d} values, got {x0.size}")
     cost = BudgetedCost(run)
     caller = np.geterr()
 
@@ -62,7 +71,7 @@ def de(fun, bounds, *, budget: int = DEFAULT_BUDGET, seed=None, callback=None, p
         res = differential_evolution(evaluate, list(zip(run.lo, run.hi)), strategy=strategy,
                                      maxiter=maxiter, popsize=m, tol=0.0, atol=0.0, mutation=mutation,
                                      recombination=recombination, rng=run.rng, polish=False,
-                                     init="latinhypercube", updating="deferred", vectorized=True,
+                                     init="latinhypercube", updating="deferred", vectorized=True, x0=x0,
                                      callback=None if callback is None else (lambda *_: cost.stopped))
     run.options = {"budget": run.budget, "popsize": m, "population": S, "maxiter": maxiter,
                    "strategy": strategy, "mutation": mutation, "recombination": recombination,

@@ -48,19 +48,52 @@ class TuneResult(OptimizeResult):
     guard : dict or None
         The stability guard's counters (:meth:`StableCost.stats`).
     wall_time : dict
-        Seconds: ``ea``, ``polish``, ``total``.
+        Seconds: ``ea``, ``polish``, ``total`` (with ``x0="nominal"`` also ``nominal``, the
+        nominal tuning's, which ``total`` includes).
+    x0 : ndarray or None
+        The start the optimizer was given (``tune``'s ``x0``; the nominal result's gains for
+        ``x0="nominal"``).
+    fun_x0 : float or None
+        The (plain) cost at ``x0``: for a RobustProblem its aggregate, e.g. the nominal optimum's
+        worst J over the set.
+    nominal : TuneResult or None
+        With ``x0="nominal"``: the tuning of ``problem.nominal`` the run started from.
+
+    For a :class:`~toolkit.loop.robust_problem.RobustProblem` (``fun`` and ``fun_ea`` are then
+    its aggregate, ``stable`` and ``settled`` verdicts on every model), also:
+
+    models : int
+        The set's size (models tuned on, the nominal included).
+    excluded : int
+        Models of the set left out as not stabilizable (:class:`~toolkit.plants.model_set.ModelSet`).
+    aggregate : str
+        ``"max"`` or ``"mean"``.
+    model_J : ndarray, shape (models,)
+        Every model's J at ``x`` (model 0 the nominal).
+    worst_model : int
+        Index of the model with the largest J at ``x``.
+    worst_model_label : str
+        Its description (:meth:`ModelSet.model_label`).
+    worst_J : float
+        Its J.
+    fun_nominal : float
+        The nominal model's J at ``x`` (the price of robustness against a nominal tuning).
     """
 
 
 def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, polish: bool = True,
          stability: str = "require", polish_options: dict | None = None,
-         workers: int | None = None) -> TuneResult:
+         workers: int | None = None, x0=None) -> TuneResult:
     """Tune a decentralized PID controller for ``problem``: optimizer, polish, verdicts.
 
     Parameters
     ----------
-    problem : Problem
-        The plant, horizon, step and weights; its ``bounds`` are the box.
+    problem : Problem or RobustProblem
+        The plant, horizon, step and weights; its ``bounds`` are the box. A
+        :class:`~toolkit.loop.robust_problem.RobustProblem` is tuned for its
+        aggregate (worst case or mean) over its models, stable on every model
+        (the guard and the polish require it), and polished by the epigraph NLP
+        for the worst case (:func:`toolkit.polish`).
     method : str
         A key of :data:`toolkit.OPTIMIZERS`: ``"ga"``, ``"es"``, ``"ca"``
         (the paper's), ``"de"`` or ``"cmaes"``.
@@ -81,6 +114,18 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         (``acceptable_tol``, ``hsllib``, ...). Checked before the optimizer runs.
     workers : int, optional
         CasADi threads of each population evaluation (default all CPUs).
+    x0 : array_like, shape (3n,), "nominal" or None
+        A start inside the box, e.g. the nominal optimum for a robust tuning.
+        Each optimizer takes it its own way (its ``x0`` keyword): the GA, ES
+        and CA place it first in their initial population, DE puts it in place
+        of its first initial member (scipy's ``x0``), CMA-ES centres its first
+        search distribution on it (its restarts start uniformly, as without);
+        the rest of the run, and its seed, are unchanged. An optimizer without
+        an ``x0`` keyword is refused. ``"nominal"`` (a RobustProblem only):
+        first tune ``problem.nominal`` with the same method, budget, seed,
+        polish and stability, and start from its result (``nominal`` in the
+        result; its evaluations are not counted in ``nfev``). None: the
+        optimizer's own start, as before.
 
     Returns
     -------
@@ -90,8 +135,10 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
     Raises
     ------
     ValueError
-        For an unknown method or stability mode, a bad budget, or polish
-        options Ipopt refuses (one line naming the option or linear solver).
+        For an unknown method or stability mode, a bad budget, polish
+        options Ipopt refuses (one line naming the option or linear solver),
+        or a bad ``x0`` (wrong length, not finite, outside the box, ``"nominal"``
+        for a plain Problem, an optimizer that takes no start).
     """
     from ..loop.stability import is_stable
     from . import OPTIMIZERS
@@ -107,13 +154,21 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
     if polish:  # a bad Ipopt option fails now, not after the optimizer's budget
         polish_options = check_polish_options(polish_options)
     decay = 0.0 if guard is None else guard.decay
+    start = _check_start(problem, OPTIMIZERS[method], method, x0)
 
     def fun(X):
         return problem.cost_batch(X, workers=workers) if guard is None else guard(X)
 
     t_start = time.perf_counter()
-    res = OPTIMIZERS[method](fun, problem.bounds, budget=budget, seed=seed)
-    t_ea = time.perf_counter() - t_start
+    nominal, t_nominal = None, 0.0
+    if isinstance(start, str):  # "nominal": tune the nominal model first, start from its result
+        nominal = tune(problem.nominal, method, budget=budget, seed=seed, polish=polish, stability=stability,
+                       polish_options=polish_options, workers=workers)
+        start, t_nominal = np.asarray(nominal.x, dtype=float), time.perf_counter() - t_start
+    kw = {} if start is None else {"x0": start}  # the GA, ES and CA read a (d,) start as one row
+    t_opt = time.perf_counter()
+    res = OPTIMIZERS[method](fun, problem.bounds, budget=budget, seed=seed, **kw)
+    t_ea = time.perf_counter() - t_opt
     x_ea = np.asarray(res.x, dtype=float)
     J_ea = float(problem.cost(x_ea))  # the plain cost (res.fun is the guard's penalty if nothing was stable)
     pol, improved, x_fin, t_pol = None, False, x_ea, 0.0
@@ -127,10 +182,43 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
     stable_ea = bool(is_stable(problem, x_ea))
     stable = bool(is_stable(problem, x_fin)) if improved else stable_ea
     settled = bool(is_stable(problem, x_fin, 1.0 / problem.horizon)) if stable else False
-    return TuneResult(
+    wall = {"ea": t_ea, "polish": t_pol, "total": time.perf_counter() - t_start}
+    if nominal is not None:
+        wall["nominal"] = t_nominal
+    out = TuneResult(
         x=x_fin, fun=float(pol.fun) if improved else J_ea, x_ea=x_ea, fun_ea=J_ea,
         nfev=int(res.nfev), nit=int(res.nit), history=np.asarray(res.history, dtype=float),
         stable=stable, stable_ea=stable_ea, settled=settled, message=str(res.message),
         success=bool(res.success), method=method, seed=res.seed, budget=budget, stability=stability,
         ea=res, polish=pol, improved=improved, guard=None if guard is None else guard.stats(),
-        wall_time={"ea": t_ea, "polish": t_pol, "total": time.perf_counter() - t_start})
+        wall_time=wall, x0=None if start is None else np.array(start, dtype=float),
+        fun_x0=None if start is None else float(problem.cost(start)), nominal=nominal)
+    if getattr(problem, "models", None) is not None:
+        Jk = problem.model_costs(x_fin)
+        k = int(np.argmax(Jk))
+        out.update(models=int(problem.K), excluded=len(problem.models.excluded), aggregate=problem.aggregate,
+                   model_J=Jk, worst_model=k, worst_model_label=problem.models.model_label(k),
+                   worst_J=float(Jk[k]), fun_nominal=float(Jk[0]))
+    return out
+
+
+def _check_start(problem, optimizer, method: str, x0):
+    """``x0`` of :func:`tune` checked: None, ``"nominal"`` or a gain vector inside the box (ValueError)."""
+    import inspect
+    if x0 is None:
+        return None
+    if "x0" not in inspect.signature(optimizer).parameters:
+        raise ValueError(f"optimizer {method!r} takes no start point (x0)")
+    if isinstance(x0, str):
+        if x0 != "nominal":
+            raise ValueError(f"x0 must be gains or 'nominal', got {x0!r}")
+        if getattr(problem, "models", None) is None:
+            raise ValueError("x0='nominal' needs a RobustProblem (a Problem is its own nominal model)")
+        return x0
+    g = problem.check_gains(x0)
+    lo, hi = (np.asarray(b, dtype=float) for b in problem.bounds)
+    out = np.flatnonzero((g < lo) | (g > hi))
+    if out.size:
+        i = int(out[0])
+        raise ValueError(f"x0 is outside the box: gain {i + 1} is {g[i]:g}, bounds [{lo[i]:g}, {hi[i]:g}]")
+    return g
