@@ -192,3 +192,22 @@ def test_every_study_script_shares_the_checks(script, argv, needle, capsys):
         _study(script).main(argv)
     err = capsys.readouterr().err
     assert e.value.code == 2 and err.count("\n") == 1 and needle in err
+
+
+def test_robust_argument_checks():
+    from toolkit.cli.args import fraction, models_spec, perturb_kinds
+    assert fraction("0.2") == 0.2
+    for bad in ("0", "1", "-0.1", "nan", "inf", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="between 0 and 1"):
+            fraction(bad)
+    assert perturb_kinds("lag,gain,lag") == ["lag", "gain"]
+    with pytest.raises(argparse.ArgumentTypeError, match="unknown perturbation 'gains'"):
+        perturb_kinds("gains")
+    assert models_spec("corners") == ("corners", None)
+    assert models_spec("corners:16") == ("corners", 16) and models_spec("lhs:200") == ("lhs", 200)
+    kind, plants = models_spec("VL,WB")
+    assert kind == "list" and [p.key for p in plants] == ["VL", "WB"]
+    for bad, msg in (("lhs", "needs its size"), ("lhs:0", "positive integer"), ("corners:10001", "above the limit"),
+                     ("WB,,VL", "empty plant file name"), ("nope.toml", "nope.toml")):
+        with pytest.raises(argparse.ArgumentTypeError, match=msg):
+            models_spec(bad)

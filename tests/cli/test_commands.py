@@ -365,3 +365,79 @@ def test_plant_files_property(content, horizon):
         gains = ",".join(["0.1,0.01,0"] * n)
         argv = ["cost", "--plant", str(path), "--gains", gains, "--backend", "vm", "--json"]
         assert_answer(argv + (["--horizon", horizon] if horizon else []))
+
+
+# ------------------------------------------------------------------ tune --robust
+def test_tune_robust_json(capsys):
+    rc = main(["tune", "--plant", "WB", "--algorithm", "ga", "--budget", "60", "--robust", "0.2",
+               "--models", "corners:2", "--model-seed", "1", "--backend", "vm", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    r = json.loads(out)
+    assert {"gains", "J", "polished_gains", "J_polished", "nfev", "status", "seed", "stable"} <= set(r)
+    assert r["models"] + r["excluded"] == 3 and r["model_set"]["seed"] == 1 and r["model_set"]["kind"] == "corners"
+    assert 0 <= r["worst_model"] < r["models"] and r["worst_J"] == max(r["model_J"]) == r["J_polished"]
+    assert r["J_nominal"] == r["model_J"][0] and r["aggregate"] == "max" and "paper_mean" not in r
+    assert err.strip().splitlines()[0].startswith(f"note: tuning over {r['models']} models")
+
+
+def _robust_valid(robust, perturb, models, aggregate, seed, start):
+    """Whether ``tune --robust ...`` with these option texts (None: not given) is a valid command."""
+    def number(t, lo, hi, open_=True):
+        try:
+            v = float(t)
+        except ValueError:
+            return False
+        return lo < v < hi if open_ else lo <= v <= hi
+    listed = models is not None and models not in ("corners",) and not models.startswith(("corners:", "lhs"))
+    if robust is not None and not number(robust, 0, 1):
+        return False
+    kinds = [k for k in (perturb or "").split(",") if k]
+    if perturb is not None and not (kinds and all(k in ("gain", "delay", "lag") for k in kinds)):
+        return False
+    if aggregate not in (None, "max", "mean"):
+        return False
+    if seed is not None and not (seed.isdigit() and int(seed) < 2**64):
+        return False
+    if models is not None and not listed:
+        head, _, n = models.partition(":")
+        if head == "lhs" and not n or n and not (n.isdigit() and 1 <= int(n) <= 10_000):
+            return False
+    if listed:   # the files drawn are missing or of another shape
+        return False
+    if robust is None and (perturb, models, seed) != (None, None, None):
+        return False
+    if robust is None and (aggregate is not None or start == "--from-nominal"):
+        return False
+    if start == "bad":
+        return False
+    return True
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(robust=st.one_of(st.none(), st.sampled_from(["0.2", "0.05", "0", "1", "-0.1", "1.5", "nan", "x", ""])),
+       perturb=st.one_of(st.none(), st.sampled_from(["gain", "gain,delay,lag", "lag,", "gains", "", ",", "delay,foo"])),
+       models=st.one_of(st.none(), st.sampled_from(["corners:2", "corners:0", "lhs", "lhs:3", "lhs:-1", "lhs:x",
+                                                     "corners:10001", "nofile.toml", "OLMR", "a.toml,,b.toml", ""])),
+       aggregate=st.one_of(st.none(), st.sampled_from(["max", "mean", "median"])),
+       seed=st.one_of(st.none(), st.sampled_from(["0", "7", "-1", "1.5", "x", str(2**64)])),
+       start=st.sampled_from([None, "--from-nominal", "bad"]))
+@example(robust=None, perturb="gain", models=None, aggregate=None, seed=None, start=None)
+@example(robust="0.2", perturb=None, models="OLMR", aggregate=None, seed=None, start=None)
+@example(robust=None, perturb=None, models=None, aggregate="mean", seed=None, start=None)
+def test_tune_robust_options_property(robust, perturb, models, aggregate, seed, start):
+    # every invalid combination of the robust options: one line, exit 2, before anything is compiled
+    assume(not _robust_valid(robust, perturb, models, aggregate, seed, start))
+    argv = ["tune", "--plant", "WB", "--algorithm", "ga", "--budget", "20", "--json"]
+    for opt, v in (("--robust", robust), ("--perturb", perturb), ("--models", models), ("--aggregate", aggregate),
+                   ("--model-seed", seed)):
+        if v is not None:
+            argv += [opt, v]
+    if start == "--from-nominal":
+        argv.append(start)
+    elif start == "bad":
+        argv += ["--x0", "9,0,0,0,0,0" if robust else "0.1,0.2"]
+    rc, out, err, seconds = run_cli(argv)
+    lines = [line for line in err.strip().splitlines() if not line.startswith("note: ")]
+    assert rc == 2 and len(lines) == 1 and lines[0].startswith("error: "), (argv, rc, err)
+    assert "Traceback" not in err and seconds < 5, (argv, seconds)

@@ -28,7 +28,8 @@ __all__ = ["Parser", "names", "positive_int", "nonneg_int", "seed_int", "budget_
            "count_int", "positive_float", "float_list", "plant_arg", "check_loop", "spelled", "one_line_warnings",
            "CLI_SPELLING", "first_line", "clock", "raise_interrupt", "run_with_progress", "unit_line", "phase_line",
            "add_stability_flags", "stability_mode", "add_polish_flags", "polish_options",
-           "add_cluster_flags", "study_executor", "worker_note"]
+           "add_cluster_flags", "study_executor", "worker_note", "fraction", "perturb_kinds", "models_spec",
+           "add_robust_flags", "robust_requested", "model_set"]
 
 #: Largest accepted seed (numpy's seeds are unbounded; 2**64 - 1 keeps every record an unsigned 64-bit int).
 MAX_SEED = 2**64 - 1
@@ -410,3 +411,103 @@ def study_executor(args, parser: argparse.ArgumentParser):
             yield executor, max(1, n)
     except ClusterError as exc:
         parser.exit(1 if entered else 2, f"{parser.prog}: error: {exc}\n")
+
+
+def fraction(text: str) -> float:
+    """A relative size strictly between 0 and 1 (``--robust 0.2``: +-20 %; argparse ``type=``)."""
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected a relative size between 0 and 1 (0.2 is +-20 %), "
+                                         f"got {text!r}") from None
+    if not (math.isfinite(v) and 0 < v < 1):
+        raise argparse.ArgumentTypeError(f"expected a relative size between 0 and 1 (0.2 is +-20 %), got {text!r}")
+    return v
+
+
+def perturb_kinds(text: str) -> list[str]:
+    """``gain,delay,lag`` (any of them, comma-separated): what a model set perturbs (argparse ``type=``)."""
+    from ..plants.model_set import PERTURB_KINDS
+    return names(text, "perturbation", {k: k for k in PERTURB_KINDS})
+
+
+def models_spec(text: str) -> tuple:
+    """``--models``: ``corners``, ``corners:N``, ``lhs:N`` or ``FILE,...`` (argparse ``type=``).
+
+    Returns ``("corners", None)`` (every corner), ``("corners", N)`` (N distinct corners at
+    random), ``("lhs", N)`` (a Latin-hypercube sample) or ``("list", [Plant, ...])`` (plant
+    files or catalogue names, loaded here). N is 1 to
+    :data:`toolkit.plants.model_set.MAX_MODELS`.
+    """
+    from ..plants.model_set import MAX_MODELS
+    head, colon, count = text.strip().partition(":")
+    if head in ("corners", "lhs"):
+        if not colon:
+            if head == "lhs":
+                raise argparse.ArgumentTypeError("a Latin-hypercube sample needs its size: lhs:N")
+            return ("corners", None)
+        return (head, _int(count, 1, "positive", MAX_MODELS))
+    items = [t.strip() for t in text.split(",")]
+    if not any(items):
+        raise argparse.ArgumentTypeError("expected corners, corners:N, lhs:N or plant files, got nothing")
+    if any(not t for t in items):
+        raise argparse.ArgumentTypeError(f"an empty plant file name in {text!r}")
+    if len(items) > MAX_MODELS:
+        raise argparse.ArgumentTypeError(f"{len(items)} plant files is above the limit {MAX_MODELS}")
+    return ("list", [plant_arg(t) for t in items])
+
+
+#: The robust options' defaults (the tuning set of :func:`model_set`).
+ROBUST_DEFAULTS = {"perturb": ["gain", "delay"], "models": ("corners", 16), "model_seed": 0}
+
+
+def add_robust_flags(parser: argparse.ArgumentParser, seed_flag: str = "--model-seed") -> None:
+    """``--robust R``, ``--perturb``, ``--models``, ``--aggregate`` and the set's seed (see :func:`model_set`)."""
+    parser.add_argument("--robust", type=fraction, metavar="R",
+                        help="tune for a set of models: every perturbed parameter within +-R times its nominal "
+                             "value (0.2: +-20 %%)")
+    parser.add_argument("--perturb", type=perturb_kinds, metavar="KINDS",
+                        help="with --robust: what is perturbed, of gain,delay,lag (default gain,delay)")
+    parser.add_argument("--models", type=models_spec, metavar="SPEC",
+                        help="the models: corners (all of the box), corners:N (N at random), lhs:N "
+                             "(a Latin-hypercube sample), or FILE,... (plant files, without --robust); "
+                             "default corners:16")
+    parser.add_argument(seed_flag, type=seed_int, dest="model_seed", metavar="S",
+                        help="seed of the models drawn from the box (default 0)")
+
+
+def robust_requested(args, flag: str = "--model-seed") -> bool:
+    """Whether the robust flags ask for a set of models; a one-line ``argparse.ArgumentTypeError`` for
+    flags that need ``--robust`` (or a file list) and are given without, or that contradict it."""
+    listed = args.models is not None and args.models[0] == "list"
+    if listed:
+        for name, given in (("--robust", args.robust is not None), ("--perturb", args.perturb is not None),
+                            (flag, args.model_seed is not None)):
+            if given:
+                raise argparse.ArgumentTypeError(f"{name} sizes or draws a box of models; --models FILE,... "
+                                                 "gives the models themselves")
+        return True
+    if args.robust is None:
+        for name, given in (("--perturb", args.perturb is not None), ("--models", args.models is not None),
+                            (flag, args.model_seed is not None)):
+            if given:
+                raise argparse.ArgumentTypeError(f"{name} needs --robust R (or --models FILE,...)")
+        return False
+    return True
+
+
+def model_set(args, plant):
+    """The :class:`toolkit.ModelSet` of :func:`add_robust_flags`'s flags around ``plant``.
+
+    A box of relative size ``args.robust`` over ``args.perturb`` (default gain and delay),
+    sampled as ``args.models`` says (default 16 corners at random) with ``args.model_seed``
+    (default 0), or the plants of a ``FILE,...`` list. Raises ValueError (one line) for what
+    the set refuses (too many corners, nothing to perturb, a model of another shape).
+    """
+    from .. import ModelSet
+    kind, what = args.models if args.models is not None else ROBUST_DEFAULTS["models"]
+    if kind == "list":
+        return ModelSet.from_plants(plant, what)
+    perturb = args.perturb or ROBUST_DEFAULTS["perturb"]
+    seed = ROBUST_DEFAULTS["model_seed"] if args.model_seed is None else args.model_seed
+    return ModelSet.box(plant, args.robust, perturb, sample=kind, n=what, seed=seed)

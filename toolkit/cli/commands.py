@@ -142,22 +142,43 @@ def cmd_tune(args):
     import argparse
 
     from .. import tune
-    from .args import polish_options, stability_mode
+    from .args import polish_options, robust_requested, stability_mode
     try:
         options = polish_options(args)
+        robust = robust_requested(args)
     except argparse.ArgumentTypeError as e:
-        raise UsageError(str(e)) from None
+        raise UsageError(f"tune: {e}") from None
     if options and not args.polish:
         raise UsageError("--linear-solver and --ipopt set the polish: add --polish")
-    p = _problem(args)
+    if not robust:
+        for flag, given in (("--aggregate", args.aggregate is not None), ("--from-nominal", args.from_nominal)):
+            if given:
+                raise UsageError(f"tune: {flag} needs --robust R (or --models FILE,...)")
+    if robust:
+        p = _robust_problem(args)
+        print(f"note: tuning over {p.K} models ({len(p.models.excluded)} left out as not stabilizable)",
+              file=sys.stderr, flush=True)
+    else:
+        p = _problem(args)
+    x0 = "nominal" if args.from_nominal else args.x0
     res = tune(p, args.algorithm, seed=args.seed, budget=args.budget, polish=args.polish,
-               stability=stability_mode(args), polish_options=options)
+               stability=stability_mode(args), polish_options=options, x0=x0)
     payload = tune_payload(p, res)
     _emit(args, payload, format_tune(payload))
 
 
+def _robust_problem(args):
+    """The :class:`toolkit.RobustProblem` of ``tune --robust`` / ``--models FILE,...``."""
+    from .. import RobustProblem
+    from .args import model_set
+    kw = {} if args.weights is None else {"weights": args.weights}
+    return RobustProblem(model_set(args, args.plant), step=args.step, horizon=args.horizon, backend=args.backend,
+                         setpoints=args.setpoints, aggregate=args.aggregate or "max", **kw)
+
+
 def tune_payload(problem, res) -> dict:
-    """The JSON of ``tune``: a :class:`TuneResult` in the command's flat keys."""
+    """The JSON of ``tune``: a :class:`TuneResult` in the command's flat keys (for a RobustProblem
+    also ``models``, ``excluded``, ``worst_model``, ``worst_J``, ...; its ``J`` keys are the aggregate)."""
     from ..plants.paper import TABLE3
     pol = res.polish
     out = {"plant": problem.plant.key or problem.plant.name, "algorithm": res.method, "seed": res.seed,
@@ -171,6 +192,17 @@ def tune_payload(problem, res) -> dict:
     if pol is not None:
         out["polish_message"] = pol.message
         out["ipopt_version"], out["linear_solver"] = pol.get("ipopt_version"), pol.get("linear_solver")
+    if res.get("x0") is not None:
+        out["x0"], out["J_x0"] = res.x0.tolist(), res.fun_x0
+    if res.get("models") is not None:
+        out.update(models=res.models, excluded=res.excluded, worst_model=res.worst_model,
+                   worst_model_label=res.worst_model_label, worst_J=res.worst_J, aggregate=res.aggregate,
+                   J_nominal=res.fun_nominal, model_J=res.model_J.tolist(), model_set=problem.models.describe())
+        if pol is not None and pol.get("active") is not None:
+            out["active_models"] = pol.active
+        if res.nominal is not None:
+            out["nominal_gains"], out["nominal_J"] = res.nominal.x.tolist(), res.nominal.fun
+        return out  # the paper's means are of the nominal plant: no comparison
     if out["plant"] in TABLE3 and res.method in TABLE3[out["plant"]]:  # the paper ran GA, ES and CA only
         out["paper_mean"] = TABLE3[out["plant"]][res.method][0]
         out["paper_ca_mean"] = TABLE3[out["plant"]]["ca"][0]
@@ -181,13 +213,33 @@ def format_tune(r: dict) -> str:
     def fmt(g):
         return ", ".join(f"{v:.6g}" for v in g)
 
+    robust = "models" in r
+    J = f"{r['aggregate']} J over the models" if robust else "J"
     lines = [f"{r['plant']} {r['algorithm'].upper()} (seed {r['seed']}, budget {r['budget']}): "
-             f"J = {r['J']:.8g} after {r['nfev']} evaluations",
-             f"  gains:          {fmt(r['gains'])}"]
+             f"{J} = {r['J']:.8g} after {r['nfev']} evaluations"]
+    if robust:
+        ms = r["model_set"]
+        sizes = "/".join(dict.fromkeys(f"{100 * v:g}%" for v in ms["sizes"].values()))
+        how = "given" if ms["kind"] == "list" else (
+            f"{ms['kind']} of +-{sizes} on {','.join(ms['sizes'])}"
+            + ("" if ms["seed"] is None else f", seed {ms['seed']}"))
+        lines.append(f"  models: {r['models']} ({how}; the nominal included, {r['excluded']} left out as not "
+                     "stabilizable)")
+    if "nominal_J" in r:
+        lines.append(f"  started from the nominal tuning: J = {r['nominal_J']:.8g} at {fmt(r['nominal_gains'])}"
+                     f"; there {J} = {r['J_x0']:.8g}")
+    elif "x0" in r:
+        lines.append(f"  started from:   {fmt(r['x0'])} ({J} = {r['J_x0']:.8g})")
+    lines.append(f"  gains:          {fmt(r['gains'])}")
     if r["status"] != "not polished":
         lines += [f"  polished gains: {fmt(r['polished_gains'])}",
-                  f"  polished J = {r['J_polished']:.8g}  (Ipopt {r.get('ipopt_version')} with "
-                  f"{r.get('linear_solver')}: {r['status']}, {r['iterations']} iterations)"]
+                  f"  polished {J} = {r['J_polished']:.8g}  (Ipopt {r.get('ipopt_version')} with "
+                  f"{r.get('linear_solver')}: {r['status']}, {r['iterations']} iterations"
+                  + (f"; active models {', '.join(map(str, r['active_models']))}" if "active_models" in r else "")
+                  + ")"]
+    if robust:
+        lines += [f"  nominal J = {r['J_nominal']:.8g}; worst model {r['worst_model']} ({r['worst_model_label']}): "
+                  f"J = {r['worst_J']:.8g}"]
     if "paper_mean" in r:
         other = f", CA {r['paper_ca_mean']:.8g}" if r["algorithm"] != "ca" else ""
         lines.append(f"  paper Table III mean: {r['algorithm'].upper()} {r['paper_mean']:.8g}{other}; ours {100 * (r['J'] / r['paper_mean'] - 1):+.3f}% (EA), "
@@ -195,7 +247,7 @@ def format_tune(r: dict) -> str:
     if "stable" in r:
         settle = "" if not r["stable"] else (", settles within the horizon" if r.get("settled")
                                               else ", slowest mode slower than the horizon")
-        lines.append(f"  closed loop: {'stable' if r['stable'] else 'UNSTABLE'}{settle}"
+        lines.append(f"  closed loop{' on every model' if robust else ''}: {'stable' if r['stable'] else 'UNSTABLE'}{settle}"
                      + (" (stability not required: plain cost)" if r.get("stability") == "ignore" else ""))
     lines.append(f"  wall time {r['wall_time']:.2f} s")
     return "\n".join(lines)
@@ -279,7 +331,7 @@ def cmd_baseline(args):
 
 # ---------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    from .args import add_polish_flags, add_stability_flags
+    from .args import add_polish_flags, add_robust_flags, add_stability_flags
     ap = _Parser(prog="python -m toolkit",
                  description="Multiloop PID tuning for delayed multivariable plants.")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -350,6 +402,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--polish", action="store_true", help="polish the EA's best with Ipopt")
     add_polish_flags(p)
     add_stability_flags(p)
+    add_robust_flags(p)
+    p.add_argument("--aggregate", choices=["max", "mean"],
+                   help="with --robust: minimize the worst (max, default) or the mean J over the models")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument("--x0", type=float_list, metavar="GAINS",
+                       help="start the optimizer from these gains (Kp1,Ki1,Kd1,...)")
+    start.add_argument("--from-nominal", action="store_true",
+                       help="with --robust: tune the nominal plant first (same algorithm, seed, budget, polish) "
+                            "and start from its result")
     p.set_defaults(func=cmd_tune)
     return ap
 
@@ -358,7 +419,8 @@ def _join_negative_values(argv):
     # "--gains -0.2,0.1" would read as an option: glue values that look like numbers.
     out, it = [], iter(argv)
     for a in it:
-        if a in ("--gains", "--horizon", "--step", "--seed", "--budget", "--weights", "--setpoints", "--samples"):
+        if a in ("--gains", "--horizon", "--step", "--seed", "--budget", "--weights", "--setpoints", "--samples",
+                 "--x0", "--robust", "--model-seed"):
             nxt = next(it, None)
             out.append(a if nxt is None else f"{a}={nxt}")
         else:
