@@ -24,6 +24,19 @@ Layers
 :func:`polish_many`
     :func:`polish` over several starts, optionally on a process pool.
 
+A set of models
+---------------
+For a :class:`~toolkit.loop.robust_problem.RobustProblem` of the worst case,
+``max_k J_k`` has kinks where the worst model changes, so :func:`polish`
+solves its epigraph NLP instead (:func:`minimize_epigraph`): ``min t``
+subject to ``J_k(x) <= t`` for every model, over the gains and ``t``, with
+every model's exact derivatives (:meth:`RobustProblem.model_cost_function`).
+``t`` is in units of the start's worst J, as J is for one model. At a KKT
+point the constraints' multipliers are nonnegative and sum to 1: the
+weights of the binding models' gradients. For the mean, the mean of the
+models' J is minimized directly. The safeguards below hold with the
+aggregate in place of J and stability on every model.
+
 Scaling
 -------
 Integral gains are typically ~100x smaller than proportional ones, which
@@ -536,10 +549,12 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
 
     Parameters
     ----------
-    problem : Problem
+    problem : Problem or RobustProblem
         Its closed-loop graph (``problem.loop.cost_function()``, with
         ``problem.setpoints`` and ``problem.weights``) is the objective and
-        ``problem.bounds`` the box.
+        ``problem.bounds`` the box. A RobustProblem's worst case is polished
+        as its epigraph NLP, its mean directly (module notes, "A set of
+        models"); its stability verdicts are on every model.
     x0 : array_like, shape (3n,)
         Start, e.g. an EA's best gains. A start outside the box is clipped
         for Ipopt (J0 is still reported at the given ``x0``).
@@ -581,6 +596,14 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
         "ipopt"``, ``ipopt_version`` and ``linear_solver`` (as the running Ipopt
         names them, e.g. ``"3.14.19"`` and ``"MUMPS 5.8.2"``; None when Ipopt
         was not called). ``nit``/``nfev``/... add up over the passes.
+
+        For a RobustProblem (``fun`` and ``fun0`` are then its aggregate), also
+        ``aggregate``, ``model_fun`` (every model's J at ``x``, shape ``(K,)``),
+        ``worst_model`` and ``worst_fun`` (the largest of them), ``active`` (the
+        worst case only: the models whose J at ``x`` is within
+        :data:`ACTIVE_TOL` of the max, else None) and ``multipliers`` (the
+        epigraph's, at Ipopt's last point, shape ``(K,)``; None for the mean or
+        without an Ipopt solve); after an ``"invalid start"`` these are None.
 
         Never worse than the start: if Ipopt ends at a higher or non-finite J
         the result is ``x0`` itself (``fun = fun0``, ``success = False``) and
