@@ -19,6 +19,7 @@ Everything a user needs is re-exported here::
     toolkit.analyze(p, res.x)                   # stability, L_cm, margins, worst J
     models = toolkit.ModelSet.box(plant, 0.2, sample="corners", n=16, seed=1)
     rp = toolkit.RobustProblem(models)          # max_k J_k over the set, stable on every model
+    toolkit.validate_robust(p, res.x, 0.2, n=200, seed=2)  # held-out Latin-hypercube models
 """
 
 from .plants import (PAPER_PLANTS, Element, ModelSet, PairingAdvice, Plant, PlantError, Verification, catalogue,
@@ -28,8 +29,8 @@ from .loop import (AGGREGATES, GAIN_BOUNDS, LimitError, LimitWarning, Problem, R
                    default_step, is_stable, nyquist_stable, sampled_spectral_radius)
 from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
                        ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, tune)
-from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, worst_case_cost,
-                       ziegler_nichols)
+from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, validate_robust,
+                       worst_case_cost, ziegler_nichols)
 from .study import load_results, run_study
 
 __all__ = [
@@ -45,7 +46,7 @@ __all__ = [
     "STABILITY_MODES", "polish", "ipopt_info", "linear_solvers", "tune", "TuneResult",
     # analysis
     "analyze", "Analysis", "loop_margins", "luyben_lcm", "worst_case_cost", "convergence_rows",
-    "ziegler_nichols", "blt",
+    "ziegler_nichols", "blt", "validate_robust",
     # studies
     "run_study", "load_results",
 ]

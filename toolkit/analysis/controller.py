@@ -66,9 +66,11 @@ def analyze(problem, gains, worst_case: str = "sample", n: int = 32, seed: int =
         The plant, horizon, step and weights.
     gains : array_like, shape (3n,)
         ``(Kp1, Ki1, Kd1, ..., Kpn, Kin, Kdn)``.
-    worst_case : {"sample", "corners"}
+    worst_case : {"sample", "corners", None}
         ``"sample"``: ``n`` corners of the +-20 % box of every gain and delay,
-        drawn with ``seed``; ``"corners"``: every corner.
+        drawn with ``seed``; ``"corners"``: every corner; None: no worst case
+        (its fields are ``nan`` and 0; e.g. when a held-out sample,
+        :func:`toolkit.analysis.robust_validation.validate_robust`, replaces it).
     n : int
         Sampled corners (``worst_case="sample"``).
     seed : int
@@ -87,7 +89,10 @@ def analyze(problem, gains, worst_case: str = "sample", n: int = 32, seed: int =
     plant = problem.loop.plant
     Lcm, w_peak = luyben_lcm(plant, g, Tf)
     margins = loop_margins(plant, g, Tf)
-    wc = worst_case_cost(problem, g, rel=WORST_CASE_REL, mode=worst_case, n=n, seed=seed)
+    if worst_case is None:
+        wc = {"worst_J": float("nan"), "worst_J_stable": float("nan"), "J": (), "n_unstable": 0}
+    else:
+        wc = worst_case_cost(problem, g, rel=WORST_CASE_REL, mode=worst_case, n=n, seed=seed)
     return Analysis(
         plant=problem.plant.key or problem.plant.name, gains=g.tolist(), J=problem.cost(g),
         stable=bool(st["stable"]), spectral_radius=float(st["spectral_radius"]),

@@ -16,6 +16,7 @@ import sys
 import numpy as np
 
 from .. import PlantError, convergence_rows
+from ..analysis.robust_validation import VALIDATION_PERTURB, VALIDATION_SAMPLES  # defaults of --robust
 from .args import (budget_int, count_int, first_line, float_list, one_line_warnings, plant_arg, positive_float,
                    seed_int, spelled)
 
@@ -207,13 +208,21 @@ def cmd_analyze(args):
     from .. import analyze, worst_case_cost
     n = args.plant.shape[0]
     most = inspect.signature(worst_case_cost).parameters["max_corners"].default
+    robust = args.robust is not None
+    if robust and args.all_corners:
+        raise UsageError("analyze: --all-corners and --robust exclude each other (--robust validates on "
+                         "--samples held-out models instead of the corners)")
+    if not robust and (args.perturb is not None or args.seed is not None):
+        raise UsageError(f"analyze: {'--perturb' if args.perturb is not None else '--seed'} needs --robust")
+    samples = args.samples if args.samples is not None else (VALIDATION_SAMPLES if robust else 32)
     if args.all_corners and 2 ** (2 * n * n) > most:
         raise UsageError(f"analyze: --all-corners of a {n}x{n} plant is {2 ** (2 * n * n)} corners (limit {most}); "
                          f"use --samples N instead")
-    if args.samples > most:
-        raise UsageError(f"analyze: --samples {args.samples} is above the limit {most}")
+    if samples > most:
+        raise UsageError(f"analyze: --samples {samples} is above the limit {most}")
     p = _problem(args)
-    r = analyze(p, args.gains, "corners" if args.all_corners else "sample", args.samples)
+    mode = None if robust else ("corners" if args.all_corners else "sample")
+    r = analyze(p, args.gains, mode, samples)
     lines = [f"{p.plant.name}: J = {r['J']:.8g}; closed loop {'STABLE' if r['stable'] else 'UNSTABLE'} "
              f"(sampled spectral radius {r['spectral_radius']:.6f}, Nyquist "
              f"{'stable' if r['nyquist_stable'] else 'unstable'}{'' if r['agree'] else ', DISAGREE'})",
@@ -221,11 +230,41 @@ def cmd_analyze(args):
     for i, m in enumerate(r["margins"]):
         lines.append(f"  loop {i + 1} (others closed): GM = {m.get('gain_margin_db', float('nan')):.3f} dB, "
                      f"PM = {m.get('phase_margin_deg', float('nan')):.2f} deg")
-    lines.append(f"  worst J with every plant gain and delay off by +-20 % ({r['worst_case_corners']} "
-                 f"{'corners' if r['worst_case_mode'] == 'corners' else 'sampled corners'}, "
-                 f"{r['worst_case_unstable']} unstable): {r['J_worst_stable_20pct']:.6g} over the stable "
-                 f"ones, {r['J_worst_20pct']:.6g} over all")
+    if robust:
+        from ..analysis.robust_validation import validate_robust
+        v = validate_robust(p, r["gains"], args.robust, args.perturb or VALIDATION_PERTURB, n=samples,
+                            seed=1 if args.seed is None else args.seed)
+        r = dict(r, validation=v)
+        sizes = "/".join(f"+-{100 * s:g} %" for s in v["sizes"].values())
+        worst = v["worst_model"]
+        lines.append(f"  held-out models: {v['drawn']} drawn (Latin hypercube, seed {v['seed']}) with every "
+                     f"{' and '.join(v['perturb'])} off by up to {sizes}; {v['excluded']} not stabilizable "
+                     f"(left out), {v['unstable']} of {v['evaluated']} unstable")
+        lines.append(f"  over the stable ones: worst J = {v['worst_J']:.6g}, median J = {v['median_J']:.6g}"
+                     + (f"; worst model {worst['index']} ({worst['label']})" if worst else ""))
+        lines.append(f"  {v['wall_time']:.1f} s ({1000 * v['seconds_per_model']:.0f} ms per model: a fold of the "
+                     f"one-step map and a Nyquist verdict, no compilation)")
+    else:
+        lines.append(f"  worst J with every plant gain and delay off by +-20 % ({r['worst_case_corners']} "
+                     f"{'corners' if r['worst_case_mode'] == 'corners' else 'sampled corners'}, "
+                     f"{r['worst_case_unstable']} unstable): {r['J_worst_stable_20pct']:.6g} over the stable "
+                     f"ones, {r['J_worst_20pct']:.6g} over all")
     _emit(args, r, "\n".join(lines))
+
+
+def _relative_size(text: str) -> float:
+    """``--robust``: a relative size in (0, 1)."""
+    v = positive_float(text)
+    if not v < 1:
+        raise argparse.ArgumentTypeError(f"expected a relative size in (0, 1), got {text!r}")
+    return v
+
+
+def _perturb_kinds(text: str) -> list[str]:
+    """``--perturb``: comma-separated kinds of :data:`toolkit.plants.model_set.PERTURB_KINDS`."""
+    from ..plants.model_set import PERTURB_KINDS
+    from .args import names
+    return names(text, "perturbation", {k: k for k in PERTURB_KINDS})
 
 
 def _catalogue_data(plant) -> dict:
@@ -333,7 +372,16 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--all-corners", action="store_true",
                    help="worst case over all 2^(2 n^2) corners (default: 32 sampled corners, seed 0)")
-    p.add_argument("--samples", type=count_int, default=32, help="sampled corners for the worst case")
+    p.add_argument("--samples", type=count_int, default=None,
+                   help=f"sampled corners for the worst case (default 32); with --robust, held-out models "
+                        f"(default {VALIDATION_SAMPLES})")
+    p.add_argument("--robust", type=_relative_size, metavar="R",
+                   help="validate on held-out models instead: a Latin-hypercube sample of the box where every "
+                        "perturbed plant parameter is off by up to +-R (e.g. 0.2)")
+    p.add_argument("--perturb", type=_perturb_kinds, metavar="KINDS",
+                   help="with --robust: what is perturbed, comma-separated gain,delay,lag (default gain,delay)")
+    p.add_argument("--seed", type=seed_int, default=None,
+                   help="with --robust: seed of the held-out sample (default 1; use one the tuning did not)")
     p.set_defaults(func=cmd_analyze)
 
     p = sub.add_parser("baseline", help="classical PI settings: Ziegler-Nichols or Luyben's BLT")
