@@ -1,0 +1,113 @@
+"""The robust study's three phases on the runner: nominal, robust, validation (toolkit.study.robust_study)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit.study import Runner
+from toolkit.study.robust_study import (SCHEMA, load_robust_records, run_robust_study, study_seeds, unit_file)
+from toolkit.study.store import atomic_write_json
+from toolkit.study.tuning_study import SCHEMA as TUNING_SCHEMA
+
+ROOT = Path(__file__).resolve().parents[2]
+#: The polished optimum of WB (README), stored as a tuning study's record would hold it.
+WB_OPT = [0.269159, 0.0018056, 0.254824, -0.258006, -0.0119598, -0.549329]
+TINY = dict(robust_budget=40, sizes=(0.2, 0.1), tuning_models=2, validation_models=4, band_models=2,
+            backend="vm")
+
+
+def _tuning_records(root: Path) -> Path:
+    """A tuning-study folder with one WB record (and one at another step, which must be ignored)."""
+    for run, (step, J) in enumerate(((0.05, 14.6405), (0.1, 1.0))):
+        atomic_write_json(root / "WB" / f"ca-{run}.json", {
+            "schema": TUNING_SCHEMA, "plant": "WB", "algorithm": "ca", "run": run, "budget": 8000, "step": step,
+            "stability": "require", "stable": True, "J_polished": J, "polished_gains": WB_OPT})
+    return root
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("robust")
+    out, seen = tmp / "out", []
+    with Runner(jobs=1) as runner:
+        recs = run_robust_study(runner, out, ["WB"], {"WB": 0.05}, seed0=3,
+                                nominal_results=[str(_tuning_records(tmp / "results"))], **TINY,
+                                progress=lambda p: seen.append((p.unit.key, p.skipped)))
+    return out, recs["WB"], seen
+
+
+def test_three_phases_stored_with_seeds_and_versions(study):
+    out, recs, seen = study
+    assert [k for k, skipped in seen] == [("WB", u) for u in ("nominal", "robust", "validation-nominal",
+                                                               "validation-robust")]
+    assert not any(skipped for _, skipped in seen)
+    for unit, rec in recs.items():
+        assert unit_file(out, "WB", unit).is_file()
+        assert rec["schema"] == SCHEMA and rec["unit"] == unit and "numpy" in rec["versions"]
+    seeds = study_seeds(3, "WB")
+    assert seeds["validation"] != seeds["tuning"]
+    assert recs["robust"]["tuning_seed"] == seeds["tuning"] and recs["robust"]["set"]["seed"] == seeds["tuning"]
+    for c in ("nominal", "robust"):
+        v = recs[f"validation-{c}"]["validation"]
+        assert v["seed"] == seeds["validation"] and v["drawn"] == 4
+    # the nominal optimum came from the tuning record at the study's step, not a fresh tune
+    assert recs["nominal"]["gains"] == WB_OPT and "ca run 0" in recs["nominal"]["source"]
+    assert recs["nominal"]["J"] == pytest.approx(14.6405, abs=1e-3)
+
+
+def test_robust_sizes_tried_largest_first(study):
+    rob = study[1]["robust"]
+    sizes = [a["size"] for a in rob["attempts"]]
+    assert sizes == [0.2, 0.1][:len(sizes)]
+    ok = [a["stable_on_all"] for a in rob["attempts"]]
+    # every size but the last failed; the kept size is the first that succeeded (or none)
+    assert not any(ok[:-1])
+    assert rob["size"] == (sizes[-1] if ok[-1] else None) and rob["stable_on_all"] is ok[-1]
+    assert rob["attempts"][0]["set"]["size"] + rob["attempts"][0]["set"]["excluded"] == 3
+    # both controllers validated on the kept size's box (the smallest tried when none was kept)
+    size = rob["size"] or 0.1
+    for c in ("nominal", "robust"):
+        assert study[1][f"validation-{c}"]["validation"]["sizes"] == {"gain": size, "delay": size}
+
+
+def test_validation_records(study):
+    recs = study[1]
+    rob = recs["validation-robust"]
+    assert rob["gains"] == recs["robust"]["gains"]
+    assert {"Lcm_db", "margins", "stable", "J"} <= set(rob["analysis"])
+    band = rob["band"]
+    assert band["models"] <= 2 and len(band["nominal"]) == len(band["low"]) == len(band["high"]) == 2
+    lo, hi = np.array(band["low"]), np.array(band["high"])
+    assert np.all(lo <= hi) and len(band["t"]) == lo.shape[1] <= 401
+    assert recs["validation-nominal"]["band"] is None
+
+
+def test_resume_computes_nothing_and_a_changed_setting_recomputes(study, tmp_path):
+    out, recs, _ = study
+    seen = []
+    results = _tuning_records(tmp_path / "results")
+    with Runner(jobs=1) as runner:
+        again = run_robust_study(runner, out, ["WB"], {"WB": 0.05}, seed0=3, nominal_results=[str(results)], **TINY,
+                                 progress=lambda p: seen.append(p.skipped))
+    assert all(seen) and len(seen) == 4
+    assert again["WB"]["robust"]["gains"] == recs["robust"]["gains"]
+    assert set(load_robust_records(out)["WB"]) == set(recs)
+    # another validation size of the sample: only the validation units are recomputed
+    seen.clear()
+    with Runner(jobs=1) as runner:
+        run_robust_study(runner, out, ["WB"], {"WB": 0.05}, seed0=3, nominal_results=[str(results)],
+                         **{**TINY, "validation_models": 3}, progress=lambda p: seen.append((p.unit.key[1], p.skipped)))
+    assert seen == [("nominal", True), ("robust", True), ("validation-nominal", False), ("validation-robust", False)]
+
+
+def test_script_bad_input_and_report_only(tmp_path):
+    run = lambda *a: subprocess.run([sys.executable, str(ROOT / "studies" / "robust.py"), *a],  # noqa: E731
+                                    capture_output=True, text=True, timeout=120)
+    p = run("--plants", "WB,nope")
+    assert p.returncode == 2 and "unknown plant 'nope'" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    p = run("--report-only", "--out", str(tmp_path / "none"), "--report-dir", str(tmp_path / "gen"))
+    assert p.returncode == 0 and "no finished robust study" in p.stdout and not (tmp_path / "gen").exists()

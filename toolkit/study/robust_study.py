@@ -1,0 +1,444 @@
+"""The robust study (``studies/robust.py``): a nominal and a robust controller per plant, both validated
+on held-out models.
+
+Three phases on the one study runner (:mod:`toolkit.study.runner`), each unit stored as
+``<out>/<plant>/<unit>.json`` (non-finite floats as strings) and recomputed only when
+its identity (:func:`unit_key`) changes:
+
+(a) ``nominal``: the nominal optimum, the best polished stable run of a tuning study's
+    records at the same step where there are some (``nominal_results``), else a fresh
+    :func:`toolkit.tune` (CA, the default budget, Ipopt polish, stability required).
+(b) ``robust``: for each relative size of :data:`SIZES` in turn (+-20 %, then +-10 %, then
+    +-5 %) on :data:`PERTURB` (every gain and delay): a tuning set of the nominal plant and
+    ``tuning_models`` random corners of the box (:meth:`toolkit.ModelSet.box`, seed
+    ``seeds["tuning"]``), :class:`toolkit.RobustProblem` (worst case ``max_k J_k``), CMA-ES on
+    its stability-guarded cost (:class:`toolkit.StableCost`: stable on every model; for the
+    plants of :data:`SETTLE` every mode of every model must decay within the horizon) started
+    from the nominal optimum, then the Ipopt polish of the set where one is available. The
+    first size whose controller is stable on every stabilizable tuning model is kept; the
+    record lists every size tried (``attempts``) and which was kept (``size``, None if none).
+(c) ``validation-nominal`` and ``validation-robust``: both controllers on the same fresh
+    Latin-hypercube sample of ``validation_models`` models of the kept size's box (seed
+    ``seeds["validation"]``, which never equals the tuning seed:
+    :func:`toolkit.validate_robust` refuses it), with :func:`toolkit.analyze` (J, stability,
+    L_cm, margins; no corner worst case), the nominal plant's settle verdict
+    (``toolkit.is_stable(problem, x, 1/T)``) and, for the robust controller, the step
+    responses of ``band_models`` validation models as a band (per output: the nominal
+    response and the pointwise min and max over those models).
+
+Seeds are :func:`toolkit.study.unit_seed` of the study's ``seed0`` and the plant
+(:func:`study_seeds`); every record carries them, the study's settings and
+:func:`toolkit.study.versions`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .runner import FileStore, Unit, cached_problem
+from .store import decode, encode
+from .tuning_study import load_results, unit_seed, versions
+
+__all__ = ["SCHEMA", "SIZES", "PERTURB", "SETTLE", "TUNING_MODELS", "VALIDATION_MODELS", "BAND_MODELS",
+           "ROBUST_BUDGET", "SIGMA0", "study_seeds", "nominal_unit", "robust_unit", "validation_unit",
+           "unit_key", "unit_file", "run_robust_study", "load_robust_records"]
+
+#: Layout version of this study's files.
+SCHEMA = 1
+#: Relative sizes tried in turn: the first at which a controller is stable on every tuning model is kept.
+SIZES = (0.2, 0.1, 0.05)
+#: What the boxes perturb.
+PERTURB = ("gain", "delay")
+#: Plants whose robust controller must let every mode of every tuning model decay within the horizon.
+SETTLE = ("OLMR",)
+#: Random corners of the tuning set (besides the nominal plant).
+TUNING_MODELS = 16
+#: Held-out models of the validation sample.
+VALIDATION_MODELS = 200
+#: Validation models whose step responses make the robust controller's band.
+BAND_MODELS = 20
+#: CMA-ES evaluations of the robust tuning (each costs one evaluation per model of the set).
+ROBUST_BUDGET = 3000
+#: CMA-ES initial step size around the nominal optimum (box units).
+SIGMA0 = 0.3
+#: Most points of a stored step response (the band is drawn from them).
+BAND_POINTS = 400
+
+_STORE = FileStore(nonfinite="string")
+_KEYS = ("nominal", "robust", "validation-nominal", "validation-robust")
+
+
+# ====================================================================== seeds and files
+def study_seeds(seed0: int, plant: str) -> dict:
+    """The seeds of one plant's units.
+
+    Parameters
+    ----------
+    seed0 : int
+        The study's root seed.
+    plant : str
+        The plant's key.
+
+    Returns
+    -------
+    dict
+        ``nominal`` (the fresh tune's optimizer), ``robust`` (CMA-ES), ``tuning`` (the
+        tuning set's draw) and ``validation`` (the held-out sample), from
+        :func:`toolkit.study.unit_seed`; ``validation`` differs from ``tuning`` (it is
+        moved on by one in the unlikely case they coincide).
+    """
+    s = {k: unit_seed(seed0, plant, f"robust-{k}", 0) for k in ("nominal", "robust", "tuning", "validation")}
+    if s["validation"] == s["tuning"]:
+        s["validation"] = (s["validation"] + 1) % 2 ** 63
+    return s
+
+
+def unit_file(out_dir, plant: str, unit: str) -> Path:
+    """``<out_dir>/<plant>/<unit>.json``.
+
+    Parameters
+    ----------
+    out_dir : path
+    plant : str
+    unit : {"nominal", "robust", "validation-nominal", "validation-robust"}
+
+    Returns
+    -------
+    Path
+    """
+    return Path(out_dir) / plant / f"{unit}.json"
+
+
+def unit_key(spec: dict) -> dict:
+    """What a stored record must match to be reused: the spec without its folder and ``source``
+    (a description: the same gains from another folder are the same unit).
+
+    Parameters
+    ----------
+    spec : dict
+        A unit's spec.
+
+    Returns
+    -------
+    dict
+        JSON-normal (as a stored record holds it).
+    """
+    key = {k: v for k, v in spec.items() if k not in ("out_dir", "source")}
+    return decode(json.loads(json.dumps(encode(key, "string"))))
+
+
+def _finished(rec, spec) -> bool:
+    if rec is None or rec.get("schema") != SCHEMA or rec.get("unit") != spec["unit"]:
+        return False
+    return json.dumps(rec.get("key"), sort_keys=True) == json.dumps(unit_key(spec), sort_keys=True)
+
+
+def _problem(spec, threads):
+    return cached_problem(spec["plant"], step=spec["step"], workers=threads)
+
+
+def _record(spec, t0, **fields) -> dict:
+    return {"schema": SCHEMA, "unit": spec["unit"], "key": unit_key(spec), "plant": spec["plant"],
+            "step": float(spec["step"]), **fields, "wall_time": time.perf_counter() - t0, "versions": versions()}
+
+
+# ====================================================================== (a) nominal
+def nominal_unit(spec: dict, threads: int = 1) -> dict:
+    """The nominal optimum of one plant (top level: executors pickle it).
+
+    Parameters
+    ----------
+    spec : dict
+        ``unit="nominal", plant, step, gains`` (from a study's records, with ``source``) or
+        None (a fresh tune with ``seed``, ``budget``, ``polish_options``).
+    threads : int
+        CasADi threads.
+
+    Returns
+    -------
+    dict
+        ``gains, J, stable, settled, source``, the seeds and settings.
+    """
+    from ..loop.stability import is_stable
+    from ..optimize.tuning import tune
+    t0 = time.perf_counter()
+    problem = _problem(spec, threads)
+    if spec["gains"] is not None:
+        x = np.asarray(spec["gains"], dtype=float)
+        source = spec["source"]
+    else:
+        res = tune(problem, "ca", budget=spec["budget"], seed=spec["seed"], polish=True,
+                   polish_options=spec.get("polish_options") or None, workers=threads)
+        x = np.asarray(res.x, dtype=float)
+        source = (f"a fresh tune: CA, budget {spec['budget']}, seed {spec['seed']}, Ipopt polish, "
+                  f"stability required")
+    return _record(spec, t0, gains=x.tolist(), J=float(problem.cost(x)), stable=bool(is_stable(problem, x)),
+                   settled=bool(is_stable(problem, x, 1.0 / problem.horizon)), source=source,
+                   horizon=float(problem.horizon))
+
+
+def _nominal_from_records(dirs, plant: str, step: float):
+    """``(gains, source)`` of the best polished stable run at ``step`` in the tuning-study folders, or None."""
+    best = None
+    for d in dirs or ():
+        if d is None or not Path(d).is_dir():
+            continue
+        for r in load_results(d):
+            if r.get("plant") != plant or r.get("step") is None or abs(float(r["step"]) - step) > 1e-12 * step:
+                continue
+            if r.get("stable") is not True or r.get("stability", "require") == "ignore":
+                continue
+            J = r.get("J_polished")
+            if J is None or not math.isfinite(float(J)):
+                continue
+            if best is None or float(J) < best[0]:
+                best = (float(J), r, str(d))
+    if best is None:
+        return None
+    J, r, d = best
+    return ([float(v) for v in r["polished_gains"]],
+            f"best polished stable run of {d} ({r['algorithm']} run {r['run']}, budget {r.get('budget')}, "
+            f"J = {J:.10g})")
+
+
+# ====================================================================== (b) robust
+def _robust_optimize(rp, x0, budget, seed, decay, polish_options):
+    """CMA-ES on the set's guarded cost from ``x0``, then the set's polish where one is built."""
+    from ..optimize.cma_es import cmaes
+    from ..optimize.ipopt_polish import polish
+    from ..optimize.stable_cost import StableCost
+    guard = StableCost(rp, decay=decay)
+    res = cmaes(guard, rp.bounds, budget=budget, seed=seed, x0=x0, sigma0=SIGMA0)
+    x, J = np.asarray(res.x, dtype=float), float(res.fun)
+    info = {"optimizer": "cmaes", "J_ea": J, "nfev": int(res.nfev), "x_ea": x.tolist()}
+    try:
+        pol = polish(rp, x, require_stable=True, decay=decay, **(polish_options or {}))
+    except NotImplementedError as e:  # no polish of a set yet: the EA's best stands
+        info["polish"] = f"not available ({e})"
+        return x, J, info
+    if math.isfinite(float(pol.fun)) and float(pol.fun) <= J:
+        x, J = np.asarray(pol.x, dtype=float), float(pol.fun)
+    info["polish"] = {"J_end": float(pol.fun), "status": str(pol.get("status")), "improved": J < info["J_ea"]}
+    return x, J, info
+
+
+def robust_unit(spec: dict, threads: int = 1) -> dict:
+    """The robust controller of one plant: the largest size of ``spec["sizes"]`` with one stable on every model.
+
+    Parameters
+    ----------
+    spec : dict
+        ``unit="robust", plant, step, x0`` (the nominal optimum), ``sizes, perturb, tuning_models,
+        tuning_seed, seed, budget, settle, polish_options``, optionally ``backend`` (of the set's
+        :class:`toolkit.RobustProblem`, default ``"auto"``).
+    threads : int
+        CasADi threads.
+
+    Returns
+    -------
+    dict
+        ``size`` (the kept size, None if none), ``gains, J_set, J_nominal, stable_on_all``,
+        ``set`` (:meth:`toolkit.ModelSet.describe`), ``attempts`` (one per size tried).
+    """
+    from ..loop.robust_problem import RobustProblem
+    from ..plants.model_set import ModelSet
+    t0 = time.perf_counter()
+    nominal = _problem(spec, threads)
+    decay = 1.0 / nominal.horizon if spec["settle"] else 0.0
+    attempts, kept = [], None
+    for size in spec["sizes"]:
+        t1 = time.perf_counter()
+        ms = ModelSet.box(nominal.plant, size, spec["perturb"], sample="corners", n=spec["tuning_models"],
+                          seed=spec["tuning_seed"], pairing=nominal.pairing)
+        rp = RobustProblem(ms, step=nominal.step, workers=threads, backend=spec.get("backend", "auto"))
+        x, J, info = _robust_optimize(rp, spec["x0"], spec["budget"], spec["seed"], decay,
+                                      spec.get("polish_options"))
+        ok = bool(math.isfinite(J) and rp.stable_on_all(x, decay))
+        Jk = rp.model_costs(x)
+        k = int(np.argmax(Jk))
+        att = {"size": float(size), "gains": x.tolist(), "J_set": J, "J_models": Jk.tolist(),
+               "J_nominal": float(Jk[0]), "stable_on_all": ok, "worst_model": ms.model_label(k),
+               "set": ms.describe(), **info, "wall_time": time.perf_counter() - t1}
+        attempts.append(att)
+        if ok:
+            kept = att
+            break
+    best = kept or attempts[-1]
+    return _record(spec, t0, size=None if kept is None else kept["size"], gains=best["gains"],
+                   J_set=best["J_set"], J_nominal=best["J_nominal"], stable_on_all=kept is not None,
+                   settle=bool(spec["settle"]), decay=decay, set=best["set"], attempts=attempts,
+                   tuning_seed=int(spec["tuning_seed"]), seed=int(spec["seed"]))
+
+
+# ====================================================================== (c) validation
+def _band(problem, gains, size, perturb, n, seed, stable, count):
+    """Step responses of the first ``count`` validation models the gains stabilize (``stable``: per kept model)."""
+    import casadi as ca
+
+    from ..loop.graph import SampledLoop
+    from ..plants.model_set import ModelSet
+    ms = ModelSet.box(problem.plant, size, perturb, sample="lhs", n=n, seed=seed, pairing=problem.pairing)
+    nom = problem.simulate(gains)
+    stride = max(1, -(-nom.t.size // BAND_POINTS))
+    idx = np.unique(np.r_[np.arange(0, nom.t.size, stride), nom.t.size - 1])
+    chosen = [ms.plants[k + 1] for k in np.flatnonzero(stable)[:count]]
+    ys = []
+    for plant in chosen:
+        loop = SampledLoop(plant.paired(ms.pairing), problem.step, problem.horizon, problem.loop.derivative_filter)
+        ys.append(np.array(loop.trajectory_function()(gains, ca.DM(problem.setpoints))[0])[:, idx])
+    Y = np.stack(ys) if ys else nom.y[None][:, :, idx]
+    return {"t": nom.t[idx].tolist(), "nominal": nom.y[:, idx].tolist(), "low": Y.min(axis=0).tolist(),
+            "high": Y.max(axis=0).tolist(), "models": len(ys), "setpoints": [float(r) for r in problem.setpoints]}
+
+
+def validation_unit(spec: dict, threads: int = 1) -> dict:
+    """One controller on the held-out sample (top level: executors pickle it).
+
+    Parameters
+    ----------
+    spec : dict
+        ``unit, plant, step, controller ("nominal" | "robust"), gains, size, perturb, n, seed,
+        tuning_seed, band`` (models of the step-response band; 0: none).
+    threads : int
+        CasADi threads.
+
+    Returns
+    -------
+    dict
+        ``analysis`` (:func:`toolkit.analyze` without the corner worst case), ``validation``
+        (:func:`toolkit.validate_robust`), ``settled_nominal``, ``band`` (or None).
+    """
+    from ..analysis.controller import analyze
+    from ..analysis.robust_validation import validate_robust
+    from ..loop.stability import is_stable
+    t0 = time.perf_counter()
+    problem = _problem(spec, threads)
+    g = np.asarray(spec["gains"], dtype=float)
+    a = analyze(problem, g, worst_case=None)
+    v = validate_robust(problem, g, spec["size"], spec["perturb"], n=spec["n"], seed=spec["seed"],
+                        tuning_seeds=(spec["tuning_seed"],))
+    band = _band(problem, g, spec["size"], spec["perturb"], spec["n"], spec["seed"], v["stable"], spec["band"]) \
+        if spec["band"] else None
+    analysis = {k: a[k] for k in ("J", "stable", "spectral_radius", "nyquist_stable", "agree", "Lcm_db", "Lcm_w",
+                                  "margins")}
+    return _record(spec, t0, controller=spec["controller"], gains=g.tolist(), analysis=analysis, validation=v,
+                   settled_nominal=bool(is_stable(problem, g, 1.0 / problem.horizon)),
+                   horizon=float(problem.horizon), band=band)
+
+
+# ====================================================================== the study
+def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, nominal_results=(),
+                     budget: int | None = None, robust_budget: int = ROBUST_BUDGET, sizes=SIZES,
+                     perturb=PERTURB, tuning_models: int = TUNING_MODELS,
+                     validation_models: int = VALIDATION_MODELS, band_models: int = BAND_MODELS,
+                     polish_options: dict | None = None, backend: str = "auto", fresh: bool = False,
+                     progress=None) -> dict:
+    """Run or resume the three phases for ``plants``; return every record by plant and unit.
+
+    Parameters
+    ----------
+    runner : toolkit.study.runner.Runner
+    out_dir : path
+    plants : sequence of str
+        Catalogue keys.
+    steps : dict
+        Sample step per plant.
+    seed0 : int
+        Root seed (:func:`study_seeds`).
+    nominal_results : sequence of path
+        Tuning-study folders whose best polished stable run is the nominal optimum.
+    budget : int, optional
+        Budget of a fresh nominal tune (default :data:`toolkit.DEFAULT_BUDGET`).
+    robust_budget : int
+        CMA-ES evaluations of the robust tuning.
+    sizes : sequence of float
+        Relative sizes tried in turn.
+    perturb : sequence of str
+        Perturbed kinds.
+    tuning_models, validation_models, band_models : int
+        Random corners of the tuning set; held-out models; models of the band.
+    polish_options : dict, optional
+        Of the fresh nominal tune's and the robust polish.
+    backend : {"auto", "compiled", "vm"}
+        Of the robust tuning's :class:`toolkit.RobustProblem`.
+    fresh : bool
+        Recompute stored units.
+    progress : callable, optional
+        ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit.
+
+    Returns
+    -------
+    dict
+        ``{plant: {unit: record}}``.
+    """
+    from ..optimize.common import DEFAULT_BUDGET
+    budget = DEFAULT_BUDGET if budget is None else int(budget)
+    plants = list(plants)
+    seeds = {p: study_seeds(seed0, p) for p in plants}
+    po = dict(polish_options or {})
+
+    def units_of(specs, compute):
+        return [Unit((s["plant"], s["unit"]), compute, s, _STORE, unit_file(out_dir, s["plant"], s["unit"]),
+                     lambda rec, s=s: _finished(rec, s)) for s in specs]
+
+    specs = []
+    for p in plants:
+        found = _nominal_from_records(nominal_results, p, steps[p])
+        specs.append(dict(unit="nominal", plant=p, step=float(steps[p]), gains=found and found[0],
+                          source=found and found[1], seed=None if found else seeds[p]["nominal"],
+                          budget=None if found else budget, polish_options=None if found else po))
+    nominal = {r["plant"]: r for r in runner.run(units_of(specs, nominal_unit), fresh=fresh, progress=progress)}
+
+    specs = [dict(unit="robust", plant=p, step=float(steps[p]), x0=nominal[p]["gains"],
+                  sizes=[float(s) for s in sizes], perturb=list(perturb), tuning_models=int(tuning_models),
+                  tuning_seed=seeds[p]["tuning"], seed=seeds[p]["robust"], budget=int(robust_budget),
+                  settle=p in SETTLE, polish_options=po, **({} if backend == "auto" else {"backend": backend}))
+             for p in plants]
+    robust = {r["plant"]: r for r in runner.run(units_of(specs, robust_unit), fresh=fresh, progress=progress,
+                                                 order=lambda u: -len(u.spec["x0"]))}
+
+    specs = []
+    for p in plants:
+        size = robust[p]["size"] if robust[p]["size"] is not None else float(sizes[-1])
+        for c, rec in (("nominal", nominal[p]), ("robust", robust[p])):
+            specs.append(dict(unit=f"validation-{c}", plant=p, step=float(steps[p]), controller=c,
+                              gains=rec["gains"], size=float(size), perturb=list(perturb), n=int(validation_models),
+                              seed=seeds[p]["validation"], tuning_seed=seeds[p]["tuning"],
+                              band=int(band_models) if c == "robust" else 0))
+    val = runner.run(units_of(specs, validation_unit), fresh=fresh, progress=progress)
+    out = {p: {"nominal": nominal[p], "robust": robust[p]} for p in plants}
+    for r in val:
+        out[r["plant"]][r["unit"]] = r
+    return out
+
+
+def load_robust_records(out_dir) -> dict:
+    """Every stored record of a robust study: ``{plant: {unit: record}}`` (plants in folder order).
+
+    Parameters
+    ----------
+    out_dir : path
+
+    Returns
+    -------
+    dict
+        Only records of the current layout (:data:`SCHEMA`).
+    """
+    out = {}
+    root = Path(out_dir)
+    if not root.is_dir():
+        return out
+    for d in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("_")):
+        recs = {}
+        for key in _KEYS:
+            r = _STORE.read(unit_file(root, d.name, key))
+            if r is not None and r.get("schema") == SCHEMA:
+                recs[key] = r
+        if recs:
+            out[d.name] = recs
+    return out
