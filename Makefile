@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all setup main test bench study report analysis clean
+.PHONY: all setup main test bench study report analysis robust clean
 
 all: main
 
@@ -21,12 +21,14 @@ setup: $(STAMP)
 main: setup
 	$(PY) -m toolkit fidelity
 	$(PY) -m toolkit convergence
+	$(PY) studies/robust.py --report-only
 	$(MAKE) -C report study all PYTHON=$(abspath $(PY)) $(if $(QUICK),QUICK=1)
 
 study: setup
 	$(MAKE) -C report study PYTHON=$(abspath $(PY)) $(if $(QUICK),QUICK=1)
 
 report: setup
+	$(PY) studies/robust.py --report-only
 	$(MAKE) -C report all PYTHON=$(abspath $(PY)) $(if $(QUICK),QUICK=1)
 
 # Beyond the paper: 30-run statistics, baselines, stability and robustness (a longer study), then
@@ -34,6 +36,14 @@ report: setup
 # the report has none yet).
 analysis: setup
 	$(PY) studies/analysis.py $(if $(QUICK),--quick)
+	$(MAKE) -C report all PYTHON=$(abspath $(PY)) $(if $(QUICK),QUICK=1)
+
+# Robust tuning (a nominal and a robust controller per plant, validated on held-out models; longer than
+# `make`), then the report with its section (QUICK=1: the quick study, WB only). `make` and `make report`
+# render the section from whichever robust store exists (the full one if finished, else the quick one;
+# the section says which) without computing anything.
+robust: setup
+	$(PY) studies/robust.py $(if $(QUICK),--quick)
 	$(MAKE) -C report all PYTHON=$(abspath $(PY)) $(if $(QUICK),QUICK=1)
 
 test: setup
