@@ -7,7 +7,8 @@ n x n study's records at the same step, else a fresh CA tune with the Ipopt poli
 the +-20 % box of every gain and delay, CMA-ES from the nominal optimum on the cost
 guarded by stability on every model; where no controller is stable on every
 stabilizable tuning model, the largest of +-10 % and +-5 % where one is: the record
-says which) and (c) both validated on the same 200 held-out Latin-hypercube models of
+says which; by default every closed-loop mode of every tuning model must decay within the
+horizon, ``--stable-only`` asks stability alone) and (c) both validated on the same 200 held-out Latin-hypercube models of
 that box (a seed the tuning did not use): unstable count, worst and median J, L_cm and
 margins, and the robust controller's step responses over the sample as a band. See
 :mod:`toolkit.study.robust_study`; records in ``<out>/<plant>/*.json`` (resumable,
@@ -72,6 +73,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--nominal-results", type=Path, action="append", default=None,
                     help="tuning-study folder whose best polished stable run is the nominal optimum (repeatable; "
                          "default results/ and results-nxn/ where present; with --quick none: a fresh tune)")
+    ap.add_argument("--stable-only", action="store_true",
+                    help="the robust guard asks only stability on every tuning model (default: every closed-loop "
+                         "mode of every tuning model decays within the horizon)")
     ap.add_argument("--quick", action="store_true",
                     help="smoke run for CI: WB, small budgets and samples, out results-robust-quick/")
     ap.add_argument("--fresh", action="store_true", help="recompute units that are already finished")
@@ -164,7 +168,8 @@ def main(argv=None) -> int:
                 run_robust_study(runner, out, plants, steps, seed0=args.seed, nominal_results=nominal_results,
                                  budget=budget, robust_budget=robust_budget, tuning_models=tuning_models,
                                  validation_models=validation_models, band_models=band_models,
-                                 polish_options=polish_options, fresh=args.fresh, progress=progress)
+                                 polish_options=polish_options, settle=not args.stable_only, fresh=args.fresh,
+                                 progress=progress)
 
         rc, wall, state = run_with_progress(None, study, line=line)
         if rc:
@@ -172,14 +177,15 @@ def main(argv=None) -> int:
         meta = {"study": "robust", "plants": plants, "steps": steps, "seed0": args.seed, "sizes": list(SIZES),
                 "perturb": list(PERTURB), "budget": budget, "robust_budget": robust_budget,
                 "tuning_models": tuning_models, "validation_models": validation_models, "band_models": band_models,
-                "polish_options": polish_options, "nominal_results": nominal_results, "quick": bool(q),
+                "polish_options": polish_options, "settle": not args.stable_only,
+                "nominal_results": nominal_results, "quick": bool(q),
                 "seeds": {p: study_seeds(args.seed, p) for p in plants}, "jobs": jobs, "wall_time": wall,
                 "computed_units": state["computed"],
                 "finished_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                 "argv": sys.argv[1:] if argv is None else list(argv), "versions": versions()}
         write_study_meta(out / "robust.json", meta, ("plants", "steps", "seed0", "sizes", "perturb", "budget",
                                                      "robust_budget", "tuning_models", "validation_models",
-                                                     "band_models", "polish_options"), state["computed"])
+                                                     "band_models", "polish_options", "settle"), state["computed"])
         if not args.no_report:
             return _report(out, args.report_dir)
         return 0

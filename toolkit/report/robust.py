@@ -197,10 +197,14 @@ def _macros(s) -> Macros:
     per = [rows[p]["robust"]["seconds_per_model"] for p in s["plants"]]
     m["MsPerModel"] = _range([f"{1000 * v:.0f}" for v in (min(per), max(per))]) if per else DASH
     settle = [p for p in s["plants"] if rows[p]["settle"]]
-    m.flag("Settle", bool(settle))
+    m.flag("SettleAll", bool(settle) and len(settle) == len(s["plants"]))
+    m.flag("SettleSome", bool(settle) and len(settle) < len(s["plants"]))
     m["SettlePlants"] = ", ".join(tex_escape(p) for p in settle) or DASH
-    m["SettleMet"] = "yes" if settle and all(rows[p]["criteria"]["settled_nominal"] and
-                                             rows[p]["criteria"]["stable_on_all"] for p in settle) else "no"
+    # the criterion for OLMR: stable on every stabilizable validation model, every mode of the
+    # nominal plant decaying within the horizon
+    m.flag("HasOLMR", "OLMR" in rows)
+    olmr = rows.get("OLMR", {}).get("criteria", {})
+    m["OLMRMet"] = "yes" if olmr.get("stable_on_all") and olmr.get("settled_nominal") else r"	extbf{no}"
     for p in s["plants"]:
         key = macro_suffix(p)
         m[f"Size{key}"] = _pct(rows[p]["size"])

@@ -12,9 +12,9 @@ its identity (:func:`unit_key`) changes:
     +-5 %) on :data:`PERTURB` (every gain and delay): a tuning set of the nominal plant and
     ``tuning_models`` random corners of the box (:meth:`toolkit.ModelSet.box`, seed
     ``seeds["tuning"]``), :class:`toolkit.RobustProblem` (worst case ``max_k J_k``), CMA-ES on
-    its stability-guarded cost (:class:`toolkit.StableCost`: stable on every model; for the
-    plants of :data:`SETTLE` every mode of every model must decay within the horizon) started
-    from the nominal optimum, then the Ipopt polish of the set where one is available. The
+    its stability-guarded cost (:class:`toolkit.StableCost` on the set: with ``settle``, the
+    default :data:`SETTLE`, every closed-loop mode of every model must decay within the horizon,
+    else every model must only be stable) started from the nominal optimum, then the Ipopt polish of the set where one is available. The
     first size whose controller is stable on every stabilizable tuning model is kept; the
     record lists every size tried (``attempts``) and which was kept (``size``, None if none).
 (c) ``validation-nominal`` and ``validation-robust``: both controllers on the same fresh
@@ -54,8 +54,10 @@ SCHEMA = 1
 SIZES = (0.2, 0.1, 0.05)
 #: What the boxes perturb.
 PERTURB = ("gain", "delay")
-#: Plants whose robust controller must let every mode of every tuning model decay within the horizon.
-SETTLE = ("OLMR",)
+#: Whether the robust controller must let every closed-loop mode of every tuning model decay within the
+#: horizon (``decay = 1/T``), not only be stable on it: a mode that barely decays on a tuning model marks a
+#: controller near the stability boundary of the models around it, which the held-out sample then finds.
+SETTLE = True
 #: Random corners of the tuning set (besides the nominal plant).
 TUNING_MODELS = 16
 #: Held-out models of the validation sample.
@@ -336,8 +338,8 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
                      budget: int | None = None, robust_budget: int = ROBUST_BUDGET, sizes=SIZES,
                      perturb=PERTURB, tuning_models: int = TUNING_MODELS,
                      validation_models: int = VALIDATION_MODELS, band_models: int = BAND_MODELS,
-                     polish_options: dict | None = None, backend: str = "auto", fresh: bool = False,
-                     progress=None) -> dict:
+                     polish_options: dict | None = None, backend: str = "auto", settle: bool = SETTLE,
+                     fresh: bool = False, progress=None) -> dict:
     """Run or resume the three phases for ``plants``; return every record by plant and unit.
 
     Parameters
@@ -366,6 +368,9 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
         Of the fresh nominal tune's and the robust polish.
     backend : {"auto", "compiled", "vm"}
         Of the robust tuning's :class:`toolkit.RobustProblem`.
+    settle : bool
+        The robust guard asks every mode of every tuning model to decay within the horizon
+        (else: stable on every model).
     fresh : bool
         Recompute stored units.
     progress : callable, optional
@@ -397,7 +402,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
     specs = [dict(unit="robust", plant=p, step=float(steps[p]), x0=nominal[p]["gains"],
                   sizes=[float(s) for s in sizes], perturb=list(perturb), tuning_models=int(tuning_models),
                   tuning_seed=seeds[p]["tuning"], seed=seeds[p]["robust"], budget=int(robust_budget),
-                  settle=p in SETTLE, polish_options=po, **({} if backend == "auto" else {"backend": backend}))
+                  settle=bool(settle), polish_options=po, **({} if backend == "auto" else {"backend": backend}))
              for p in plants]
     robust = {r["plant"]: r for r in runner.run(units_of(specs, robust_unit), fresh=fresh, progress=progress,
                                                  order=lambda u: -len(u.spec["x0"]))}
