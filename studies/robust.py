@@ -7,8 +7,8 @@ n x n study's records at the same step, else a fresh CA tune with the Ipopt poli
 the +-20 % box of every gain and delay, CMA-ES from the nominal optimum on the cost
 guarded by stability on every model; where no controller is stable on every
 stabilizable tuning model, the largest of +-10 % and +-5 % where one is: the record
-says which; by default every closed-loop mode of every tuning model must decay within the
-horizon, ``--stable-only`` asks stability alone) and (c) both validated on the same 200 held-out Latin-hypercube models of
+says which; at each size the guard first asks every closed-loop mode of every tuning model to
+decay within the horizon, then stability alone; ``--stable-only`` asks stability alone) and (c) both validated on the same 200 held-out Latin-hypercube models of
 that box (a seed the tuning did not use): unstable count, worst and median J, L_cm and
 margins, and the robust controller's step responses over the sample as a band. See
 :mod:`toolkit.study.robust_study`; records in ``<out>/<plant>/*.json`` (resumable,
@@ -74,8 +74,8 @@ def parser() -> argparse.ArgumentParser:
                     help="tuning-study folder whose best polished stable run is the nominal optimum (repeatable; "
                          "default results/ and results-nxn/ where present; with --quick none: a fresh tune)")
     ap.add_argument("--stable-only", action="store_true",
-                    help="the robust guard asks only stability on every tuning model (default: every closed-loop "
-                         "mode of every tuning model decays within the horizon)")
+                    help="the robust guard asks only stability on every tuning model (default: first every "
+                         "closed-loop mode of every tuning model decaying within the horizon, then stability)")
     ap.add_argument("--quick", action="store_true",
                     help="smoke run for CI: WB, small budgets and samples, out results-robust-quick/")
     ap.add_argument("--fresh", action="store_true", help="recompute units that are already finished")
@@ -151,10 +151,10 @@ def main(argv=None) -> int:
             if unit == "nominal":
                 what = f"J = {rec['J']:.8g} ({'stable' if rec['stable'] else 'UNSTABLE'}); {rec['source']}"
             elif unit == "robust":
-                tried = ", ".join(f"+-{100 * a['size']:g} %: worst J {a['J_set']:.6g}"
+                tried = ", ".join(f"+-{100 * a['size']:g} % {a['guard']}: worst J {a['J_set']:.6g}"
                                   f"{'' if a['stable_on_all'] else ' (not stable on every model)'}"
                                   for a in rec["attempts"])
-                kept = "no size" if rec["size"] is None else f"+-{100 * rec['size']:g} % kept"
+                kept = "no size" if rec["size"] is None else f"+-{100 * rec['size']:g} % {rec['guard']} kept"
                 what = f"{tried}; {kept}; nominal J {rec['J_nominal']:.6g}"
             else:
                 v = rec["validation"]

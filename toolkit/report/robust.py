@@ -65,8 +65,8 @@ def summarize(records: dict, meta: dict) -> dict:
     for p in order:
         r = records[p]
         rob = r["robust"]
-        row = {"size": rob["size"], "tuning_set": rob["set"], "attempts": [
-            {"size": a["size"], "J_set": a["J_set"], "stable_on_all": a["stable_on_all"],
+        row = {"size": rob["size"], "guard": rob.get("guard", "stable"), "tuning_set": rob["set"], "attempts": [
+            {"size": a["size"], "guard": a.get("guard", "stable"), "J_set": a["J_set"], "stable_on_all": a["stable_on_all"],
              "J_nominal": a["J_nominal"], "wall_time": a["wall_time"], "size_kept": a["set"]["size"],
              "excluded": a["set"]["excluded"]} for a in rob["attempts"]],
                "settle": bool(rob.get("settle")), "nominal_source": r["nominal"]["source"]}
@@ -135,14 +135,16 @@ def _criteria_tex(s) -> str:
     for p in s["plants"]:
         row, c = s["rows"][p], s["rows"][p]["criteria"]
         body.append(" & ".join([
-            tex_escape(p), _pct(row["size"]), f"{row['tuning_set']['size']} ({row['tuning_set']['excluded']})",
+            tex_escape(p), _pct(row["size"]) + ("" if row["size"] is None else f" {row['guard']}"),
+            f"{row['tuning_set']['size']} ({row['tuning_set']['excluded']})",
             _yes(c["stable_on_all"]), _yes(c["worst_below_nominal"]), fmt_sig(c["price_pct"], 3) + r"\,\%",
             "yes" if c["settled_nominal"] else "no",
             tex_escape(row["robust"]["worst_model"] or "")]) + r" \\")
     head = [r"plant & size & tuning models (excl.) & stable on all & worst $J$ below nominal's & price & "
             r"settles & robust controller's worst model \\"]
     note = (r"\emph{size}: the largest of $\pm 20$, $\pm 10$, $\pm 5\,\%$ (every gain and delay) at which a "
-            r"controller stable on every stabilizable tuning model was found (a dash: none). \emph{price}: the "
+            r"controller stable on every stabilizable tuning model was found (a dash: none), and its guard "
+            r"(Table~\ref{tab:robust-attempts}). \emph{price}: the "
             r"robust controller's nominal $J$ over the nominal optimum's. A nominal optimum unstable on some "
             r"validation model has an unbounded worst case.")
     return table("The done criteria of robust tuning, per plant", "tab:robust-criteria", "lccccccp{4.2cm}",
@@ -153,13 +155,16 @@ def _attempts_tex(s) -> str:
     body = []
     for p in s["plants"]:
         for k, a in enumerate(s["rows"][p]["attempts"]):
-            body.append(" & ".join([tex_escape(p) if k == 0 else "", _pct(a["size"]),
+            body.append(" & ".join([tex_escape(p) if k == 0 else "", _pct(a["size"]), a["guard"],
                                     f"{a['size_kept']} ({a['excluded']})", fmt_sig(a["J_set"], 5),
                                     fmt_sig(a["J_nominal"], 5), "yes" if a["stable_on_all"] else "no",
                                     fmt_sig(a["wall_time"], 3)]) + r" \\")
-    head = [r"plant & size & models (excl.) & worst $J$ on the set & nominal $J$ & stable on all & time (s) \\"]
-    return table("Robust tuning: the sizes tried, largest first", "tab:robust-attempts", "lcrrrcr", head, body,
-                 r"Time: the set's problems (compiled per model), CMA-ES and the stability verdicts, in one worker.",
+    head = [r"plant & size & guard & models (excl.) & worst $J$ on the set & nominal $J$ & stable on all & "
+            r"time (s) \\"]
+    return table("Robust tuning: the sizes and guards tried, largest first", "tab:robust-attempts", "lclcrrcr",
+                 head, body, r"Guard \emph{settle}: every closed-loop mode of every model decays within the "
+                 r"horizon; \emph{stable}: every model stable. Time: CMA-ES, the stability verdicts and, for the "
+                 r"first guard of a size, building the set's problems, in one worker.",
                  size=r"\footnotesize")
 
 
@@ -196,15 +201,13 @@ def _macros(s) -> Macros:
         if prices else DASH
     per = [rows[p]["robust"]["seconds_per_model"] for p in s["plants"]]
     m["MsPerModel"] = _range([f"{1000 * v:.0f}" for v in (min(per), max(per))]) if per else DASH
-    settle = [p for p in s["plants"] if rows[p]["settle"]]
-    m.flag("SettleAll", bool(settle) and len(settle) == len(s["plants"]))
-    m.flag("SettleSome", bool(settle) and len(settle) < len(s["plants"]))
-    m["SettlePlants"] = ", ".join(tex_escape(p) for p in settle) or DASH
+    m.flag("SettleFirst", bool(meta.get("settle", True)))
+    m["GuardsKept"] = "; ".join(f"{tex_escape(p)} {rows[p]['guard']}" for p in s["plants"]) or DASH
     # the criterion for OLMR: stable on every stabilizable validation model, every mode of the
     # nominal plant decaying within the horizon
     m.flag("HasOLMR", "OLMR" in rows)
     olmr = rows.get("OLMR", {}).get("criteria", {})
-    m["OLMRMet"] = "yes" if olmr.get("stable_on_all") and olmr.get("settled_nominal") else r"	extbf{no}"
+    m["OLMRMet"] = "yes" if olmr.get("stable_on_all") and olmr.get("settled_nominal") else r"\textbf{no}"
     for p in s["plants"]:
         key = macro_suffix(p)
         m[f"Size{key}"] = _pct(rows[p]["size"])

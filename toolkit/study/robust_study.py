@@ -12,11 +12,13 @@ its identity (:func:`unit_key`) changes:
     +-5 %) on :data:`PERTURB` (every gain and delay): a tuning set of the nominal plant and
     ``tuning_models`` random corners of the box (:meth:`toolkit.ModelSet.box`, seed
     ``seeds["tuning"]``), :class:`toolkit.RobustProblem` (worst case ``max_k J_k``), CMA-ES on
-    its stability-guarded cost (:class:`toolkit.StableCost` on the set: with ``settle``, the
-    default :data:`SETTLE`, every closed-loop mode of every model must decay within the horizon,
-    else every model must only be stable) started from the nominal optimum, then the Ipopt polish of the set where one is available. The
-    first size whose controller is stable on every stabilizable tuning model is kept; the
-    record lists every size tried (``attempts``) and which was kept (``size``, None if none).
+    its stability-guarded cost (:class:`toolkit.StableCost` on the set) started from the nominal
+    optimum, then the Ipopt polish of the set where one is available. The
+    first size whose controller is stable on every stabilizable tuning model is kept; at each
+    size the guard first asks every closed-loop mode of every model to decay within the horizon
+    (``settle``, the default :data:`SETTLE`) and, where no controller meets that, stability on
+    every model. The record lists every size and guard tried (``attempts``) and which was kept
+    (``size``, None if none, and ``guard``).
 (c) ``validation-nominal`` and ``validation-robust``: both controllers on the same fresh
     Latin-hypercube sample of ``validation_models`` models of the kept size's box (seed
     ``seeds["validation"]``, which never equals the tuning seed:
@@ -54,8 +56,8 @@ SCHEMA = 1
 SIZES = (0.2, 0.1, 0.05)
 #: What the boxes perturb.
 PERTURB = ("gain", "delay")
-#: Whether the robust controller must let every closed-loop mode of every tuning model decay within the
-#: horizon (``decay = 1/T``), not only be stable on it: a mode that barely decays on a tuning model marks a
+#: Whether the robust tuning first asks every closed-loop mode of every tuning model to decay within the
+#: horizon (``decay = 1/T``), then stability alone: a mode that barely decays on a tuning model marks a
 #: controller near the stability boundary of the models around it, which the held-out sample then finds.
 SETTLE = True
 #: Random corners of the tuning set (besides the nominal plant).
@@ -236,45 +238,52 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
     ----------
     spec : dict
         ``unit="robust", plant, step, x0`` (the nominal optimum), ``sizes, perturb, tuning_models,
-        tuning_seed, seed, budget, settle, polish_options``, optionally ``backend`` (of the set's
-        :class:`toolkit.RobustProblem`, default ``"auto"``).
+        tuning_seed, seed, budget, guards, polish_options``, optionally ``backend`` (of the set's
+        :class:`toolkit.RobustProblem`, default ``"auto"``); ``guards``: tried in order at each size,
+        ``"settle"`` (every mode of every model decays within the horizon) and/or ``"stable"``.
     threads : int
         CasADi threads.
 
     Returns
     -------
     dict
-        ``size`` (the kept size, None if none), ``gains, J_set, J_nominal, stable_on_all``,
-        ``set`` (:meth:`toolkit.ModelSet.describe`), ``attempts`` (one per size tried).
+        ``size`` (the kept size, None if none), ``guard`` (the kept guard), ``gains, J_set,
+        J_nominal, stable_on_all``, ``set`` (:meth:`toolkit.ModelSet.describe`), ``attempts`` (one
+        per size and guard tried).
     """
     from ..loop.robust_problem import RobustProblem
     from ..plants.model_set import ModelSet
     t0 = time.perf_counter()
     nominal = _problem(spec, threads)
-    decay = 1.0 / nominal.horizon if spec["settle"] else 0.0
+    decays = {"settle": 1.0 / nominal.horizon, "stable": 0.0}
     attempts, kept = [], None
     for size in spec["sizes"]:
-        t1 = time.perf_counter()
         ms = ModelSet.box(nominal.plant, size, spec["perturb"], sample="corners", n=spec["tuning_models"],
                           seed=spec["tuning_seed"], pairing=nominal.pairing)
         rp = RobustProblem(ms, step=nominal.step, workers=threads, backend=spec.get("backend", "auto"))
-        x, J, info = _robust_optimize(rp, spec["x0"], spec["budget"], spec["seed"], decay,
-                                      spec.get("polish_options"))
-        ok = bool(math.isfinite(J) and rp.stable_on_all(x, decay))
-        Jk = rp.model_costs(x)
-        k = int(np.argmax(Jk))
-        att = {"size": float(size), "gains": x.tolist(), "J_set": J, "J_models": Jk.tolist(),
-               "J_nominal": float(Jk[0]), "stable_on_all": ok, "worst_model": ms.model_label(k),
-               "set": ms.describe(), **info, "wall_time": time.perf_counter() - t1}
-        attempts.append(att)
-        if ok:
-            kept = att
+        for guard in spec["guards"]:
+            t1 = time.perf_counter()
+            decay = decays[guard]
+            x, J, info = _robust_optimize(rp, spec["x0"], spec["budget"], spec["seed"], decay,
+                                          spec.get("polish_options"))
+            ok = bool(math.isfinite(J) and rp.stable_on_all(x, decay))
+            Jk = rp.model_costs(x)
+            k = int(np.argmax(Jk))
+            att = {"size": float(size), "guard": guard, "decay": decay, "gains": x.tolist(), "J_set": J,
+                   "J_models": Jk.tolist(), "J_nominal": float(Jk[0]), "stable_on_all": ok,
+                   "worst_model": ms.model_label(k), "set": ms.describe(), **info,
+                   "wall_time": time.perf_counter() - t1}
+            attempts.append(att)
+            if ok:
+                kept = att
+                break
+        if kept is not None:
             break
     best = kept or attempts[-1]
     return _record(spec, t0, size=None if kept is None else kept["size"], gains=best["gains"],
                    J_set=best["J_set"], J_nominal=best["J_nominal"], stable_on_all=kept is not None,
-                   settle=bool(spec["settle"]), decay=decay, set=best["set"], attempts=attempts,
-                   tuning_seed=int(spec["tuning_seed"]), seed=int(spec["seed"]))
+                   guard=best["guard"], settle=best["guard"] == "settle", decay=best["decay"], set=best["set"],
+                   attempts=attempts, tuning_seed=int(spec["tuning_seed"]), seed=int(spec["seed"]))
 
 
 # ====================================================================== (c) validation
@@ -369,8 +378,8 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
     backend : {"auto", "compiled", "vm"}
         Of the robust tuning's :class:`toolkit.RobustProblem`.
     settle : bool
-        The robust guard asks every mode of every tuning model to decay within the horizon
-        (else: stable on every model).
+        At each size, first ask every mode of every tuning model to decay within the horizon,
+        then stability on every model (else stability alone).
     fresh : bool
         Recompute stored units.
     progress : callable, optional
@@ -402,7 +411,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
     specs = [dict(unit="robust", plant=p, step=float(steps[p]), x0=nominal[p]["gains"],
                   sizes=[float(s) for s in sizes], perturb=list(perturb), tuning_models=int(tuning_models),
                   tuning_seed=seeds[p]["tuning"], seed=seeds[p]["robust"], budget=int(robust_budget),
-                  settle=bool(settle), polish_options=po, **({} if backend == "auto" else {"backend": backend}))
+                  guards=["settle", "stable"] if settle else ["stable"], polish_options=po, **({} if backend == "auto" else {"backend": backend}))
              for p in plants]
     robust = {r["plant"]: r for r in runner.run(units_of(specs, robust_unit), fresh=fresh, progress=progress,
                                                  order=lambda u: -len(u.spec["x0"]))}
