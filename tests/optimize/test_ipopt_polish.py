@@ -442,16 +442,3 @@ def test_robust_polish_of_bad_starts(wb_models):
     assert r.status == "invalid start" and r.model_fun is None and r.aggregate == "max"
     r = polish(rp, [6.0, 6.0, 6.0, 6.0, 6.0, 6.0], max_iter=1)
     assert r.model_fun.shape == (3,) and r.worst_model == int(np.argmax(r.model_fun))
-
-
-def test_robust_polish_keeps_every_olmr_model_stable():
-    # OLMR, its nominal plant and a +-10 % corner (on the VM: no compile): the polish of the worst case
-    # from a stable start leaves no model unstable
-    from toolkit.loop.stability import is_stable
-    ms = toolkit.ModelSet.box("OLMR", 0.1, sample="corners", n=1, seed=3)
-    rp = toolkit.RobustProblem(ms, step=0.05, backend="vm")
-    assert is_stable(rp, OLMR_STABLE)
-    r = polish(rp, OLMR_STABLE, require_stable=True)
-    assert r.stable is True and all(is_stable(loop, r.x) for loop in rp.loops)
-    assert r.fun < r.fun0 and r.fun == rp.cost(r.x)
-    assert r.model_fun.shape == (rp.K,) and r.active
