@@ -65,7 +65,7 @@ def summarize(records: dict, meta: dict) -> dict:
     for p in order:
         r = records[p]
         rob = r["robust"]
-        row = {"size": rob["size"], "guard": rob.get("guard", "stable"), "tuning_set": rob["set"], "attempts": [
+        row = {"size": rob["size"], "guard": rob.get("guard", "settle" if rob.get("settle") else "stable"), "tuning_set": rob["set"], "attempts": [
             {"size": a["size"], "guard": a.get("guard", "stable"), "J_set": a["J_set"], "stable_on_all": a["stable_on_all"],
              "J_nominal": a["J_nominal"], "wall_time": a["wall_time"], "size_kept": a["set"]["size"],
              "excluded": a["set"]["excluded"]} for a in rob["attempts"]],
