@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: A small tuning study (WW: the cheapest cost), 6 units of a few seconds each.
 STUDY = dict(plants=["WW"], algorithms=["ga", "ca"], runs=3, budget=150, seed0=7, polish_options={"max_iter": 4})
 #: Fields that differ between runs by nature (timings, the software and platform).
-VOLATILE = {"wall_time", "versions"}
+VOLATILE = {"wall_time", "versions", "breakdown"}  # breakdown: seconds by phase
 
 
 def _strip(recs):
