@@ -35,7 +35,8 @@ def test_cost_text_and_negative_first_gain(capsys):
     (["analyze", "--plant", "OLMR", "--gains", "0,0,0,0,0,0,0,0,0", "--all-corners"], "262144 corners (limit 4096)"),
     (["cost", "--plant", "WB", "--gains", CA_WB, "--step", "1e-9"], "use a longer step (--step)"),
     (["frobnicate"], "invalid choice"),
-    (["bench", "--robust", "--ipopt"], "--ipopt and --robust are two benchmarks"),
+    (["bench", "--robust", "--ipopt"], "--ipopt and --robust are separate benchmarks"),
+    (["bench", "--breakdown", "--robust"], "--robust and --breakdown are separate benchmarks"),
     (["bench", "--robust", "--plants", "nope"], "unknown plant 'nope'"),
 ])
 def test_bad_input_one_line_exit_2(argv, msg):

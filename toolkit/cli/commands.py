@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 
 import numpy as np
@@ -484,16 +485,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _join_negative_values(argv):
-    # "--gains -0.2,0.1" would read as an option: glue values that look like numbers.
-    out, it = [], iter(argv)
-    for a in it:
+    # "--gains -0.2,0.1" would read as an option: glue values that look like (negative) numbers.
+    # Only those: "bench --robust --plants X" keeps its flag ("--robust" is also tune's R).
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
         if a in ("--gains", "--horizon", "--step", "--seed", "--budget", "--weights", "--setpoints", "--samples",
-                 "--x0", "--robust", "--model-seed"):
-            nxt = next(it, None)
-            out.append(a if nxt is None else f"{a}={nxt}")
+                 "--x0", "--robust", "--model-seed") and nxt is not None and _NEGATIVE.match(nxt):
+            out.append(f"{a}={nxt}")
+            i += 2
         else:
             out.append(a)
+            i += 1
     return out
+
+
+#: A value that argparse would take for an option: a minus sign, then a digit, a point or "inf"/"nan".
+_NEGATIVE = re.compile(r"-(\d|\.|inf|nan)", re.IGNORECASE)
 
 
 def main(argv=None) -> int:
