@@ -415,13 +415,13 @@ def study_executor(args, parser: argparse.ArgumentParser):
 
 def fraction(text: str) -> float:
     """A relative size strictly between 0 and 1 (``--robust 0.2``: +-20 %; argparse ``type=``)."""
+    bad = f"expected a relative size in (0, 1) (strictly between 0 and 1; 0.2 is +-20 %), got {text!r}"
     try:
         v = float(text)
     except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"expected a relative size between 0 and 1 (0.2 is +-20 %), "
-                                         f"got {text!r}") from None
+        raise argparse.ArgumentTypeError(bad) from None
     if not (math.isfinite(v) and 0 < v < 1):
-        raise argparse.ArgumentTypeError(f"expected a relative size between 0 and 1 (0.2 is +-20 %), got {text!r}")
+        raise argparse.ArgumentTypeError(bad)
     return v
 
 

@@ -18,8 +18,8 @@ import numpy as np
 
 from .. import PlantError, convergence_rows
 from ..analysis.robust_validation import VALIDATION_PERTURB, VALIDATION_SAMPLES  # defaults of --robust
-from .args import (budget_int, count_int, first_line, float_list, one_line_warnings, plant_arg, positive_float,
-                   seed_int, spelled)
+from .args import (budget_int, count_int, first_line, float_list, fraction, one_line_warnings, perturb_kinds,
+                   plant_arg, positive_float, seed_int, spelled)
 
 __all__ = ["main"]
 
@@ -318,21 +318,6 @@ def cmd_analyze(args):
     _emit(args, r, "\n".join(lines))
 
 
-def _relative_size(text: str) -> float:
-    """``--robust``: a relative size in (0, 1)."""
-    v = positive_float(text)
-    if not v < 1:
-        raise argparse.ArgumentTypeError(f"expected a relative size in (0, 1), got {text!r}")
-    return v
-
-
-def _perturb_kinds(text: str) -> list[str]:
-    """``--perturb``: comma-separated kinds of :data:`toolkit.plants.model_set.PERTURB_KINDS`."""
-    from ..plants.model_set import PERTURB_KINDS
-    from .args import names
-    return names(text, "perturbation", {k: k for k in PERTURB_KINDS})
-
-
 def _catalogue_data(plant) -> dict:
     """``verified`` (and ``published``, a fingerprint's figures of the method) of a catalogue plant;
     empty for any other plant, a file's included unless it equals its catalogue entry (its data
@@ -448,10 +433,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=count_int, default=None,
                    help=f"sampled corners for the worst case (default 32); with --robust, held-out models "
                         f"(default {VALIDATION_SAMPLES})")
-    p.add_argument("--robust", type=_relative_size, metavar="R",
+    p.add_argument("--robust", type=fraction, metavar="R",
                    help="validate on held-out models instead: a Latin-hypercube sample of the box where every "
                         "perturbed plant parameter is off by up to +-R (e.g. 0.2)")
-    p.add_argument("--perturb", type=_perturb_kinds, metavar="KINDS",
+    p.add_argument("--perturb", type=perturb_kinds, metavar="KINDS",
                    help="with --robust: what is perturbed, comma-separated gain,delay,lag (default gain,delay)")
     p.add_argument("--seed", type=seed_int, default=None,
                    help="with --robust: seed of the held-out sample (default 1; use one the tuning did not)")
