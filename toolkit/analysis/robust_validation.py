@@ -40,7 +40,7 @@ import numpy as np
 
 from ..loop.graph import SampledLoop
 from ..loop.stability import is_stable
-from ..plants.model_set import ModelSet
+from ..plants.model_set import ModelSet, parameter_key
 from .robustness import sampled_cost
 
 __all__ = ["validate_robust", "VALIDATION_SAMPLES", "VALIDATION_PERTURB"]
@@ -62,7 +62,7 @@ def _base_problem(problem):
 def _factors_json(factors: dict | None) -> dict | None:
     if factors is None:
         return None
-    return {f"{i + 1},{j + 1},{kind}": float(v) for (i, j, kind), v in factors.items()}
+    return {parameter_key(par): float(v) for par, v in factors.items()}
 
 
 def validate_robust(problem, gains, size=0.2, perturb=VALIDATION_PERTURB, *, n: int = VALIDATION_SAMPLES,

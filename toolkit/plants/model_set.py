@@ -53,7 +53,7 @@ from .model import Element, Plant, PlantError
 from .registry import load_plant
 
 __all__ = ["ModelSet", "Excluded", "PERTURB_KINDS", "SAMPLES", "MAX_CORNERS", "MAX_MODELS", "box_parameters",
-           "perturbed", "lhs", "random_corners"]
+           "perturbed", "lhs", "random_corners", "parameter_key"]
 
 #: What a box may perturb (module notes, "Perturbations").
 PERTURB_KINDS = ("gain", "delay", "lag")
@@ -126,6 +126,12 @@ def box_parameters(plant: Plant, kinds) -> list[tuple[int, int, str]]:
                     continue
                 out.append((i, j, kind))
     return out
+
+
+def parameter_key(par: tuple[int, int, str]) -> str:
+    """``(i, j, kind)`` as the records write it: ``"i,j,kind"`` with 1-based plant indices."""
+    i, j, kind = par
+    return f"{i + 1},{j + 1},{kind}"
 
 
 def _time_scaled(poly, f: float) -> tuple:
@@ -392,7 +398,7 @@ class ModelSet:
             reasons[e.reason] = reasons.get(e.reason, 0) + 1
         return {"kind": self.kind, "sizes": dict(self.sizes), "seed": self.seed, "drawn": int(self.requested),
                 "size": len(self), "excluded": len(self.excluded), "excluded_reasons": reasons,
-                "parameters": [f"{i + 1},{j + 1},{k}" for i, j, k in self.parameters]}
+                "parameters": [parameter_key(par) for par in self.parameters]}
 
     def model_label(self, k: int) -> str:
         """A short description of model ``k``: ``"nominal"``, its largest factors, or its name."""
