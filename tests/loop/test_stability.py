@@ -390,3 +390,48 @@ def test_skipped_samples_leave_the_count_unchanged(problems, paper_gains):
                        (_stability._needed_samples(b, g) for b in blocks)))
         total = sum(t0.size for _, _, t0, _ in _stability._contour(plant, None, None, 0.0))
         assert kept < total
+
+
+def _bits(a):
+    a = np.ascontiguousarray(a)
+    return a.view(np.float64) if np.iscomplexobj(a) else a
+
+
+@pytest.mark.parametrize("Tf", [0.0, 0.1])
+def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
+    """The guard's contour values (minors and controller rows, the real-axis screen's real
+    arithmetic) are bit for bit those of the plain formulas: controller_response (broadcast),
+    the sum over principal minors in that order, and C(sigma + 0j) in complex arithmetic; signed
+    zeros and Kd = -0 included."""
+    from toolkit.loop import stability as _stability
+    from toolkit.loop.stability import controller_response
+    rng = np.random.default_rng(3)
+    for key in PAPER:
+        plant = problems[key].loop.plant
+        n = plant.shape[0]
+        base = np.asarray(paper_gains[key]["ca"], dtype=float)
+        gains = [base, base * np.exp(0.5 * rng.standard_normal(base.size))]
+        g = base.copy()
+        g[2] = -0.0
+        g[1] = 0.0
+        gains.append(g)
+        for g in gains:
+            for (_, to_s, t0, G0), (minors, sv, d) in zip(_stability._contour(plant, None, None, 0.0),
+                                                          _stability._principal_minors(plant, None, None, 0.0, Tf)):
+                c_ref = controller_response(g, to_s(t0), Tf)
+                c = _stability._controller_rows(g, sv, d)
+                assert np.array_equal(_bits(c.T), _bits(c_ref))
+                assert np.array_equal(np.signbit(_bits(c.T)), np.signbit(_bits(c_ref)))
+                # the sum over the principal minors as it was written before, on (samples, n)
+                prods, F_ref = [None] * 2 ** n, np.ones(t0.size, dtype=complex)
+                for mask in range(1, 2 ** n):
+                    low, rest = (mask & -mask).bit_length() - 1, mask & (mask - 1)
+                    prods[mask] = c_ref[:, low] if rest == 0 else prods[rest] * c_ref[:, low]
+                    F_ref += minors.T[:, mask - 1] * prods[mask]
+                assert np.array_equal(_bits(_stability._det_from_minors(minors, c)), _bits(F_ref))
+            # the screen's real C(sigma) against the complex formula
+            _stability.real_axis_root(plant, g, Tf)
+            Gs, sig, inv, inv_d = _stability._REAL_AXIS_CACHE[(plant, Tf)]
+            k = g.reshape(-1, 3)
+            c_real = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
+            assert np.array_equal(c_real, controller_response(g, sig.astype(complex), Tf).real)

@@ -341,10 +341,14 @@ def _arg_change(f, t, dmax=math.pi / 4, max_pass=40, v=None):
     """
     t = np.asarray(t, dtype=float)
     v = f(t) if v is None else v
+    fresh = False  # d holds the increments of the current samples
     for _ in range(max_pass):
         with np.errstate(divide="ignore", invalid="ignore"):
             d = np.angle(v[1:] / v[:-1])
+        fresh = True
         bad = ~(np.abs(d) <= dmax)
+        if not bad.any():
+            break
         bad &= np.abs(t[1:] - t[:-1]) > 1e-13 * np.maximum(np.abs(t[1:]), 1.0)
         if not bad.any():
             break
@@ -353,8 +357,10 @@ def _arg_change(f, t, dmax=math.pi / 4, max_pass=40, v=None):
         pos = np.flatnonzero(bad) + 1
         t = np.insert(t, pos, tm)
         v = np.insert(v, pos, vm)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.angle(v[1:] / v[:-1])
+        fresh = False
+    if not fresh:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d = np.angle(v[1:] / v[:-1])
     unresolved = int(np.sum(~(np.abs(d) <= dmax)))
     return float(np.nansum(d)), t, v, unresolved
 
@@ -409,6 +415,45 @@ def _lcm(a, b):
     return a * b // math.gcd(a, b)
 
 
+_EXPONENTS_CACHE: dict = {}
+
+
+def _neutral_exponents(A, Th):
+    """``(h0, P, degree)`` of :func:`_neutral_polynomial` without its coefficients: the common base
+    of the delays of the nonzero ``a_ij``, the exponents ``theta_ij / h0`` and the degree of ``P``
+    (``(None, None, None)`` for incommensurate delays). They depend on the delays and on which
+    ``a_ij`` are nonzero only, so they are cached on those (the guard asks once per gain vector)."""
+    nz = A != 0.0
+    key = (Th.tobytes(), nz.tobytes(), Th.shape)
+    hit = _EXPONENTS_CACHE.get(key)
+    if hit is None:
+        h0 = _common_base(Th[nz].tolist())
+        n = A.shape[0]
+        if h0 is None:
+            hit = (None, None, None)
+        else:
+            P = np.rint(np.where(nz, Th / h0, 0)).astype(int)
+            hit = (h0, P, int(sum(P[i][nz[i]].max() if nz[i].any() else 0 for i in range(n))))
+        if len(_EXPONENTS_CACHE) > 256:
+            _EXPONENTS_CACHE.clear()
+        _EXPONENTS_CACHE[key] = hit
+    return hit
+
+
+def _neutral_coefficients(A, P, deg):
+    """Ascending coefficients of ``P(z) = det(I + A(z))`` of degree ``deg`` (exponents ``P``), by FFT
+    of its values on the unit circle; coefficients below ``1e-13`` of the largest are set to 0."""
+    nz = A != 0.0
+    n = A.shape[0]
+    N = deg + 1
+    z = np.exp(2j * math.pi * np.arange(N) / N)
+    M = np.where(nz[None], A[None] * z[:, None, None] ** P[None], 0.0)
+    vals = np.linalg.det(np.eye(n) + M)
+    c = np.fft.fft(vals).real / N                   # ascending powers of z
+    scale = np.max(np.abs(c))
+    return np.where(np.abs(c) > 1e-13 * scale, c, 0.0)
+
+
 def _neutral_polynomial(A, Th, max_degree):
     """``(c, h0, P, degree)``: ascending coefficients of ``P(z) = det(I + A(z))`` in ``z = exp(-h0 s)``.
 
@@ -416,23 +461,12 @@ def _neutral_polynomial(A, Th, max_degree):
     an all-zero ``c`` (after dropping coefficients below ``1e-13`` of the largest) means
     ``D == 0`` identically. ``P`` is the matrix of exponents ``theta_ij / h0``.
     """
-    nz = A != 0.0
-    h0 = _common_base(Th[nz].tolist())
-    n = A.shape[0]
+    h0, P, deg = _neutral_exponents(A, Th)
     if h0 is None:
         return None, None, None, None
-    P = np.rint(np.where(nz, Th / h0, 0)).astype(int)
-    deg = int(sum(P[i][nz[i]].max() if nz[i].any() else 0 for i in range(n)))
     if deg > max_degree:
         return None, h0, P, deg
-    N = deg + 1
-    z = np.exp(2j * math.pi * np.arange(N) / N)
-    M = np.where(nz[None], A[None] * z[:, None, None] ** P[None], 0.0)
-    vals = np.linalg.det(np.eye(n) + M)
-    c = np.fft.fft(vals).real / N                   # ascending powers of z
-    scale = np.max(np.abs(c))
-    c = np.where(np.abs(c) > 1e-13 * scale, c, 0.0)
-    return c, h0, P, deg
+    return _neutral_coefficients(A, P, deg), h0, P, deg
 
 
 def _roots_abscissa(c, h0) -> float:
@@ -521,20 +555,24 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
         return False, "improper", {}
     if not np.any(A != 0.0):
         return True, "retarded", {}
-    c, h0, P, deg = _neutral_polynomial(A, Th, max_degree)
-    if c is None:
+    h0, P, deg = _neutral_exponents(A, Th)
+    if h0 is None or deg > max_degree:
         # incommensurate delays (or too high a degree): Hale's strong stability
         return bool(max(abs(np.linalg.eigvals(np.abs(A)))) < 1.0), "strong", {"h0": h0}
     info = {"h0": h0, "degree": deg}
-    top = np.flatnonzero(c)
-    if top.size == 0:                               # D == 0 identically: ill-posed
-        return False, "ill-posed", info
     r = math.exp(decay * h0)
     # strong stability at radius r: |A(z)| <= B entrywise on |z| <= r, so rho(B) < 1 keeps
-    # det(I + A(z)) away from 0 there
+    # det(I + A(z)) away from 0 there. Tested before the coefficients are computed (an FFT of
+    # degree 6775 on TY): it needs only the exponents, and it decides most verdicts. (When it
+    # holds, P(1) = det(I + A) != 0, so P is not the zero polynomial: the order of the two
+    # tests does not change a verdict.)
     B = np.abs(A) * r ** np.where(A != 0.0, P, 0)
     if float(max(abs(np.linalg.eigvals(B)))) < 1.0:
         return True, "strong", info
+    c = _neutral_coefficients(A, P, deg)
+    top = np.flatnonzero(c)
+    if top.size == 0:                               # D == 0 identically: ill-posed
+        return False, "ill-posed", info
     # the product of the roots' moduli is |c_0 / c_top|: at most r**degree means one is inside
     d = int(top[-1])
     if abs(c[0]) <= abs(c[d]) * r ** d:
@@ -976,23 +1014,29 @@ def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
 _MINORS_CACHE: dict = {}
 
 
-def _principal_minors(plant: Plant, w_min, w_max, shift: float) -> list:
-    """Per contour piece (:func:`_contour`): ``det(G_SS)`` for every nonempty subset ``S`` of
-    the loops (bit ``i`` of the column index ``k + 1`` set: loop ``i`` in ``S``), shape
-    ``(len(t0), 2**n - 1)``; gain-independent, cached with the contour."""
-    key = (plant, w_min, w_max, shift)
+def _principal_minors(plant: Plant, w_min, w_max, shift: float, Tf: float = 0.0) -> list:
+    """Per contour piece (:func:`_contour`): ``(minors, s, d)`` with ``minors[k - 1] = det(G_SS)``
+    for every nonempty subset ``S`` of the loops (bit ``i`` of ``k`` set: loop ``i`` in ``S``),
+    shape ``(2**n - 1, len(t0))``, the piece's ``s`` and ``d = Tf s + 1``; gain-independent,
+    cached with the contour. One contiguous row per minor: the verdict's sums run along rows."""
+    key = (plant, w_min, w_max, shift, float(Tf))
     out = _MINORS_CACHE.get(key)
     if out is None:
         n = plant.shape[0]
         out = []
-        for _, _, t0, G0 in _contour(plant, w_min, w_max, shift):
-            m = np.empty((t0.size, 2 ** n - 1), dtype=complex)
+        for _, to_s, t0, G0 in _contour(plant, w_min, w_max, shift):
+            m = np.empty((2 ** n - 1, t0.size), dtype=complex)
             for mask in range(1, 2 ** n):
                 idx = [i for i in range(n) if mask >> i & 1]
                 sub = G0[:, idx][:, :, idx]
                 with np.errstate(invalid="ignore", over="ignore"):
-                    m[:, mask - 1] = sub[:, 0, 0] if len(idx) == 1 else np.linalg.det(sub)
-            out.append(m)
+                    m[mask - 1] = sub[:, 0, 0] if len(idx) == 1 else np.linalg.det(sub)
+            sv = np.atleast_1d(np.asarray(to_s(t0), dtype=complex))
+            # With Tf = 0, d = 1 + 0j and numpy's x / d (Smith's rule: (x.re + x.im * 0) * 1, ...)
+            # returns x itself, signed zeros included, whenever x = Kd s has Kd != 0 and no
+            # sample has a real part of -0 (the contour's never do): d = None then skips it.
+            plain = Tf == 0.0 and not np.any((sv.real == 0.0) & np.signbit(sv.real))
+            out.append((m, sv, None if plain else float(Tf) * sv + 1.0))
         if len(_MINORS_CACHE) > 16:
             _MINORS_CACHE.clear()
         _MINORS_CACHE[key] = out
@@ -1058,17 +1102,34 @@ def _needed_samples(blocks, g) -> np.ndarray | None:
     return np.flatnonzero(keep)
 
 
+def _controller_rows(g, s, d) -> np.ndarray:
+    """:func:`controller_response` as rows, shape ``(n, len(s))``, with ``d = Tf s + 1`` given (None:
+    ``Tf = 0`` on samples where dividing by it is exact, :func:`_principal_minors`): the same
+    operations in the same order, so the same bits, on contiguous rows."""
+    k = np.asarray(g, dtype=float).reshape(-1, 3)
+    out = np.empty((k.shape[0], s.size), dtype=complex)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for i, (Kp, Ki, Kd) in enumerate(k):
+            if d is None and Kd != 0.0 and math.isfinite(Kd):
+                out[i] = Kp + Ki / s + Kd * s
+            else:
+                out[i] = Kp + Ki / s + Kd * s / (d if d is not None else 0.0 * s + 1.0)
+    return out
+
+
 def _det_from_minors(minors: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """``det(I + G diag(c)) = 1 + sum_S det(G_SS) prod_{i in S} c_i`` on a contour piece."""
-    n = c.shape[1]
+    """``det(I + G diag(c)) = 1 + sum_S det(G_SS) prod_{i in S} c_i`` on a contour piece
+    (``minors`` and ``c`` as rows, :func:`_principal_minors` and :func:`_controller_rows`)."""
+    n = c.shape[0]
     prods = [None] * (2 ** n)
-    F = np.ones(c.shape[0], dtype=complex)
+    F = np.ones(c.shape[1], dtype=complex)
+    term = np.empty_like(F)
     with np.errstate(invalid="ignore", over="ignore"):
         for mask in range(1, 2 ** n):
             low = (mask & -mask).bit_length() - 1
             rest = mask & (mask - 1)
-            prods[mask] = c[:, low] if rest == 0 else prods[rest] * c[:, low]
-            F += minors[:, mask - 1] * prods[mask]
+            prods[mask] = c[low] if rest == 0 else prods[rest] * c[low]
+            F += np.multiply(minors[mask - 1], prods[mask], out=term)
     return F
 
 
@@ -1084,13 +1145,15 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
         return return_difference(plant, g, s, Tf)
 
     pieces = []
-    for (_, to_s, t0, _), minors, blocks in zip(_contour(plant, None, None, shift),
-                                                _principal_minors(plant, None, None, shift),
-                                                _contour_blocks(plant, Tf, shift)):
+    for (_, to_s, t0, _), (minors, sv, d), blocks in zip(_contour(plant, None, None, shift),
+                                                         _principal_minors(plant, None, None, shift, Tf),
+                                                         _contour_blocks(plant, Tf, shift)):
         keep = _needed_samples(blocks, g)
-        t1 = t0 if keep is None else t0[keep]
-        v0 = _det_from_minors(minors if keep is None else minors[keep], controller_response(g, to_s(t1), Tf))
-        pieces.append(_arg_change(lambda t, to_s=to_s: F(to_s(t)), t1, v=v0))
+        if keep is None:
+            t1, c = t0, _controller_rows(g, sv, d)
+        else:
+            t1, c, minors = t0[keep], _controller_rows(g, sv[keep], None if d is None else d[keep]), minors[:, keep]
+        pieces.append(_arg_change(lambda t, to_s=to_s: F(to_s(t)), t1, v=_det_from_minors(minors, c)))
     if shift:
         (phi, _, Fw, un1), (dtop, _, _, un2), (dright, _, _, un3) = pieces
         P = int(np.count_nonzero(g.reshape(-1, 3)[:, 1]))
@@ -1132,19 +1195,26 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
     rounding of the determinant. The samples are :data:`REAL_AXIS_POINTS` log-spaced points
     over the Nyquist contour's ``eps .. R``; ``G`` there is cached per plant.
     """
-    G = _REAL_AXIS_CACHE.get(plant)
-    if G is None:
+    key = (plant, float(derivative_filter))
+    hit = _REAL_AXIS_CACHE.get(key)
+    if hit is None:
         w = frequency_grid(plant)
         sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
-        G = (sig, plant_response(plant, sig.astype(complex)).real)
+        # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
+        hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
+               1.0 / (float(derivative_filter) * sig + 1.0))
         if len(_REAL_AXIS_CACHE) > 16:
             _REAL_AXIS_CACHE.clear()
-        _REAL_AXIS_CACHE[plant] = G
-    sig, Gs = G
-    c = controller_response(gains, sig, derivative_filter).real
-    M = Gs * c[:, None, :]
-    F = _det_identity_plus(M)
-    scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
+        _REAL_AXIS_CACHE[key] = hit
+    Gs, sig, inv, inv_d = hit
+    # C(sigma) in real arithmetic, the operations of controller_response on s = sigma + 0j: the
+    # same bits (numpy divides by a real complex number as x * (1 / sigma)), several times faster
+    k = np.asarray(gains, dtype=float).reshape(-1, 3)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        c = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
+        M = Gs * c[:, None, :]
+        F = _det_identity_plus(M)
+        scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
     sign = np.sign(F[np.abs(F) > 1e-10 * scale])
     return bool(np.any(sign[1:] != sign[:-1]))
 
