@@ -93,21 +93,23 @@ def nyquist_cap(plant, max_points: int = MAX_NYQUIST_POINTS) -> float | None:
     return 1.0 / theta + (max_points - _N_LOG) * math.pi / (8.0 * theta)
 
 
-def stability(problem, gains, max_points: int = MAX_NYQUIST_POINTS) -> dict:
+def stability(problem, gains, max_points: int = MAX_NYQUIST_POINTS, spectral_radius: float | None = None) -> dict:
     """:func:`toolkit.loop.stability.closed_loop_stable` as plain numbers, with the Nyquist grid capped
-    (see the module notes) when the plant's default grid exceeds ``max_points``."""
-    from ..loop.stability import STABILITY_TOL, closed_loop_stable, nyquist_stable, sampled_spectral_radius
+    (see the module notes) when the plant's default grid exceeds ``max_points``.
+
+    ``spectral_radius``, when given, is :func:`~toolkit.loop.stability.sampled_spectral_radius` of
+    these gains already computed (a unit record's, by the same function on one BLAS thread: the
+    same bits), and is not computed again: a dense eigenvalue problem of order 800-1400 on the
+    n x n plants, the largest part of a check."""
+    from ..loop.stability import STABILITY_TOL, nyquist_stable, sampled_spectral_radius
     g = problem.check_gains(gains)
     plant = problem.loop.plant
     W = nyquist_cap(plant, max_points)
     t0 = time.perf_counter()
-    if W is None:
-        st = closed_loop_stable(problem, g)
-        rho, nyq, sampled = st["spectral_radius"], st["nyquist"], st["sampled_stable"]
-    else:
-        rho = sampled_spectral_radius(problem, g)
-        nyq = nyquist_stable(plant, g, problem.loop.derivative_filter, w_max=W)
-        sampled = bool(rho < 1.0 - STABILITY_TOL)
+    rho = sampled_spectral_radius(problem, g) if spectral_radius is None else float(spectral_radius)
+    # closed_loop_stable's two tests, the Nyquist one on the capped contour when W is set
+    nyq = nyquist_stable(plant, g, problem.loop.derivative_filter, **({} if W is None else {"w_max": W}))
+    sampled = bool(rho < 1.0 - STABILITY_TOL)
     stable = bool(nyq["stable"])
     return {"stable": stable, "spectral_radius": float(rho), "sampled_stable": bool(sampled),
             "agree": bool(sampled) == stable, "encirclements": int(nyq["encirclements"]),
@@ -181,7 +183,7 @@ def check_unit(spec: dict, threads: int = 1) -> dict:
     elif kind == "blt":
         out = blt_reference(plant)
     elif kind == "stability":
-        out = stability(cached_problem(plant, step=step), g)
+        out = stability(cached_problem(plant, step=step), g, spectral_radius=spec.get("spectral_radius"))
     elif kind == "cost":
         out = {"J": cached_problem(plant, step=step).cost(g)}
     elif kind == "timing":
@@ -240,12 +242,13 @@ def _plan(key, plant, entry, recs, blt=None, opt_unstable=False):
 
     caps = {"blt": f"blt-{BLT_MAX_POINTS}", "stability": f"stability-{MAX_NYQUIST_POINTS}"}
 
-    def item(kind, gains=(), label=""):
+    def item(kind, gains=(), label="", **extra):
         g = [float(x) for x in gains]
-        return (check_key(caps.get(kind, kind), digest, step, horizon, g), {**base, "kind": kind, "gains": g},
+        return (check_key(caps.get(kind, kind), digest, step, horizon, g), {**base, "kind": kind, "gains": g, **extra},
                 f"{key} {label or kind}")
 
     opt = entry["optimum"]
+    rhos = {(r["algorithm"], int(r["run"])): r.get("spectral_radius") for r in recs}
     ctrls = []
     for r in sorted(recs, key=lambda r: (ALGORITHMS.index(r["algorithm"]), r["run"])):
         ctrls.append({"kind": "polished", "algorithm": r["algorithm"], "run": int(r["run"]),
@@ -269,7 +272,10 @@ def _plan(key, plant, entry, recs, blt=None, opt_unstable=False):
         if prev is None:
             firsts.append(c)
             if blt is None or c["kind"] != "polished":
-                plan.append(item("stability", c["gains"], f"stability of {c['label']}"))
+                # a unit record carries the spectral radius of its polished gains: not computed twice
+                rho = rhos.get((c["algorithm"], c["run"])) if c["kind"] == "polished" else None
+                rho = {} if rho is None else {"spectral_radius": rho}
+                plan.append(item("stability", c["gains"], f"stability of {c['label']}", **rho))
     return plan, ctrls
 
 
