@@ -102,11 +102,21 @@ def test_files_and_fields(study):
         assert b["polish"]["seconds"] == pytest.approx(r["wall_time"]["polish"])
         assert b["checks"]["verdicts"]["verdicts"] >= 1 and b["checks"]["seconds"] >= b["checks"]["spectral_radius_seconds"] > 0
         assert sum(b["shares"].values()) == pytest.approx(1.0)
+        # the whole unit: it contains the EA, the polish and the record's checks
+        assert b["unit"]["seconds"] >= r["wall_time"]["total"] + b["checks"]["spectral_radius_seconds"]
+        assert b["unit"]["cpu_seconds"] > 0
         assert {"python", "numpy", "scipy", "casadi", "toolkit", "platform"} <= set(r["versions"])
         # the Ipopt that ran, as it names itself, and the linear solver of this record's polish
         assert r["versions"]["ipopt"] == ipopt_info()["version"]
         assert r["versions"]["ipopt_linear_solver"] == r["polish"]["linear_solver"] == ipopt_info()["linear_solver"]
     assert not list(Path(out).glob("*/.*.tmp"))
+
+
+def test_costliest_plants_start_first():
+    from toolkit import load_plant
+    from toolkit.study.tuning_study import unit_weight
+    w = {k: unit_weight(load_plant(k), h) for k, h in (("A1", 0.1), ("TY", 0.1), ("OLMR", 0.05), ("WB", None))}
+    assert w["A1"] > w["TY"] > w["OLMR"] > w["WB"]
 
 
 def test_progress(study):

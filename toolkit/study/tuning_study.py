@@ -383,12 +383,20 @@ def tuning_unit(spec: dict, threads: int = 1) -> dict:
     dict
         The unit's record (:func:`tuning_record`).
     """
+    import time
+
     from ..optimize.tuning import tune
+    t0, c0 = time.perf_counter(), time.process_time()
     problem = cached_problem(spec.get("source") or spec["plant"], step=spec["step"])
     res = tune(problem, spec["algorithm"], budget=spec["budget"], seed=spec["seed"],
                stability=spec.get("stability", "require"), polish_options=spec.get("polish_options"),
                workers=threads)
-    return tuning_record(spec, problem, res, threads)
+    rec = tuning_record(spec, problem, res, threads)
+    if rec["breakdown"]:
+        # the whole unit (problem set-up and the record's checks included), wall and CPU: on a
+        # machine shared with other jobs the CPU seconds are what the unit costs on an idle core
+        rec["breakdown"]["unit"] = {"seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
+    return rec
 
 
 def tuning_record(spec: dict, problem, res, threads: int) -> dict:
@@ -468,7 +476,8 @@ def unit_breakdown(res, spectral_radius_seconds: float = 0.0) -> dict:
         ``ea``, ``polish``, ``checks`` as in :class:`toolkit.TuneResult` (``checks`` with
         ``spectral_radius_seconds`` added to its ``seconds``), and ``shares``: the fractions of
         the EA's wall time spent in the cost evaluations (``cost``), the guard's verdicts
-        (``guard``) and the optimizer itself (``other``).
+        (``guard``) and the optimizer itself (``other``). :func:`tuning_unit` adds ``unit``:
+        ``seconds`` and ``cpu_seconds`` (process time) of the whole unit.
     """
     b = {k: dict(v) for k, v in (getattr(res, "breakdown", None) or {}).items()}
     if not b:
@@ -480,6 +489,27 @@ def unit_breakdown(res, spectral_radius_seconds: float = 0.0) -> dict:
     guard = ea["guard"]["seconds"] if ea.get("guard") else 0.0
     b["shares"] = {"cost": ea["cost"]["seconds"] / t, "guard": guard / t, "other": ea["other_seconds"] / t}
     return b
+
+
+def unit_weight(plant, step: float | None = None) -> float:
+    """A unit's relative cost, for the order units are started in: ``N n**3`` (``N`` samples of
+    the horizon, ``n`` loops). The polish, the largest part of an n x n unit, evaluates exact
+    Hessians of ``3n`` gains over ``N`` steps of an ``n x n`` plant.
+
+    Parameters
+    ----------
+    plant : Plant
+    step : float, optional
+        Sample step (default :func:`toolkit.default_step`).
+
+    Returns
+    -------
+    float
+    """
+    from ..loop.problem import default_step
+    h = default_step(plant) if step is None else float(step)
+    n = plant.shape[0]
+    return float(plant.horizon or 1.0) / h * n ** 3
 
 
 def _plain(v):
@@ -590,9 +620,9 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
     if not plants:
         raise ValueError("no plants given")
     sources = {str(k): os.fspath(v) for k, v in (sources or {}).items()}
-    digests = {}
+    digests, loaded = {}, {}
     for p in plants:
-        plant = load_plant(sources.get(p, p))  # raises on unknown names and bad files
+        loaded[p] = plant = load_plant(sources.get(p, p))  # raises on unknown names and bad files
         if p in sources:
             digests[p] = plant_digest(plant)
     steps = dict(step) if isinstance(step, dict) else {p: step for p in plants}
@@ -633,6 +663,10 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
                               u.worker, u.workers))
 
     # round robin over the plants, so that the workers start on different plants and
-    # each plant's cost is compiled (cold disk cache) by one worker, not by all at once
-    order = lambda u: (u.key[2], algorithms.index(u.key[1]), plants.index(u.key[0]))  # noqa: E731
+    # each plant's cost is compiled (cold disk cache) by one worker, not by all at once;
+    # within a round the costliest plant first, so that the study ends on short units
+    # rather than with one worker busy on a long one while the others wait
+    weight = {p: unit_weight(loaded[p], steps[p]) for p in plants}
+    by_weight = sorted(plants, key=lambda p: (-weight[p], plants.index(p)))
+    order = lambda u: (u.key[2], algorithms.index(u.key[1]), by_weight.index(u.key[0]))  # noqa: E731
     return run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, order=order)
