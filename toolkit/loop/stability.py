@@ -1054,9 +1054,11 @@ _BLOCKS_CACHE: dict = {}
 
 
 def _contour_blocks(plant: Plant, Tf: float, shift: float) -> list:
-    """Per contour piece, its samples cut in blocks of :data:`CONTOUR_BLOCK`: ``(start, gmax, smin, q, n)``
-    and the piece's sample count, with ``gmax[b, i, j]`` the largest ``|g_ij|`` on block ``b``'s samples, ``smin[b]`` the smallest
-    ``|s|`` and ``q[b]`` the largest ``|s / (Tf s + 1)|`` there (gain-independent, cached)."""
+    """Per contour piece, its samples cut in blocks of :data:`CONTOUR_BLOCK`: ``(start, gmax, smin, q, n,
+    block_of, interior)``, with ``gmax[b, i, j]`` the largest ``|g_ij|`` on block ``b``'s samples, ``smin[b]``
+    the smallest ``|s|`` and ``q[b]`` the largest ``|s / (Tf s + 1)|`` there, ``n`` the piece's sample
+    count, ``block_of`` each sample's block and ``interior`` whether it is neither the first nor the
+    last of its block (gain-independent, cached)."""
     key = (plant, float(Tf), shift)
     out = _BLOCKS_CACHE.get(key)
     if out is None:
@@ -1069,7 +1071,12 @@ def _contour_blocks(plant: Plant, Tf: float, shift: float) -> list:
                 gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
                 smin = np.minimum.reduceat(np.abs(sv), start)
                 q = np.maximum.reduceat(np.abs(sv / (Tf * sv + 1.0)), start)
-            out.append((start, gmax, smin, q, t0.size))
+            size = np.diff(np.append(start, t0.size))
+            block_of = np.repeat(np.arange(start.size), size)
+            pos = np.arange(t0.size) - start[block_of]
+            # a skipped block keeps its first and last samples
+            interior = (pos >= 1) & (pos <= size[block_of] - 2)
+            out.append((start, gmax, smin, q, t0.size, block_of, interior))
         if len(_BLOCKS_CACHE) > 16:
             _BLOCKS_CACHE.clear()
         _BLOCKS_CACHE[key] = out
@@ -1085,7 +1092,7 @@ def _needed_samples(blocks, g) -> np.ndarray | None:
     principal phase increments telescope, so its first and last samples carry the block's
     whole phase change, as every sample would.
     """
-    start, gmax, smin, q, n = blocks
+    start, gmax, smin, q, n, block_of, interior = blocks
     k = np.abs(np.asarray(g, dtype=float).reshape(-1, 3))
     with np.errstate(divide="ignore", invalid="ignore"):
         cmax = k[None, :, 0] + k[None, :, 1] / smin[:, None] + k[None, :, 2] * q[:, None]
@@ -1095,11 +1102,7 @@ def _needed_samples(blocks, g) -> np.ndarray | None:
     skip = b <= _SKIP_BOUND
     if not skip.any():
         return None
-    keep = np.ones(n, dtype=bool)
-    size = np.diff(np.append(start, n))
-    for b0, sz in zip(start[skip], size[skip]):
-        keep[b0 + 1:b0 + sz - 1] = False
-    return np.flatnonzero(keep)
+    return np.flatnonzero(~(skip[block_of] & interior))
 
 
 def _controller_rows(g, s, d) -> np.ndarray:
