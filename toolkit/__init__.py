@@ -28,7 +28,7 @@ from .plants import (PAPER_PLANTS, Element, ModelSet, PairingAdvice, Plant, Plan
 from .loop import (AGGREGATES, GAIN_BOUNDS, LimitError, LimitWarning, Problem, RobustProblem, Simulation,
                    default_step, is_stable, nyquist_stable, sampled_spectral_radius)
 from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
-                       ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, tune)
+                       RefineResult, ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, refine_robust, tune)
 from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, validate_robust,
                        worst_case_cost, ziegler_nichols)
 from .study import load_results, run_study
@@ -43,7 +43,7 @@ __all__ = [
     "sampled_spectral_radius", "RobustProblem", "AGGREGATES",
     # optimizers
     "ga", "es", "ca", "de", "cmaes", "OPTIMIZERS", "PAPER_ALGORITHMS", "DEFAULT_BUDGET", "StableCost",
-    "STABILITY_MODES", "polish", "ipopt_info", "linear_solvers", "tune", "TuneResult",
+    "STABILITY_MODES", "polish", "ipopt_info", "linear_solvers", "tune", "TuneResult", "refine_robust", "RefineResult",
     # analysis
     "analyze", "Analysis", "loop_margins", "luyben_lcm", "worst_case_cost", "convergence_rows",
     "ziegler_nichols", "blt", "validate_robust",

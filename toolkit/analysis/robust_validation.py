@@ -24,7 +24,8 @@ Conventions
   perturbed delay that is not a multiple of the step is sampled exactly but
   first order in the step (:mod:`toolkit.loop.sampling`).
 * The validation seed must differ from the tuning set's: given a
-  :class:`~toolkit.RobustProblem` whose set was drawn with the same seed, or a
+  :class:`~toolkit.RobustProblem` whose set was drawn with the same seed (or
+  refined from a search sample drawn with it, :attr:`ModelSet.seeds`), or a
   ``tuning_seeds`` containing it, :func:`validate_robust` refuses.
 
 The cost is one fold evaluation and one stability verdict per drawn model; the
@@ -40,7 +41,7 @@ import numpy as np
 
 from ..loop.graph import SampledLoop
 from ..loop.stability import is_stable
-from ..plants.model_set import ModelSet, parameter_key
+from ..plants.model_set import ModelSet, drawn_index, parameter_key
 from .robustness import sampled_cost
 
 __all__ = ["validate_robust", "VALIDATION_SAMPLES", "VALIDATION_PERTURB"]
@@ -52,11 +53,11 @@ VALIDATION_PERTURB = ("gain", "delay")
 
 
 def _base_problem(problem):
-    """``(the nominal Problem, the tuning set's seed or None)`` of a Problem or RobustProblem."""
+    """``(the nominal Problem, the seeds that shaped its tuning set)`` of a Problem or RobustProblem."""
     models = getattr(problem, "models", None)
     if isinstance(models, ModelSet):
-        return problem.nominal, models.seed
-    return problem, None
+        return problem.nominal, models.seeds
+    return problem, ()
 
 
 def _factors_json(factors: dict | None) -> dict | None:
@@ -74,8 +75,8 @@ def validate_robust(problem, gains, size=0.2, perturb=VALIDATION_PERTURB, *, n: 
     problem : Problem or RobustProblem
         Gives the nominal plant (perturbed before pairing), pairing, step,
         horizon, weights, set-points and derivative filter; of a
-        :class:`~toolkit.RobustProblem` its nominal problem (and its set's seed,
-        which ``seed`` must differ from).
+        :class:`~toolkit.RobustProblem` its nominal problem (and its set's seeds,
+        :attr:`ModelSet.seeds`, which ``seed`` must differ from).
     gains : array_like, shape (3n,)
         The decentralized PID gains to validate.
     size : float or dict
@@ -87,7 +88,9 @@ def validate_robust(problem, gains, size=0.2, perturb=VALIDATION_PERTURB, *, n: 
     seed : int
         Seed of the Latin-hypercube draw.
     tuning_seeds : iterable of int
-        Seeds the tuning used; ``seed`` must not be among them (ValueError).
+        Seeds the tuning used (its set's and its search samples', e.g. a
+        :func:`toolkit.refine_robust` result's ``seeds``); ``seed`` must not be among them
+        (ValueError).
     decay : float
         If > 0 (1 / plant time unit), also count the stable models with a mode
         decaying more slowly than ``exp(-decay t)`` (``unsettled``; one more
@@ -113,11 +116,9 @@ def validate_robust(problem, gains, size=0.2, perturb=VALIDATION_PERTURB, *, n: 
     ValueError
         Bad gains, size, kinds, ``n`` or ``seed``, or a seed the tuning used.
     """
-    base, set_seed = _base_problem(problem)
+    base, set_seeds = _base_problem(problem)
     g = base.check_gains(gains)
-    used = {int(s) for s in tuning_seeds if s is not None}
-    if set_seed is not None:
-        used.add(int(set_seed))
+    used = {int(s) for s in tuning_seeds if s is not None} | {int(s) for s in set_seeds}
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and int(seed) in used:
         raise ValueError(f"validation seed {int(seed)} is a seed the tuning used; choose another")
     if isinstance(decay, bool) or not isinstance(decay, (int, float)) or not math.isfinite(decay) or decay < 0:
@@ -134,7 +135,7 @@ def validate_robust(problem, gains, size=0.2, perturb=VALIDATION_PERTURB, *, n: 
             unsettled += 1
         Js.append(J)
         stable.append(ok)
-        index.append(_drawn_index(ms.plants[k].name, k))
+        index.append(drawn_index(ms.plants[k].name, k))
     J = np.asarray(Js, dtype=float)
     st = np.asarray(stable, dtype=bool)
     good = st & np.isfinite(J)
@@ -156,8 +157,3 @@ def validate_robust(problem, gains, size=0.2, perturb=VALIDATION_PERTURB, *, n: 
             "unsettled": int(unsettled) if decay else None, "step": float(h), "horizon": float(T),
             "wall_time": wall, "seconds_per_model": wall / max(1, int(n))}
 
-
-def _drawn_index(name: str, default: int) -> int:
-    """1-based index of a drawn model in its draw: :meth:`ModelSet.box` names it ``"<plant> model <m>"``."""
-    tail = name.rsplit(" ", 1)[-1]
-    return int(tail) if tail.isdigit() else default

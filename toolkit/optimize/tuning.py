@@ -86,12 +86,19 @@ class TuneResult(OptimizeResult):
         Its J.
     fun_nominal : float
         The nominal model's J at ``x`` (the price of robustness against a nominal tuning).
+    refine : RefineResult or None
+        With ``refine`` (:func:`toolkit.refine_robust`): the refinement of the tuning set from
+        the controller's worst models (its ``rounds``, ``added`` models, ``seeds``, ``problem``
+        of the final set); None without. ``x``, ``fun``, ``stable``, ``settled`` and the
+        per-model fields above are then the refined controller's on the final set
+        (``refine.problem``; ``models`` its size), while ``x_ea``, ``fun_ea``, ``polish`` and
+        ``improved`` stay the first tuning's on the set given.
     """
 
 
 def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, polish: bool = True,
          stability: str = "require", polish_options: dict | None = None,
-         workers: int | None = None, x0=None) -> TuneResult:
+         workers: int | None = None, x0=None, refine=None) -> TuneResult:
     """Tune a decentralized PID controller for ``problem``: optimizer, polish, verdicts.
 
     Parameters
@@ -134,6 +141,12 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         polish and stability, and start from its result (``nominal`` in the
         result; its evaluations are not counted in ``nfev``). None: the
         optimizer's own start, as before.
+    refine : int, dict or None
+        A RobustProblem only: after the tuning, refine its set from the controller's own worst
+        models (:func:`toolkit.refine_robust`): an int is the most retunes (``rounds``), a dict
+        :func:`toolkit.refine_robust`'s keywords (``rounds``, ``n_search``, ``add``, ``tol``,
+        ``search``). Each retune is this call's method, budget, seed, polish, stability and
+        polish options, started from the current controller. None or 0: no refinement.
 
     Returns
     -------
@@ -146,7 +159,8 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         For an unknown method or stability mode, a bad budget, polish
         options Ipopt refuses (one line naming the option or linear solver),
         or a bad ``x0`` (wrong length, not finite, outside the box, ``"nominal"``
-        for a plain Problem, an optimizer that takes no start).
+        for a plain Problem, an optimizer that takes no start), ``refine`` for a plain
+        Problem or a set without a box, or a bad ``refine`` option.
     """
     from ..loop.stability import is_stable, verdict_log
     from . import OPTIMIZERS
@@ -163,6 +177,7 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         polish_options = check_polish_options(polish_options)
     decay = 0.0 if guard is None else guard.decay
     start = _check_start(problem, OPTIMIZERS[method], method, x0)
+    refine = _check_refine(problem, refine)
 
     plain = {"seconds": 0.0, "evaluations": 0}
 
@@ -231,8 +246,56 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         k = int(np.argmax(Jk))
         out.update(models=int(problem.K), excluded=len(problem.models.excluded), aggregate=problem.aggregate,
                    model_J=Jk, worst_model=k, worst_model_label=problem.models.model_label(k),
-                   worst_J=float(Jk[k]), fun_nominal=float(Jk[0]))
+                   worst_J=float(Jk[k]), fun_nominal=float(Jk[0]), refine=None)
+    if refine:
+        _refine(problem, out, refine, method=method, budget=budget, seed=seed, polish=polish, stability=stability,
+                polish_options=polish_options, workers=workers)
+        out.wall_time["total"] = time.perf_counter() - t_start
     return out
+
+
+def _check_refine(problem, refine) -> dict | None:
+    """``refine`` of :func:`tune` as :func:`toolkit.refine_robust`'s keywords, or None (ValueError)."""
+    import inspect
+
+    from .refine import refine_robust
+    if refine is None or (isinstance(refine, (int, np.integer)) and not isinstance(refine, bool) and refine == 0):
+        return None
+    if getattr(problem, "models", None) is None:
+        raise ValueError("refine needs a RobustProblem (a set of models to refine)")
+    if problem.models.kind == "list":
+        raise ValueError("refine draws search models from the set's box; a list of models has none")
+    if isinstance(refine, dict):
+        own = {"rounds", "n_search", "add", "tol", "search"}
+        bad = sorted(set(refine) - own)
+        if bad:
+            raise ValueError(f"unknown refine option {bad[0]!r}; choose from {', '.join(sorted(own))}")
+        opts = dict(refine)
+    elif isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
+        raise ValueError(f"refine must be a number of rounds (an integer >= 0) or a dict, got {refine!r}")
+    else:
+        opts = {"rounds": int(refine)}
+    defaults = inspect.signature(refine_robust).parameters
+    from .refine import _check
+    _check(problem, np.zeros(problem.n_gains), opts.get("rounds", defaults["rounds"].default),
+           opts.get("n_search", defaults["n_search"].default), opts.get("add", defaults["add"].default),
+           opts.get("tol", defaults["tol"].default), opts.get("search", defaults["search"].default), "require")
+    return opts
+
+
+def _refine(problem, out, opts, **tune_kw) -> None:
+    """Refine ``out``'s controller (:func:`toolkit.refine_robust`) and put the refined one in ``out``."""
+    from ..loop.stability import is_stable
+    from .refine import refine_robust
+    rr = refine_robust(problem, out.x, **opts, **tune_kw)
+    rp = rr.problem
+    Jk = rp.model_costs(rr.x)
+    k = int(np.argmax(Jk))
+    stable = bool(rp.stable_on_all(rr.x))
+    out.update(x=rr.x, fun=rr.fun, stable=stable,
+               settled=bool(is_stable(rp, rr.x, 1.0 / rp.horizon)) if stable else False,
+               models=int(rp.K), model_J=Jk, worst_model=k, worst_model_label=rp.models.model_label(k),
+               worst_J=float(Jk[k]), fun_nominal=float(Jk[0]), refine=rr)
 
 
 def _check_start(problem, optimizer, method: str, x0):

@@ -53,7 +53,7 @@ from .model import Element, Plant, PlantError
 from .registry import load_plant
 
 __all__ = ["ModelSet", "Excluded", "PERTURB_KINDS", "SAMPLES", "MAX_CORNERS", "MAX_MODELS", "box_parameters",
-           "perturbed", "lhs", "random_corners", "parameter_key"]
+           "perturbed", "lhs", "random_corners", "parameter_key", "drawn_index"]
 
 #: What a box may perturb (module notes, "Perturbations").
 PERTURB_KINDS = ("gain", "delay", "lag")
@@ -250,6 +250,14 @@ class ModelSet:
         ``{kind: relative size}`` of a box (empty for a list).
     seed : int or None
         The seed of a sampled box.
+    added : tuple of dict
+        Models added from other draws by :meth:`extended` (empty otherwise): per model its
+        ``index`` here, ``source`` (the draw's kind and seed), ``drawn_index`` (1-based, in
+        that draw) and ``label``.
+    seeds : tuple of int
+        Every seed whose draw shaped the set: its own (if any) and those of the draws
+        :meth:`extended` took models from or checked it against (a validation sample must use
+        none of them, :func:`toolkit.validate_robust`).
     """
 
     def __init__(self, nominal, plants=(), *, pairing=None):
@@ -283,6 +291,8 @@ class ModelSet:
         self.sizes = dict(sizes)
         self.seed = seed
         self.requested = len(models) if requested is None else requested
+        self.added = ()
+        self.seeds = () if seed is None else (int(seed),)
 
     @classmethod
     def from_plants(cls, nominal, plants, *, pairing=None) -> "ModelSet":
@@ -363,6 +373,50 @@ class ModelSet:
         out.parameters = params
         return out
 
+    def extended(self, other: "ModelSet", indices=()) -> "ModelSet":
+        """This set with models ``indices`` of ``other`` appended (the refinement of a tuning set).
+
+        Parameters
+        ----------
+        other : ModelSet
+            A set around the same nominal plant and pairing (e.g. a search sample of the same
+            box); its models were already screened for stabilizability.
+        indices : sequence of int
+            Model indices in ``other`` (1 .. ``len(other) - 1``; 0, its nominal, is already
+            here), in the order they are appended. Empty: the same models, with ``other``'s
+            seed recorded in :attr:`seeds` (a draw the set was checked against).
+
+        Returns
+        -------
+        ModelSet
+            Same ``kind``, ``sizes``, ``seed``, ``excluded`` and ``requested`` as this set (the
+            original draw), the added models last with their factors; :attr:`added` and
+            :attr:`seeds` extended.
+
+        Raises
+        ------
+        ValueError
+            Another nominal plant or pairing, or an index outside ``1 .. len(other) - 1``.
+        """
+        if other.nominal != self.nominal or other.pairing != self.pairing:
+            raise ValueError("extended: the other set is around another nominal plant or pairing")
+        picks = [int(k) for k in indices]
+        bad = [k for k in picks if not 1 <= k < len(other)]
+        if bad:
+            raise ValueError(f"extended: model index {bad[0]} is outside 1..{len(other) - 1}")
+        out = ModelSet.__new__(ModelSet)
+        out.__dict__.update(self.__dict__)
+        out.plants = self.plants + tuple(other.plants[k] for k in picks)
+        out.factors = self.factors + tuple(other.factors[k] for k in picks)
+        source = {"kind": other.kind, "seed": other.seed}
+        out.added = self.added + tuple(
+            {"index": len(self) + m, "source": dict(source), "drawn_index": drawn_index(other.plants[k].name, k),
+             "label": other.model_label(k)} for m, k in enumerate(picks))
+        out.seeds = self.seeds + tuple(s for s in other.seeds if s not in self.seeds)
+        if not self.parameters:
+            out.parameters = other.parameters
+        return out
+
     # ------------------------------------------------------------------ access
     parameters: list = []
 
@@ -391,14 +445,18 @@ class ModelSet:
             ``kind``, ``sizes``, ``seed``, ``drawn`` (models drawn or given),
             ``size`` (models kept, the nominal included), ``excluded`` (count),
             ``excluded_reasons`` (reason -> count), ``parameters`` (``"i,j,kind"``,
-            1-based plant indices; empty for a list).
+            1-based plant indices; empty for a list); after :meth:`extended` also ``added``
+            (:attr:`added`) and ``seeds`` (:attr:`seeds`).
         """
         reasons = {}
         for e in self.excluded:
             reasons[e.reason] = reasons.get(e.reason, 0) + 1
-        return {"kind": self.kind, "sizes": dict(self.sizes), "seed": self.seed, "drawn": int(self.requested),
+        d = {"kind": self.kind, "sizes": dict(self.sizes), "seed": self.seed, "drawn": int(self.requested),
                 "size": len(self), "excluded": len(self.excluded), "excluded_reasons": reasons,
                 "parameters": [parameter_key(par) for par in self.parameters]}
+        if self.added or len(self.seeds) > (self.seed is not None):
+            d.update(added=[dict(a) for a in self.added], seeds=list(self.seeds))
+        return d
 
     def model_label(self, k: int) -> str:
         """A short description of model ``k``: ``"nominal"``, its largest factors, or its name."""
@@ -410,3 +468,9 @@ class ModelSet:
         parts = [f"{kind}({i + 1},{j + 1}) x{v:.3g}" for (i, j, kind), v in
                  sorted(f.items(), key=lambda kv: -abs(kv[1] - 1.0))[:3]]
         return ", ".join(parts)
+
+
+def drawn_index(name: str, default: int) -> int:
+    """1-based index of a drawn model in its draw: :meth:`ModelSet.box` names it ``"<plant> model <m>"``."""
+    tail = name.rsplit(" ", 1)[-1]
+    return int(tail) if tail.isdigit() else default
