@@ -37,13 +37,14 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
 
 from toolkit.cli.args import (Parser, add_cluster_flags, budget_int, clock, count_int, jobs_int, names,  # noqa: E402
-                              run_with_progress, seed_int, study_executor, worker_note)
+                              rounds_int, run_with_progress, seed_int, study_executor, worker_note)
 
 DEFAULT_PLANTS = ("WB", "VL", "WW", "OR", "OLMR")
 #: Sample step of the n x n plants (as studies/nxn.py); the paper's plants: their default step.
 STUDY_STEPS = {"OLMR": 0.05, "TY": 0.1, "A1": 0.1}
 QUICK = {"plants": ["WB"], "budget": 2000, "robust_budget": 300, "tuning_models": 4, "validation_models": 20,
-         "band_models": 4, "polish_options": {"max_iter": 12}}
+         "band_models": 4, "polish_options": {"max_iter": 12},
+         "refine": {"rounds": 1, "n_search": 8, "add": 2, "budget": 100, "sigma0": 0.1}}
 
 
 def parser() -> argparse.ArgumentParser:
@@ -73,6 +74,12 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--nominal-results", type=Path, action="append", default=None,
                     help="tuning-study folder whose best polished stable run is the nominal optimum (repeatable; "
                          "default results/ and results-nxn/ where present; with --quick none: a fresh tune)")
+    ap.add_argument("--tuning-sample", choices=["lhs", "corners"], default=None,
+                    help="how the initial tuning set draws its models from the box (default lhs, as the "
+                         "validation; corners: random corners)")
+    ap.add_argument("--refine-rounds", type=rounds_int, default=None, metavar="N",
+                    help="most retunes of the tuning set's refinement from the controller's worst models "
+                         "(default 3, 1 with --quick; 0: no refinement)")
     ap.add_argument("--stable-only", action="store_true",
                     help="the robust guard asks only stability on every tuning model (default: first every "
                          "closed-loop mode of every tuning model decaying within the horizon, then stability)")
@@ -113,8 +120,8 @@ def main(argv=None) -> int:
         return _report(full if (full / "robust.json").is_file() else quick, args.report_dir)
     from toolkit import DEFAULT_BUDGET, default_step, load_plant
     from toolkit.study import Runner, versions, write_study_meta
-    from toolkit.study.robust_study import (BAND_MODELS, PERTURB, ROBUST_BUDGET, SIZES, TUNING_MODELS,
-                                            VALIDATION_MODELS, run_robust_study, study_seeds)
+    from toolkit.study.robust_study import (BAND_MODELS, PERTURB, REFINE, ROBUST_BUDGET, SIZES, TUNING_MODELS,
+                                            TUNING_SAMPLE, VALIDATION_MODELS, run_robust_study, study_seeds)
     q = args.quick
     plants = args.plants or (QUICK["plants"] if q else list(DEFAULT_PLANTS))
     for p in plants:
@@ -128,6 +135,11 @@ def main(argv=None) -> int:
     validation_models = pick(args.validation_models, "validation_models", VALIDATION_MODELS)
     band_models = pick(args.band_models, "band_models", BAND_MODELS)
     polish_options = QUICK["polish_options"] if q else {}
+    tuning_sample = args.tuning_sample or TUNING_SAMPLE
+    refine = dict(QUICK["refine"] if q else REFINE)
+    if args.refine_rounds is not None:
+        refine["rounds"] = args.refine_rounds
+    refine = refine if refine["rounds"] else None
     steps = {p: float(STUDY_STEPS.get(p, default_step(load_plant(p)))) for p in plants}
     if args.nominal_results is not None:
         nominal_results = [str(d) for d in args.nominal_results]
@@ -135,8 +147,12 @@ def main(argv=None) -> int:
         nominal_results = [] if q else [str(ROOT / "results"), str(ROOT / "results-nxn")]
     out = args.out or ROOT / ("results-robust-quick" if q else "results-robust")
     with study_executor(args, ap) as (executor, jobs):
+        how = "random corners" if tuning_sample == "corners" else "Latin-hypercube models"
+        ref = "no refinement" if refine is None else (
+            f"refined in up to {refine['rounds']} rounds of {refine['n_search']} search models "
+            f"(+{refine['add']} each, retune budget {refine['budget']})")
         print(f"robust study: plants {','.join(plants)}, sizes {'/'.join(f'+-{100 * s:g} %' for s in SIZES)} "
-              f"on {','.join(PERTURB)}, {tuning_models} tuning corners + the nominal plant, "
+              f"on {','.join(PERTURB)}, {tuning_models} tuning {how} + the nominal plant, {ref}, "
               f"{validation_models} held-out models, CMA-ES budget {robust_budget}, seed {args.seed}, "
               f"{jobs} jobs; results in {out}", flush=True)
         for p in plants:
@@ -152,7 +168,9 @@ def main(argv=None) -> int:
                 what = f"J = {rec['J']:.8g} ({'stable' if rec['stable'] else 'UNSTABLE'}); {rec['source']}"
             elif unit == "robust":
                 tried = ", ".join(f"+-{100 * a['size']:g} % {a['guard']}: worst J {a['J_set']:.6g}"
-                                  f"{'' if a['stable_on_all'] else ' (not stable on every model)'}"
+                                  + (f" (refined: {len(a['refine']['added'])} models added in "
+                                     f"{len(a['refine']['rounds'])} searches)" if a.get("refine") else "")
+                                  + f"{'' if a['stable_on_all'] else ' (not stable on every model)'}"
                                   for a in rec["attempts"])
                 kept = "no size" if rec["size"] is None else f"+-{100 * rec['size']:g} % {rec['guard']} kept"
                 what = f"{tried}; {kept}; nominal J {rec['J_nominal']:.6g}"
@@ -168,8 +186,8 @@ def main(argv=None) -> int:
                 run_robust_study(runner, out, plants, steps, seed0=args.seed, nominal_results=nominal_results,
                                  budget=budget, robust_budget=robust_budget, tuning_models=tuning_models,
                                  validation_models=validation_models, band_models=band_models,
-                                 polish_options=polish_options, settle=not args.stable_only, fresh=args.fresh,
-                                 progress=progress)
+                                 polish_options=polish_options, settle=not args.stable_only,
+                                 tuning_sample=tuning_sample, refine=refine, fresh=args.fresh, progress=progress)
 
         rc, wall, state = run_with_progress(None, study, line=line)
         if rc:
@@ -178,6 +196,7 @@ def main(argv=None) -> int:
                 "perturb": list(PERTURB), "budget": budget, "robust_budget": robust_budget,
                 "tuning_models": tuning_models, "validation_models": validation_models, "band_models": band_models,
                 "polish_options": polish_options, "settle": not args.stable_only,
+                "tuning_sample": tuning_sample, "refine": refine,
                 "nominal_results": nominal_results, "quick": bool(q),
                 "seeds": {p: study_seeds(args.seed, p) for p in plants}, "jobs": jobs, "wall_time": wall,
                 "computed_units": state["computed"],
@@ -185,7 +204,8 @@ def main(argv=None) -> int:
                 "argv": sys.argv[1:] if argv is None else list(argv), "versions": versions()}
         write_study_meta(out / "robust.json", meta, ("plants", "steps", "seed0", "sizes", "perturb", "budget",
                                                      "robust_budget", "tuning_models", "validation_models",
-                                                     "band_models", "polish_options", "settle"), state["computed"])
+                                                     "band_models", "polish_options", "settle", "tuning_sample",
+                                                     "refine"), state["computed"])
         if not args.no_report:
             return _report(out, args.report_dir)
         return 0

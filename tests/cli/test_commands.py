@@ -384,6 +384,43 @@ def test_tune_robust_json(capsys):
     assert err.strip().splitlines()[0].startswith(f"note: tuning over {r['models']} models")
 
 
+def test_tune_robust_refine_json_and_text(capsys):
+    argv = ["tune", "--plant", "WB", "--algorithm", "cmaes", "--budget", "30", "--robust", "0.2", "--step", "0.05",
+            "--models", "corners:2", "--model-seed", "3", "--x0", "0.31202,0.0465099,0.397351,-0.175697,-0.0136746,"
+            "-0.41865", "--refine", "1", "--search-models", "6", "--refine-add", "1"]
+    rc = main(argv + ["--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    r = json.loads(out)
+    ref = r["refine"]
+    assert {"rounds", "retunes", "added", "seeds", "converged", "stable_on_all", "J_set", "message"} <= set(ref)
+    assert 1 <= len(ref["rounds"]) <= 2 and ref["retunes"] <= 1 and len(ref["added"]) <= 1
+    assert ref["seeds"][0] == 3 and len(ref["seeds"]) == 1 + len(ref["rounds"])
+    first = ref["rounds"][0]
+    assert {"search_seed", "search_worst_J", "set_worst_J", "unstable", "worse", "added"} <= set(first)
+    # the set in the JSON is the refined one: its size, its added models and seeds
+    assert r["models"] == r["model_set"]["size"] == 3 - r["excluded"] + len(ref["added"])
+    assert r["model_set"]["seeds"] == ref["seeds"] and r["model_set"]["added"] == ref["added"]
+    assert r["J_polished"] == ref["J_set"] == max(r["model_J"])
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "refine round 1: search worst J" in text and "refine: " in text
+
+
+@pytest.mark.parametrize("extra, msg", [
+    (["--refine", "2"], "--refine needs --robust R"),
+    (["--search-models", "4"], "--search-models needs --refine N"),
+    (["--robust", "0.2", "--refine-add", "2"], "--refine-add needs --refine N"),
+    (["--robust", "0.2", "--refine", "0"], "argument --refine: expected a positive integer"),
+    (["--robust", "0.2", "--refine", "21"], "argument --refine"),
+    (["--robust", "0.2", "--refine", "1", "--search-models", "0"], "argument --search-models"),
+    (["--models", "OLMR", "--refine", "1"], "--refine needs --robust R")])
+def test_tune_refine_bad_flags(extra, msg):
+    rc, out, err, seconds = run_cli(["tune", "--plant", "WB", "--algorithm", "cmaes", "--budget", "20", *extra])
+    lines = [line for line in err.strip().splitlines() if not line.startswith("note: ")]
+    assert rc == 2 and len(lines) == 1 and msg in lines[0] and "Traceback" not in err, (extra, err)
+
+
 def _robust_valid(robust, perturb, models, aggregate, seed, start):
     """Whether ``tune --robust ...`` with these option texts (None: not given) is a valid command."""
     def number(t, lo, hi, open_=True):

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: The polished optimum of WB (README), stored as a tuning study's record would hold it.
 WB_OPT = [0.269159, 0.0018056, 0.254824, -0.258006, -0.0119598, -0.549329]
 TINY = dict(robust_budget=40, sizes=(0.2, 0.1), tuning_models=2, validation_models=4, band_models=2,
-            backend="vm")
+            backend="vm", refine={"rounds": 1, "n_search": 4, "add": 2, "budget": 20, "sigma0": 0.1})
 
 
 def _tuning_records(root: Path) -> Path:
@@ -62,16 +62,41 @@ def test_three_phases_stored_with_seeds_and_versions(study):
 def test_robust_sizes_tried_largest_first(study):
     rob = study[1]["robust"]
     sizes = [a["size"] for a in rob["attempts"]]
-    assert sizes == [0.2, 0.1][:len(sizes)]
+    assert list(dict.fromkeys(sizes)) == [0.2, 0.1][:len(set(sizes))]   # each size: settle, then stable
     ok = [a["stable_on_all"] for a in rob["attempts"]]
     # every size but the last failed; the kept size is the first that succeeded (or none)
     assert not any(ok[:-1])
     assert rob["size"] == (sizes[-1] if ok[-1] else None) and rob["stable_on_all"] is ok[-1]
-    assert rob["attempts"][0]["set"]["size"] + rob["attempts"][0]["set"]["excluded"] == 3
+    first = rob["attempts"][0]
+    assert first["set"]["size"] - len(first["set"].get("added", ())) + first["set"]["excluded"] == 3
     # both controllers validated on the kept size's box (the smallest tried when none was kept)
     size = rob["size"] or 0.1
     for c in ("nominal", "robust"):
         assert study[1][f"validation-{c}"]["validation"]["sizes"] == {"gain": size, "delay": size}
+
+
+def test_refinement_recorded_and_its_seeds_kept_out_of_the_validation(study):
+    from toolkit.optimize.refine import search_seed
+    recs = study[1]
+    rob = recs["robust"]
+    seeds = study_seeds(3, "WB")
+    assert rob["set"]["kind"] == "lhs"                       # the initial set: a Latin-hypercube sample
+    refined = [a for a in rob["attempts"] if "refine" in a]
+    # a size whose tuning is stable on its set is refined: its rounds, added models and search seeds
+    assert refined or not any(a["J_set"] < float("inf") for a in rob["attempts"])
+    for a in refined:
+        ref = a["refine"]
+        assert 1 <= len(ref["rounds"]) <= 2
+        assert [e["search_seed"] for e in ref["rounds"]] == [search_seed(seeds["tuning"], r)
+                                                            for r in range(len(ref["rounds"]))]
+        assert ref["seeds"] == [seeds["tuning"], *(e["search_seed"] for e in ref["rounds"])] == a["seeds"]
+        assert a["set"]["size"] == a["set"].get("size") and len(a["J_models"]) == a["set"]["size"]
+        assert len(ref["added"]) == sum(len(e["added"]) for e in ref["rounds"]) == len(a["set"].get("added", ()))
+        assert ref["J_set_initial"] >= 0 and a["J_set"] == max(a["J_models"])
+    assert set(rob["seeds"]) == {seeds["tuning"], *(s for a in refined for s in a["refine"]["seeds"])}
+    for c in ("nominal", "robust"):
+        v = recs[f"validation-{c}"]
+        assert v["key"]["tuning_seeds"] == rob["seeds"] and v["validation"]["seed"] not in rob["seeds"]
 
 
 def test_validation_records(study):

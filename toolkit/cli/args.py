@@ -29,7 +29,7 @@ __all__ = ["Parser", "names", "positive_int", "nonneg_int", "seed_int", "budget_
            "CLI_SPELLING", "first_line", "clock", "raise_interrupt", "run_with_progress", "unit_line", "phase_line",
            "add_stability_flags", "stability_mode", "add_polish_flags", "polish_options",
            "add_cluster_flags", "study_executor", "worker_note", "fraction", "perturb_kinds", "models_spec",
-           "add_robust_flags", "robust_requested", "model_set"]
+           "add_robust_flags", "robust_requested", "model_set", "add_refine_flags", "refine_options", "rounds_int", "refine_rounds"]
 
 #: Largest accepted seed (numpy's seeds are unbounded; 2**64 - 1 keeps every record an unsigned 64-bit int).
 MAX_SEED = 2**64 - 1
@@ -511,3 +511,49 @@ def model_set(args, plant):
     perturb = args.perturb or ROBUST_DEFAULTS["perturb"]
     seed = ROBUST_DEFAULTS["model_seed"] if args.model_seed is None else args.model_seed
     return ModelSet.box(plant, args.robust, perturb, sample=kind, n=what, seed=seed)
+
+
+#: Most retunes ``--refine`` takes.
+MAX_REFINE_ROUNDS = 20
+
+
+def refine_rounds(text: str) -> int:
+    """``--refine N``: most retunes of the set's refinement, 1 to :data:`MAX_REFINE_ROUNDS` (argparse ``type=``)."""
+    return _int(text, 1, "positive", MAX_REFINE_ROUNDS)
+
+
+def rounds_int(text: str) -> int:
+    """A number of refinement retunes, 0 (none) to :data:`MAX_REFINE_ROUNDS` (argparse ``type=``)."""
+    return _int(text, 0, "non-negative", MAX_REFINE_ROUNDS)
+
+
+def add_refine_flags(parser: argparse.ArgumentParser) -> None:
+    """``--refine N``, ``--search-models M`` and ``--refine-add K`` (:func:`toolkit.refine_robust`)."""
+    from ..optimize.refine import REFINE_ADD, SEARCH_MODELS
+    parser.add_argument("--refine", type=refine_rounds, metavar="N",
+                        help="with --robust: refine the tuning set from the controller's worst models: up to N "
+                             "rounds of a search sample of the box, its worst models added, a retune from the "
+                             "current controller")
+    parser.add_argument("--search-models", type=count_int, metavar="M",
+                        help=f"with --refine: models of each search sample (Latin hypercube; default {SEARCH_MODELS})")
+    parser.add_argument("--refine-add", type=count_int, metavar="K",
+                        help=f"with --refine: most models added per round (default {REFINE_ADD})")
+
+
+def refine_options(args) -> dict | None:
+    """``tune(refine=...)`` of :func:`add_refine_flags`'s flags (None without ``--refine``), or a one-line
+    ``argparse.ArgumentTypeError`` for flags that need ``--refine`` or a box of models."""
+    if args.refine is None:
+        for name, given in (("--search-models", args.search_models is not None),
+                            ("--refine-add", args.refine_add is not None)):
+            if given:
+                raise argparse.ArgumentTypeError(f"{name} needs --refine N")
+        return None
+    if args.robust is None:
+        raise argparse.ArgumentTypeError("--refine needs --robust R (it searches the box of models)")
+    out = {"rounds": args.refine}
+    if args.search_models is not None:
+        out["n_search"] = args.search_models
+    if args.refine_add is not None:
+        out["add"] = args.refine_add
+    return out

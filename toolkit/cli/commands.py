@@ -157,10 +157,11 @@ def cmd_tune(args):
     import argparse
 
     from .. import tune
-    from .args import polish_options, robust_requested, stability_mode
+    from .args import polish_options, refine_options, robust_requested, stability_mode
     try:
         options = polish_options(args)
         robust = robust_requested(args)
+        refine = refine_options(args)
     except argparse.ArgumentTypeError as e:
         raise UsageError(f"tune: {e}") from None
     if options and not args.polish:
@@ -177,7 +178,7 @@ def cmd_tune(args):
         p = _problem(args)
     x0 = "nominal" if args.from_nominal else args.x0
     res = tune(p, args.algorithm, seed=args.seed, budget=args.budget, polish=args.polish,
-               stability=stability_mode(args), polish_options=options, x0=x0)
+               stability=stability_mode(args), polish_options=options, x0=x0, refine=refine)
     payload = tune_payload(p, res)
     _emit(args, payload, format_tune(payload))
 
@@ -210,9 +211,13 @@ def tune_payload(problem, res) -> dict:
     if res.get("x0") is not None:
         out["x0"], out["J_x0"] = res.x0.tolist(), res.fun_x0
     if res.get("models") is not None:
+        rr = res.get("refine")
+        final = problem if rr is None else rr.problem
         out.update(models=res.models, excluded=res.excluded, worst_model=res.worst_model,
                    worst_model_label=res.worst_model_label, worst_J=res.worst_J, aggregate=res.aggregate,
-                   J_nominal=res.fun_nominal, model_J=res.model_J.tolist(), model_set=problem.models.describe())
+                   J_nominal=res.fun_nominal, model_J=res.model_J.tolist(), model_set=final.models.describe())
+        if rr is not None:
+            out["refine"] = refine_payload(rr)
         if pol is not None and pol.get("active") is not None:
             out["active_models"] = pol.active
         if res.nominal is not None:
@@ -222,6 +227,14 @@ def tune_payload(problem, res) -> dict:
         out["paper_mean"] = TABLE3[out["plant"]][res.method][0]
         out["paper_ca_mean"] = TABLE3[out["plant"]]["ca"][0]
     return out
+
+
+def refine_payload(rr) -> dict:
+    """The JSON of a :class:`toolkit.RefineResult`: its rounds, added models, seeds and verdicts."""
+    return {"rounds": rr.rounds, "retunes": sum(1 for e in rr.rounds if "J_set" in e),
+            "added": rr.added, "seeds": rr.seeds, "converged": bool(rr.converged),
+            "stable_on_all": bool(rr.stable_on_all), "J_set": float(rr.fun), "message": rr.message,
+            "wall_time": float(rr.wall_time)}
 
 
 def format_tune(r: dict) -> str:
@@ -252,6 +265,16 @@ def format_tune(r: dict) -> str:
                   f"{r.get('linear_solver')}: {r['status']}, {r['iterations']} iterations"
                   + (f"; active models {', '.join(map(str, r['active_models']))}" if "active_models" in r else "")
                   + ")"]
+    if "refine" in r:
+        for e in r["refine"]["rounds"]:
+            found = (f"search worst J {e['search_worst_J']:.8g} over {e['search_evaluated']} models (seed "
+                     f"{e['search_seed']}), {e['unstable']} unstable, against the set's {e['set_worst_J']:.8g}")
+            added = "; ".join(f"model {a['index']} ({a['label']}): J = {a['J']:.8g}"
+                              + ("" if a["stable"] else ", unstable") for a in e["added"])
+            lines.append(f"  refine round {e['round'] + 1}: {found}" + (f"; added {added}" if added else "")
+                         + (f"; retuned: {J} = {e['J_set']:.8g} over {e['set_size'] + len(e['added'])} models, "
+                            f"nominal J = {e['J_nominal']:.8g}" if "J_set" in e else ""))
+        lines.append(f"  refine: {r['refine']['message']}")
     if robust:
         lines += [f"  nominal J = {r['J_nominal']:.8g}; worst model {r['worst_model']} ({r['worst_model_label']}): "
                   f"J = {r['worst_J']:.8g}"]
@@ -369,7 +392,7 @@ def cmd_baseline(args):
 
 # ---------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    from .args import add_polish_flags, add_robust_flags, add_stability_flags
+    from .args import add_polish_flags, add_refine_flags, add_robust_flags, add_stability_flags
     ap = _Parser(prog="python -m toolkit",
                  description="Multiloop PID tuning for delayed multivariable plants.")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -459,6 +482,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_robust_flags(p)
     p.add_argument("--aggregate", choices=["max", "mean"],
                    help="with --robust: minimize the worst (max, default) or the mean J over the models")
+    add_refine_flags(p)
     start = p.add_mutually_exclusive_group()
     start.add_argument("--x0", type=float_list, metavar="GAINS",
                        help="start the optimizer from these gains (Kp1,Ki1,Kd1,...)")

@@ -47,7 +47,7 @@ from .store import decode, encode
 from .tuning_study import load_results, unit_seed, versions
 
 __all__ = ["SCHEMA", "SIZES", "PERTURB", "SETTLE", "TUNING_MODELS", "VALIDATION_MODELS", "BAND_MODELS",
-           "ROBUST_BUDGET", "SIGMA0", "study_seeds", "nominal_unit", "robust_unit", "validation_unit",
+           "ROBUST_BUDGET", "SIGMA0", "TUNING_SAMPLE", "REFINE", "NXN_POLISH", "study_seeds", "nominal_unit", "robust_unit", "validation_unit",
            "unit_key", "unit_file", "run_robust_study", "load_robust_records"]
 
 #: Layout version of this study's files.
@@ -70,6 +70,18 @@ BAND_MODELS = 20
 ROBUST_BUDGET = 3000
 #: CMA-ES initial step size around the nominal optimum (box units).
 SIGMA0 = 0.3
+#: How the initial tuning set draws from the box: a Latin-hypercube sample, as the validation does
+#: (README, "Validation and the robust study": the worst case over random corners is not the worst case
+#: over the box's interior, which the validation samples).
+TUNING_SAMPLE = "lhs"
+#: The refinement of the tuning set (:func:`toolkit.refine_robust`): at most ``rounds`` retunes, each
+#: after a Latin-hypercube search sample of ``n_search`` models (seeded from the tuning seed) added its
+#: ``add`` worst models; a retune is CMA-ES of ``budget`` evaluations with step ``sigma0`` from the
+#: current controller, then the polish.
+REFINE = {"rounds": 3, "n_search": 64, "add": 4, "budget": 600, "sigma0": 0.1}
+#: The robust polish of an n x n plant (n >= 3): the limited-memory Hessian, at most 60 iterations and
+#: 300 s of Ipopt (its ``max_wall_time``): the exact Hessian of OLMR's epigraph took over 15 minutes.
+NXN_POLISH = {"hessian": "limited-memory", "max_iter": 60, "max_wall_time": 300.0}
 #: Most points of a stored step response (the band is drawn from them).
 BAND_POINTS = 400
 
@@ -211,13 +223,13 @@ def _nominal_from_records(dirs, plant: str, step: float):
 
 
 # ====================================================================== (b) robust
-def _robust_optimize(rp, x0, budget, seed, decay, polish_options):
+def _robust_optimize(rp, x0, budget, seed, decay, polish_options, sigma0=SIGMA0):
     """CMA-ES on the set's guarded cost from ``x0``, then the set's polish where one is built."""
     from ..optimize.cma_es import cmaes
     from ..optimize.ipopt_polish import polish
     from ..optimize.stable_cost import StableCost
     guard = StableCost(rp, decay=decay)
-    res = cmaes(guard, rp.bounds, budget=budget, seed=seed, x0=x0, sigma0=SIGMA0)
+    res = cmaes(guard, rp.bounds, budget=budget, seed=seed, x0=x0, sigma0=sigma0)
     x, J = np.asarray(res.x, dtype=float), float(res.fun)
     info = {"optimizer": "cmaes", "J_ea": J, "nfev": int(res.nfev), "x_ea": x.tolist()}
     try:
@@ -227,8 +239,25 @@ def _robust_optimize(rp, x0, budget, seed, decay, polish_options):
         return x, J, info
     if math.isfinite(float(pol.fun)) and float(pol.fun) <= J:
         x, J = np.asarray(pol.x, dtype=float), float(pol.fun)
-    info["polish"] = {"J_end": float(pol.fun), "status": str(pol.get("status")), "improved": J < info["J_ea"]}
+    info["polish"] = {"J_end": float(pol.fun), "status": str(pol.get("status")), "improved": J < info["J_ea"],
+                      "iterations": int(pol.get("nit", 0)), "seconds": float(pol.get("wall_time", 0.0))}
     return x, J, info
+
+
+def _refine(rp, x, refine, seed, guard, polish_options):
+    """:func:`toolkit.refine_robust` of ``x`` on ``rp`` with the study's retune (CMA-ES, then the polish)."""
+    from ..optimize.refine import refine_robust
+    decay = 1.0 / rp.horizon if guard == "settle" else 0.0
+
+    def retune(problem, g):
+        x1, _, info = _robust_optimize(problem, g, refine["budget"], seed, decay, polish_options,
+                                       sigma0=refine["sigma0"])
+        info.pop("x_ea", None)
+        return x1, info
+
+    return refine_robust(rp, x, rounds=refine["rounds"], n_search=refine["n_search"], add=refine["add"],
+                         search=refine.get("search", "lhs"), stability="settle" if guard == "settle" else "require",
+                         retune=retune)
 
 
 def robust_unit(spec: dict, threads: int = 1) -> dict:
@@ -239,8 +268,12 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
     spec : dict
         ``unit="robust", plant, step, x0`` (the nominal optimum), ``sizes, perturb, tuning_models,
         tuning_seed, seed, budget, guards, polish_options``, optionally ``backend`` (of the set's
-        :class:`toolkit.RobustProblem`, default ``"auto"``); ``guards``: tried in order at each size,
-        ``"settle"`` (every mode of every model decays within the horizon) and/or ``"stable"``.
+        :class:`toolkit.RobustProblem`, default ``"auto"``), ``tuning_sample`` (``"corners"``, the
+        default, or ``"lhs"``: how the initial tuning set draws from the box) and ``refine`` (None, or
+        ``rounds, n_search, add, budget, sigma0``: :func:`toolkit.refine_robust` after the tuning, each
+        retune CMA-ES of ``budget`` evaluations with step ``sigma0`` from the current controller, then
+        the polish); ``guards``: tried in order at each size, ``"settle"`` (every mode of every model
+        decays within the horizon) and/or ``"stable"``.
     threads : int
         CasADi threads.
 
@@ -248,31 +281,42 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
     -------
     dict
         ``size`` (the kept size, None if none), ``guard`` (the kept guard), ``gains, J_set,
-        J_nominal, stable_on_all``, ``set`` (:meth:`toolkit.ModelSet.describe`), ``attempts`` (one
-        per size and guard tried).
+        J_nominal, stable_on_all``, ``set`` (:meth:`toolkit.ModelSet.describe` of the final, refined,
+        set), ``attempts`` (one per size and guard tried; with ``refine`` each holds ``refine``: the
+        rounds, the added models, the search seeds, ``converged``, and ``J_set_initial``, the worst J
+        over the initial set before the refinement), ``seeds`` (every seed that shaped the kept set: the
+        validation must use none).
     """
     from ..loop.robust_problem import RobustProblem
     from ..plants.model_set import ModelSet
     t0 = time.perf_counter()
     nominal = _problem(spec, threads)
     decays = {"settle": 1.0 / nominal.horizon, "stable": 0.0}
+    refine = spec.get("refine")
     attempts, kept = [], None
     for size in spec["sizes"]:
-        ms = ModelSet.box(nominal.plant, size, spec["perturb"], sample="corners", n=spec["tuning_models"],
-                          seed=spec["tuning_seed"], pairing=nominal.pairing)
-        rp = RobustProblem(ms, step=nominal.step, workers=threads, backend=spec.get("backend", "auto"))
+        ms = ModelSet.box(nominal.plant, size, spec["perturb"], sample=spec.get("tuning_sample", "corners"),
+                          n=spec["tuning_models"], seed=spec["tuning_seed"], pairing=nominal.pairing)
+        rp0 = RobustProblem(ms, step=nominal.step, workers=threads, backend=spec.get("backend", "auto"))
         for guard in spec["guards"]:
             t1 = time.perf_counter()
             decay = decays[guard]
-            x, J, info = _robust_optimize(rp, spec["x0"], spec["budget"], spec["seed"], decay,
+            x, J, info = _robust_optimize(rp0, spec["x0"], spec["budget"], spec["seed"], decay,
                                           spec.get("polish_options"))
+            rp = rp0
+            if refine and math.isfinite(J) and rp0.stable_on_all(x, decay):
+                rr = _refine(rp0, x, refine, spec["seed"], guard, spec.get("polish_options"))
+                info["refine"] = {"rounds": rr.rounds, "added": rr.added, "seeds": rr.seeds,
+                                  "converged": bool(rr.converged), "message": rr.message,
+                                  "J_set_initial": J, "wall_time": float(rr.wall_time)}
+                x, J, rp = rr.x, float(rr.fun), rr.problem
             ok = bool(math.isfinite(J) and rp.stable_on_all(x, decay))
             Jk = rp.model_costs(x)
             k = int(np.argmax(Jk))
             att = {"size": float(size), "guard": guard, "decay": decay, "gains": x.tolist(), "J_set": J,
                    "J_models": Jk.tolist(), "J_nominal": float(Jk[0]), "stable_on_all": ok,
-                   "worst_model": ms.model_label(k), "set": ms.describe(), **info,
-                   "wall_time": time.perf_counter() - t1}
+                   "worst_model": rp.models.model_label(k), "set": rp.models.describe(), **info,
+                   "seeds": list(rp.models.seeds), "wall_time": time.perf_counter() - t1}
             attempts.append(att)
             if ok:
                 kept = att
@@ -283,7 +327,8 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
     return _record(spec, t0, size=None if kept is None else kept["size"], gains=best["gains"],
                    J_set=best["J_set"], J_nominal=best["J_nominal"], stable_on_all=kept is not None,
                    guard=best["guard"], settle=best["guard"] == "settle", decay=best["decay"], set=best["set"],
-                   attempts=attempts, tuning_seed=int(spec["tuning_seed"]), seed=int(spec["seed"]))
+                   attempts=attempts, tuning_seed=int(spec["tuning_seed"]), seed=int(spec["seed"]),
+                   seeds=sorted({int(v) for a in attempts for v in a["seeds"]} | {int(spec["tuning_seed"])}))
 
 
 # ====================================================================== (c) validation
@@ -314,7 +359,9 @@ def validation_unit(spec: dict, threads: int = 1) -> dict:
     ----------
     spec : dict
         ``unit, plant, step, controller ("nominal" | "robust"), gains, size, perturb, n, seed,
-        tuning_seed, band`` (models of the step-response band; 0: none).
+        tuning_seed, band`` (models of the step-response band; 0: none), optionally ``tuning_seeds``
+        (every seed the robust tuning drew a set or a search sample with; the validation seed must be
+        none of them).
     threads : int
         CasADi threads.
 
@@ -332,7 +379,7 @@ def validation_unit(spec: dict, threads: int = 1) -> dict:
     g = np.asarray(spec["gains"], dtype=float)
     a = analyze(problem, g, worst_case=None)
     v = validate_robust(problem, g, spec["size"], spec["perturb"], n=spec["n"], seed=spec["seed"],
-                        tuning_seeds=(spec["tuning_seed"],))
+                        tuning_seeds=(spec["tuning_seed"], *spec.get("tuning_seeds", ())))
     band = _band(problem, g, spec["size"], spec["perturb"], spec["n"], spec["seed"], v["stable"], spec["band"]) \
         if spec["band"] else None
     analysis = {k: a[k] for k in ("J", "stable", "spectral_radius", "nyquist_stable", "agree", "Lcm_db", "Lcm_w",
@@ -343,11 +390,18 @@ def validation_unit(spec: dict, threads: int = 1) -> dict:
 
 
 # ====================================================================== the study
+def _robust_polish(plant: str, options: dict) -> dict:
+    """The robust polish's options of ``plant``: :data:`NXN_POLISH` under ``options`` for n >= 3."""
+    from ..plants.registry import load_plant
+    return {**NXN_POLISH, **options} if load_plant(plant).shape[0] >= 3 else dict(options)
+
+
 def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, nominal_results=(),
                      budget: int | None = None, robust_budget: int = ROBUST_BUDGET, sizes=SIZES,
                      perturb=PERTURB, tuning_models: int = TUNING_MODELS,
                      validation_models: int = VALIDATION_MODELS, band_models: int = BAND_MODELS,
                      polish_options: dict | None = None, backend: str = "auto", settle: bool = SETTLE,
+                     tuning_sample: str = TUNING_SAMPLE, refine: dict | None = REFINE,
                      fresh: bool = False, progress=None) -> dict:
     """Run or resume the three phases for ``plants``; return every record by plant and unit.
 
@@ -380,6 +434,10 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
     settle : bool
         At each size, first ask every mode of every tuning model to decay within the horizon,
         then stability on every model (else stability alone).
+    tuning_sample : {"lhs", "corners"}
+        How the initial tuning set draws its ``tuning_models`` models from the box.
+    refine : dict or None
+        The refinement of the tuning set (:data:`REFINE`'s keys; None: none).
     fresh : bool
         Recompute stored units.
     progress : callable, optional
@@ -411,7 +469,9 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
     specs = [dict(unit="robust", plant=p, step=float(steps[p]), x0=nominal[p]["gains"],
                   sizes=[float(s) for s in sizes], perturb=list(perturb), tuning_models=int(tuning_models),
                   tuning_seed=seeds[p]["tuning"], seed=seeds[p]["robust"], budget=int(robust_budget),
-                  guards=["settle", "stable"] if settle else ["stable"], polish_options=po, **({} if backend == "auto" else {"backend": backend}))
+                  guards=["settle", "stable"] if settle else ["stable"], polish_options=_robust_polish(p, po),
+                  tuning_sample=tuning_sample, refine=None if not refine else dict(refine),
+                  **({} if backend == "auto" else {"backend": backend}))
              for p in plants]
     robust = {r["plant"]: r for r in runner.run(units_of(specs, robust_unit), fresh=fresh, progress=progress,
                                                  order=lambda u: -len(u.spec["x0"]))}
@@ -423,6 +483,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
             specs.append(dict(unit=f"validation-{c}", plant=p, step=float(steps[p]), controller=c,
                               gains=rec["gains"], size=float(size), perturb=list(perturb), n=int(validation_models),
                               seed=seeds[p]["validation"], tuning_seed=seeds[p]["tuning"],
+                              tuning_seeds=[int(v) for v in robust[p].get("seeds", ())],
                               band=int(band_models) if c == "robust" else 0))
     val = runner.run(units_of(specs, validation_unit), fresh=fresh, progress=progress)
     out = {p: {"nominal": nominal[p], "robust": robust[p]} for p in plants}
