@@ -6,6 +6,7 @@ held-out models.
 :func:`render` writes ``<report-dir>/robust/``: ``macros.tex`` (the numbers and states
 ``report/robust-section.tex`` quotes), ``compare.tex`` (both controllers on the validation sample),
 ``criteria.tex`` (the issue's done criteria per plant), ``attempts.tex`` (the sizes tried),
+``refine.tex`` (the kept tuning set's refinement from the controller's worst models),
 ``figures.tex`` with one ``<plant>-robust.pdf`` per plant (the J distribution over the validation
 sample, nominal against robust, and the robust controller's step responses over the sample as a band)
 and ``summary.json``. Nothing is simulated here.
@@ -68,7 +69,8 @@ def summarize(records: dict, meta: dict) -> dict:
         row = {"size": rob["size"], "guard": rob.get("guard", "settle" if rob.get("settle") else "stable"), "tuning_set": rob["set"], "attempts": [
             {"size": a["size"], "guard": a.get("guard", "stable"), "J_set": a["J_set"], "stable_on_all": a["stable_on_all"],
              "J_nominal": a["J_nominal"], "wall_time": a["wall_time"], "size_kept": a["set"]["size"],
-             "excluded": a["set"]["excluded"]} for a in rob["attempts"]],
+             "excluded": a["set"]["excluded"], "sample": a["set"].get("kind"), "refine": _refine_summary(a)}
+            for a in rob["attempts"]],
                "settle": bool(rob.get("settle")), "nominal_source": r["nominal"]["source"]}
         for c in _CONTROLLERS:
             v = r[f"validation-{c}"]
@@ -93,6 +95,19 @@ def summarize(records: dict, meta: dict) -> dict:
         }
         rows[p] = row
     return {"plants": order, "rows": rows, "meta": meta}
+
+
+def _refine_summary(attempt: dict) -> dict | None:
+    """An attempt's refinement (:func:`toolkit.refine_robust` in the study) for the tables, or None."""
+    ref = attempt.get("refine")
+    if not ref:
+        return None
+    return {"searches": len(ref["rounds"]), "retunes": sum(1 for e in ref["rounds"] if "J_set" in e),
+            "added": len(ref["added"]), "converged": bool(ref["converged"]), "J_set_initial": ref["J_set_initial"],
+            "search_models": ref["rounds"][0]["search_evaluated"] if ref["rounds"] else 0,
+            "rounds": [{"round": e["round"], "set_worst_J": e["set_worst_J"], "search_worst_J": e["search_worst_J"],
+                        "unstable": e["unstable"], "worse": e.get("worse"),
+                        "added": [a["label"] for a in e["added"]], "J_set": e.get("J_set")} for e in ref["rounds"]]}
 
 
 # ====================================================================== LaTeX
@@ -151,21 +166,64 @@ def _criteria_tex(s) -> str:
                  head, body, note, size=r"\footnotesize")
 
 
+def _refine_cells(ref) -> list[str]:
+    if ref is None:
+        return [DASH, DASH, DASH]
+    return [fmt_sig(ref["J_set_initial"], 5), f"{ref['retunes']}/{ref['searches']}",
+            f"{ref['added']}" + ("" if ref["converged"] else r"$^*$")]
+
+
 def _attempts_tex(s) -> str:
     body = []
     for p in s["plants"]:
         for k, a in enumerate(s["rows"][p]["attempts"]):
             body.append(" & ".join([tex_escape(p) if k == 0 else "", _pct(a["size"]), a["guard"],
-                                    f"{a['size_kept']} ({a['excluded']})", fmt_sig(a["J_set"], 5),
-                                    fmt_sig(a["J_nominal"], 5), "yes" if a["stable_on_all"] else "no",
-                                    fmt_sig(a["wall_time"], 3)]) + r" \\")
-    head = [r"plant & size & guard & models (excl.) & worst $J$ on the set & nominal $J$ & stable on all & "
-            r"time (s) \\"]
-    return table("Robust tuning: the sizes and guards tried, largest first", "tab:robust-attempts", "lclcrrcr",
-                 head, body, r"Guard \emph{settle}: every closed-loop mode of every model decays within the "
-                 r"horizon; \emph{stable}: every model stable. Time: CMA-ES, the stability verdicts and, for the "
-                 r"first guard of a size, building the set's problems, in one worker.",
+                                    f"{a['size_kept']} ({a['excluded']})", *_refine_cells(a.get("refine")),
+                                    fmt_sig(a["J_set"], 5), fmt_sig(a["J_nominal"], 5),
+                                    "yes" if a["stable_on_all"] else "no", fmt_sig(a["wall_time"], 3)]) + r" \\")
+    head = [r"plant & size & guard & models (excl.) & worst $J$, first set & retunes/searches & added & "
+            r"worst $J$ on the set & nominal $J$ & stable on all & time (s) \\"]
+    return table("Robust tuning: the sizes and guards tried, largest first", "tab:robust-attempts",
+                 "lclcrcrrrcr", head, body,
+                 r"Guard \emph{settle}: every closed-loop mode of every model decays within the "
+                 r"horizon; \emph{stable}: every model stable. \emph{models}: the final tuning set (the nominal "
+                 r"plant, the first draw's stabilizable models and the ones the refinement added: "
+                 r"\texttt{toolkit.refine\_robust}, each search a fresh Latin-hypercube sample of the box seeded "
+                 r"from the tuning seed; its unstable models and those costlier than the set's worst are added, "
+                 r"at most a few per round, and the controller is retuned from where it was). \emph{worst $J$, "
+                 r"first set}: before the refinement; \emph{added}: models added ($^*$: the last search still "
+                 r"found worse ones, no retune left); a dash: no refinement. Time: CMA-ES, the refinement, the "
+                 r"stability verdicts and building the sets' problems, in one worker.",
                  size=r"\footnotesize")
+
+
+def _refine_tex(s) -> str:
+    body = []
+    for p in s["plants"]:
+        row = s["rows"][p]
+        kept = [a for a in row["attempts"] if a["stable_on_all"] and a["size"] == row["size"]]
+        ref = (kept[0] if kept else row["attempts"][-1]).get("refine")
+        if ref is None:
+            continue
+        for k, e in enumerate(ref["rounds"]):
+            added = "; ".join(tex_escape(label) for label in e["added"]) or DASH
+            body.append(" & ".join([tex_escape(p) if k == 0 else "", str(e["round"] + 1),
+                                    fmt_sig(e["set_worst_J"], 5), fmt_sig(e["search_worst_J"], 5),
+                                    str(e["unstable"]), added,
+                                    DASH if e["J_set"] is None else fmt_sig(e["J_set"], 5)]) + r" \\")
+        body.append(r"\addlinespace")
+    if not body:
+        return "% generated: no refinement in this study\n"
+    body.pop()
+    head = [r"plant & search & worst $J$ on the set & worst $J$ on the search & unstable & added models "
+            r"(largest factors) & worst $J$ retuned \\"]
+    return table("Refinement of the kept tuning set from the controller's worst models", "tab:robust-refine",
+                 "lcrrcp{5.2cm}r", head, body,
+                 r"Per search of the kept size and guard: the set's worst $J$ at the controller searched, the "
+                 r"worst $J$ over the search models it stabilizes, the search models it does not stabilize "
+                 r"(or on which a mode does not settle, with the settle guard), the models added, and the "
+                 r"worst $J$ over the refined set after the retune. A search that adds nothing ends the "
+                 r"refinement.", size=r"\footnotesize")
 
 
 def _range(ends) -> str:
@@ -185,6 +243,16 @@ def _macros(s) -> Macros:
     m["ValidationModels"] = meta.get("validation_models", DASH)
     m["BandModels"] = meta.get("band_models", DASH)
     m["RobustBudget"] = meta.get("robust_budget", DASH)
+    ref = meta.get("refine") or {}
+    m.flag("Refined", bool(ref))
+    m.flag("TuningLHS", meta.get("tuning_sample", "corners") == "lhs")
+    m["RefineRounds"] = ref.get("rounds", 0)
+    m["SearchModels"] = ref.get("n_search", DASH)
+    m["RefineAdd"] = ref.get("add", DASH)
+    m["RefineBudget"] = ref.get("budget", DASH)
+    added = [sum(a["refine"]["added"] for a in rows[p]["attempts"] if a.get("refine") and a["stable_on_all"]
+                 and a["size"] == rows[p]["size"]) for p in s["plants"]]
+    m["AddedRange"] = _range([str(min(added)), str(max(added))]) if added else DASH
     m["Budget"] = meta.get("budget", DASH)
     m["SeedZero"] = meta.get("seed0", DASH)
     wall = float(meta.get("wall_time", math.nan))
@@ -295,6 +363,7 @@ def render(s: dict, out, *, figures: bool = True) -> dict:
         "compare.tex": _compare_tex(s),
         "criteria.tex": _criteria_tex(s),
         "attempts.tex": _attempts_tex(s),
+        "refine.tex": _refine_tex(s),
         "figures.tex": (_figures_tex(s, names) + "\n") if figures else "% generated: no figures\n",
     }
     for name, text in files.items():
