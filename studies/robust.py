@@ -3,17 +3,20 @@
 
 For every plant, (a) the nominal optimum (the best polished stable run of the paper or
 n x n study's records at the same step, else a fresh CA tune with the Ipopt polish),
-(b) a robust controller (worst case over the nominal plant and 16 random corners of
-the +-20 % box of every gain and delay, CMA-ES from the nominal optimum on the cost
-guarded by stability on every model; where no controller is stable on every
-stabilizable tuning model, the largest of +-10 % and +-5 % where one is: the record
-says which; at each size the guard first asks every closed-loop mode of every tuning model to
-decay within the horizon, then stability alone; ``--stable-only`` asks stability alone) and (c) both validated on the same 200 held-out Latin-hypercube models of
-that box (a seed the tuning did not use): unstable count, worst and median J, L_cm and
-margins, and the robust controller's step responses over the sample as a band. See
-:mod:`toolkit.study.robust_study`; records in ``<out>/<plant>/*.json`` (resumable,
-``--fresh`` recomputes); the report section (``toolkit.report.robust``) goes to
-``<report-dir>/robust/``.
+(b) a robust controller (worst case over the nominal plant and 16 models of a Latin-hypercube
+sample of the +-20 % box of every gain and delay, ``--tuning-sample corners``: random corners;
+CMA-ES from the nominal optimum on the cost guarded by stability on every model, the polish,
+then the set refined from the controller's own worst models in up to ``--refine-rounds`` rounds:
+a search sample of the box seeded from the tuning seed, its worst and unstable models added, a
+retune from the current controller; where no controller is stable on every stabilizable tuning
+model, the largest of +-10 % and +-5 % where one is: the record says which; at each size the guard
+first asks every closed-loop mode of every tuning model to decay within the horizon, then
+stability alone; ``--stable-only`` asks stability alone) and (c) both validated on the same 200
+held-out Latin-hypercube models of that box (a seed the tuning and its searches did not use):
+unstable count, worst and median J, L_cm and margins, and the robust controller's step responses
+over the sample as a band. See :mod:`toolkit.study.robust_study`; records in
+``<out>/<plant>/*.json`` (resumable, ``--fresh`` recomputes); the report section
+(``toolkit.report.robust``) goes to ``<report-dir>/robust/``.
 
 Examples::
 
@@ -60,7 +63,7 @@ def parser() -> argparse.ArgumentParser:
                     help=f"CMA-ES evaluations of the robust tuning (default {ROBUST_BUDGET}; "
                          f"{QUICK['robust_budget']} with --quick)")
     ap.add_argument("--tuning-models", type=count_int, default=None,
-                    help=f"random corners of the tuning set besides the nominal plant (default {TUNING_MODELS}; "
+                    help=f"models of the initial tuning set besides the nominal plant (default {TUNING_MODELS}; "
                          f"{QUICK['tuning_models']} with --quick)")
     ap.add_argument("--validation-models", type=count_int, default=None,
                     help=f"held-out models (default {VALIDATION_MODELS}; {QUICK['validation_models']} with --quick)")

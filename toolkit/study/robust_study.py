@@ -10,19 +10,23 @@ its identity (:func:`unit_key`) changes:
     :func:`toolkit.tune` (CA, the default budget, Ipopt polish, stability required).
 (b) ``robust``: for each relative size of :data:`SIZES` in turn (+-20 %, then +-10 %, then
     +-5 %) on :data:`PERTURB` (every gain and delay): a tuning set of the nominal plant and
-    ``tuning_models`` random corners of the box (:meth:`toolkit.ModelSet.box`, seed
-    ``seeds["tuning"]``), :class:`toolkit.RobustProblem` (worst case ``max_k J_k``), CMA-ES on
-    its stability-guarded cost (:class:`toolkit.StableCost` on the set) started from the nominal
-    optimum, then the Ipopt polish of the set where one is available. The
-    first size whose controller is stable on every stabilizable tuning model is kept; at each
-    size the guard first asks every closed-loop mode of every model to decay within the horizon
-    (``settle``, the default :data:`SETTLE`) and, where no controller meets that, stability on
-    every model. The record lists every size and guard tried (``attempts``) and which was kept
-    (``size``, None if none, and ``guard``).
+    ``tuning_models`` models of the box (:meth:`toolkit.ModelSet.box`, seed ``seeds["tuning"]``;
+    :data:`TUNING_SAMPLE`: a Latin-hypercube sample, as the validation draws, or random corners),
+    :class:`toolkit.RobustProblem` (worst case ``max_k J_k``), CMA-ES on its stability-guarded cost
+    (:class:`toolkit.StableCost` on the set) started from the nominal optimum, then the Ipopt polish of
+    the set (on n x n plants with :data:`NXN_POLISH`), then the refinement of the set from the
+    controller's own worst models (:func:`toolkit.refine_robust` with :data:`REFINE`: search samples of
+    the box seeded from the tuning seed, their worst and unstable models added, a retune from the
+    current controller). The first size whose controller is stable on every stabilizable model of its
+    (refined) tuning set is kept; at each size the guard first asks every closed-loop mode of every
+    model to decay within the horizon (``settle``, the default :data:`SETTLE`) and, where no controller
+    meets that, stability on every model. The record lists every size and guard tried (``attempts``,
+    each with its refinement) and which was kept (``size``, None if none, and ``guard``), and
+    ``seeds``: every seed a tuning set or search sample was drawn with.
 (c) ``validation-nominal`` and ``validation-robust``: both controllers on the same fresh
     Latin-hypercube sample of ``validation_models`` models of the kept size's box (seed
-    ``seeds["validation"]``, which never equals the tuning seed:
-    :func:`toolkit.validate_robust` refuses it), with :func:`toolkit.analyze` (J, stability,
+    ``seeds["validation"]``, which never equals the tuning seed or a search seed:
+    :func:`toolkit.validate_robust` refuses them), with :func:`toolkit.analyze` (J, stability,
     L_cm, margins; no corner worst case), the nominal plant's settle verdict
     (``toolkit.is_stable(problem, x, 1/T)``) and, for the robust controller, the step
     responses of ``band_models`` validation models as a band (per output: the nominal
@@ -60,7 +64,7 @@ PERTURB = ("gain", "delay")
 #: horizon (``decay = 1/T``), then stability alone: a mode that barely decays on a tuning model marks a
 #: controller near the stability boundary of the models around it, which the held-out sample then finds.
 SETTLE = True
-#: Random corners of the tuning set (besides the nominal plant).
+#: Models of the initial tuning set drawn from the box (besides the nominal plant).
 TUNING_MODELS = 16
 #: Held-out models of the validation sample.
 VALIDATION_MODELS = 200
@@ -426,7 +430,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
     perturb : sequence of str
         Perturbed kinds.
     tuning_models, validation_models, band_models : int
-        Random corners of the tuning set; held-out models; models of the band.
+        Models of the initial tuning set drawn from the box; held-out models; models of the band.
     polish_options : dict, optional
         Of the fresh nominal tune's and the robust polish.
     backend : {"auto", "compiled", "vm"}
