@@ -103,3 +103,35 @@ def test_too_many_corners_is_refused_with_the_alternative():
         ModelSet.box("OLMR", 0.2)      # 18 gains and delays: 2**18 corners
     assert 2 ** 18 > MAX_CORNERS
     assert len(ModelSet.box("OLMR", 0.2, sample="corners", n=4, seed=0)) >= 1
+
+
+def test_extended_appends_models_of_another_draw_and_records_its_seed():
+    base = ModelSet.box("WB", 0.2, sample="corners", n=3, seed=4)
+    search = ModelSet.box("WB", 0.2, sample="lhs", n=6, seed=9)
+    ext = base.extended(search, [5, 2])
+    assert len(ext) == len(base) + 2 and ext.plants[:len(base)] == base.plants
+    assert ext.plants[len(base):] == (search.plants[5], search.plants[2])
+    assert ext.factors[len(base):] == (search.factors[5], search.factors[2])
+    assert [a["index"] for a in ext.added] == [len(base), len(base) + 1]
+    assert [a["drawn_index"] for a in ext.added] == [int(search.plants[5].name.rsplit(" ", 1)[1]),
+                                                     int(search.plants[2].name.rsplit(" ", 1)[1])]
+    assert ext.added[0]["source"] == {"kind": "lhs", "seed": 9} and ext.added[0]["label"] == search.model_label(5)
+    assert ext.model_label(len(base)) == search.model_label(5)
+    # the original draw stays what it was; the seeds of both draws are recorded
+    assert (ext.kind, ext.seed, ext.requested, ext.excluded) == (base.kind, 4, 3, base.excluded)
+    assert base.seeds == (4,) and ext.seeds == (4, 9) and base.added == ()
+    d = ext.describe()
+    assert d["seeds"] == [4, 9] and d["size"] == len(ext) and len(d["added"]) == 2
+    assert "seeds" not in base.describe() and "added" not in base.describe()
+    # checked against a draw without taking a model: the seed alone is recorded
+    assert base.extended(search).seeds == (4, 9) and len(base.extended(search)) == len(base)
+
+
+def test_extended_refuses_another_plant_or_a_bad_index():
+    base = ModelSet.box("WB", 0.2, sample="corners", n=2, seed=1)
+    with pytest.raises(ValueError, match="another nominal plant"):
+        base.extended(ModelSet.box("VL", 0.2, sample="lhs", n=2, seed=2), [1])
+    search = ModelSet.box("WB", 0.2, sample="lhs", n=2, seed=2)
+    for k in (0, len(search)):
+        with pytest.raises(ValueError, match="outside 1.."):
+            base.extended(search, [k])
