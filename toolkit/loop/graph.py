@@ -235,7 +235,7 @@ class SampledLoop:
         def lin(terms, j, q):
             acc = 0
             for sign, lag, c in terms:
-                acc = acc + float(c) * buf[j][sign][H[j] + q - lag]
+                acc = _add(acc, _mul(float(c), buf[j][sign][H[j] + q - lag]))
             return acc
 
         for q in range(L):
@@ -246,10 +246,10 @@ class SampledLoop:
                 cax = _dot(de.CA, x[i, j])
                 for side in (PLUS, MINUS):
                     v = lin(de.v_terms[side], j, q)
-                    y[side][i] = y[side][i] + cx + _scale(de.D, v)
+                    y[side][i] = _add(_add(y[side][i], cx), _scale(de.D, v))
                     if not Tf:
                         sl = lin(de.s_terms[side], j, q) if de.D != 0.0 else 0
-                        yd[side][i] = yd[side][i] + cax + _scale(de.CB, v) + _scale(de.D, sl)
+                        yd[side][i] = _add(_add(_add(yd[side][i], cax), _scale(de.CB, v)), _scale(de.D, sl))
             ums, up = pid(q, y, yd, I, ep, xi, itse, isco)
             for i in range(n):
                 buf[i][MINUS].append(ums[i])
@@ -259,7 +259,7 @@ class SampledLoop:
                 xn = [_dot(de.Phi[a], xo) for a in range(de.order)]
                 for sign, lag, c in de.x_terms:
                     u_ref = buf[j][sign][H[j] + q - lag]
-                    xn = [xn[a] + _scale(c[a], u_ref) for a in range(de.order)]
+                    xn = [_add(xn[a], _scale(c[a], u_ref)) for a in range(de.order)]
                 x[i, j] = xn
             if trajectories:
                 ys.append(ca.vertcat(*y[PLUS]))
@@ -370,31 +370,55 @@ def pid_step(n: int, L: int, h: float, Tf: float, g, r, w):
     def step(q, y, yd, I, ep, xi, itse, isco):
         ums, ups = [], []
         for i in range(n):
-            em, epl = r[i] - y[MINUS][i], r[i] - y[PLUS][i]
-            I[i] = I[i] + (h / 2) * (ep[i] + em)
+            em, epl = _sub(r[i], y[MINUS][i]), _sub(r[i], y[PLUS][i])
+            I[i] = _add(I[i], _mul(h / 2, _add(ep[i], em)))
             if Tf:
-                xi[i] = float(fE[0, 0]) * xi[i] + fa * ep[i] + fb * em
-                Dm, Dp = Kd[i] * ((em - xi[i]) / Tf), Kd[i] * ((epl - xi[i]) / Tf)
+                xi[i] = _add(_add(_mul(float(fE[0, 0]), xi[i]), _mul(fa, ep[i])), _mul(fb, em))
+                Dm, Dp = _mul(Kd[i], _div(_sub(em, xi[i]), Tf)), _mul(Kd[i], _div(_sub(epl, xi[i]), Tf))
             else:
-                Dm, Dp = -Kd[i] * yd[MINUS][i], -Kd[i] * yd[PLUS][i]
-            um = w[4 * L + q] * (Kp[i] * em + Ki[i] * I[i] + Dm)
-            upl = Kp[i] * epl + Ki[i] * I[i] + Dp
+                Dm, Dp = _mul(-Kd[i], yd[MINUS][i]), _mul(-Kd[i], yd[PLUS][i])
+            um = _mul(w[4 * L + q], _add(_add(_mul(Kp[i], em), _mul(Ki[i], I[i])), Dm))
+            upl = _add(_add(_mul(Kp[i], epl), _mul(Ki[i], I[i])), Dp)
             ep[i] = epl
-            itse[i] = itse[i] + w[q] * epl ** 2 + w[L + q] * em ** 2
-            isco[i] = isco[i] + w[2 * L + q] * upl ** 2 + w[3 * L + q] * um ** 2
+            itse[i] = _add(_add(itse[i], _mul(w[q], _sq(epl))), _mul(w[L + q], _sq(em)))
+            isco[i] = _add(_add(isco[i], _mul(w[2 * L + q], _sq(upl))), _mul(w[3 * L + q], _sq(um)))
             ums.append(um)
             ups.append(upl)
         return ums, ups
     return step
 
 
+# The block's arithmetic builds tens of thousands of SX scalars. CasADi's Python operators reach the
+# same SX::binary through an overloaded wrapper that tries many argument types, several times slower
+# than calling it directly: these make the nodes the operators make (``ca.SX(v)`` is the conversion
+# the operators apply to a Python number; the simplifications are SX::binary's own), so the graph and
+# its generated code are unchanged. Two Python numbers stay Python arithmetic, as with the operators.
+def _binary(op, fallback):
+    def f(a, b):
+        sa, sb = isinstance(a, ca.SX), isinstance(b, ca.SX)
+        if not (sa or sb):
+            return fallback(a, b)
+        return ca.SX.binary(op, a if sa else ca.SX(a), b if sb else ca.SX(b))
+    return f
+
+
+_add = _binary(ca.OP_ADD, lambda a, b: a + b)
+_sub = _binary(ca.OP_SUB, lambda a, b: a - b)
+_mul = _binary(ca.OP_MUL, lambda a, b: a * b)
+_div = _binary(ca.OP_DIV, lambda a, b: a / b)
+
+
+def _sq(x):
+    return x ** 2 if not isinstance(x, ca.SX) else ca.SX.binary(ca.OP_POW, x, ca.SX(2))
+
+
 def _dot(row, xs):
     acc = 0
     for c, xv in zip(row, xs):
         if c != 0.0:
-            acc = acc + float(c) * xv
+            acc = _add(acc, _mul(float(c), xv))
     return acc
 
 
 def _scale(c, v):
-    return float(c) * v if c != 0.0 else 0
+    return _mul(float(c), v) if c != 0.0 else 0
