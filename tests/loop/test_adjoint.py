@@ -1,11 +1,14 @@
 """The toolkit's own C of the gradient against CasADi's reverse mode on the same graph."""
 
+import ctypes
+
 import casadi as ca
 import numpy as np
 import pytest
 
 import toolkit
 from toolkit import Element, Plant
+from toolkit.loop import adjoint
 from toolkit.loop.adjoint import GradientKernel, gradient_source
 from toolkit.loop.graph import SampledLoop
 
@@ -43,6 +46,26 @@ def test_problem_gradient_uses_it(tmp_path, monkeypatch, paper_gains):
     np.testing.assert_array_equal(dJ, np.array(dJv).ravel())
 
 
-def test_long_blocks_are_emitted_in_pieces():
-    src, _ = gradient_source(SampledLoop(toolkit.load_plant("WB"), 0.05, 100.0))
-    assert "tk_rev_1(" in src and "tk_fwd_0(" in src and src.count("translation unit") == 3
+def test_the_adjoint_is_a_program_and_the_forward_pass_short_code():
+    """The adjoint block runs as data (no C of its own); only the short forward block is emitted."""
+    loop = SampledLoop(toolkit.load_plant("WB"), 0.05, 100.0)
+    src, _, code, consts = gradient_source(loop)
+    adj = loop._block.reverse(1)
+    assert "tk_fwd_0(" in src and "tk_rev" not in src and src.count("translation unit") == 2
+    # one row per instruction but the adjoints of r and w (dropped outputs), then END
+    assert code.shape[1] == 4 and code.dtype == np.uint16 and code[-1, 0] == adjoint.END
+    assert len(code) == adj.n_instructions() - loop.n - 5 * loop.L + 1
+    assert len(src) < 10 * adj.n_instructions() and consts.size == sum(
+        adj.instruction_id(k) == ca.OP_CONST for k in range(adj.n_instructions()))
+
+
+def test_wide_indices_use_the_32_bit_interpreter(tmp_path):
+    """A program whose fields do not fit in 16 bits runs on the 32-bit interpreter, with the same values."""
+    loop = SampledLoop(_plant(), 0.05, 15.0, block=7)
+    k = GradientKernel(loop, cache=tmp_path)
+    g, r, wJ = np.array([0.3, 0.05, 0.01, -0.2, -0.02, 0.0]), np.array([1.0, -0.4]), np.array([1.0, 0.5])
+    J16, dJ16 = k(g, r, wJ)
+    k._code = k._code.astype(np.int32)
+    k._adjoint = ctypes.cast(k._interp.tk_adjoint32, ctypes.c_void_p)
+    J32, dJ32 = k(g, r, wJ)
+    assert J16 == J32 and np.array_equal(dJ16, dJ32)

@@ -1,14 +1,23 @@
-"""The cost's gradient as C of the toolkit's own: the block and its SX adjoint, in a loop over the blocks.
+"""The cost's gradient without CasADi's C: the block's SX adjoint as a program, in a loop over the blocks.
 
 :meth:`SampledLoop.gradient_function` is an MX chain of ``n_blocks`` block calls
 and, in reverse, as many calls of the block's adjoint (``block.reverse(1)``, an
 SX function), with the delay-line history copied between them. CasADi's C for
 it is one unrolled function of all those calls and copies, and gcc's time on
-it grows to tens of seconds at 10,000 steps. This module emits the same two SX
-functions (in pieces that gcc compiles in linear time, :func:`emit_chunked`)
-and calls them from a loop, with each delay line a linear buffer (no copies)
-and its adjoint accumulated in place. The arithmetic is the MX chain's, in its
-order:
+it grows to tens of seconds at 10,000 steps; even the adjoint block alone, as
+C (tens of thousands of instructions), took gcc 4-8 s of CPU at ``-O0`` on the
+4x4 plants. So this module runs the same two SX functions from a loop, with
+each delay line a linear buffer (no copies) and its adjoint accumulated in
+place:
+
+* the forward pass as C (:func:`emit_chunked`) of a short block of at most
+  :data:`FORWARD_BLOCK` steps, which gcc compiles in a fraction of a second;
+* the adjoint block as data: one row ``(op, out, a, b)`` per SX instruction
+  (:func:`adjoint_program`), run by one small interpreter
+  (:data:`ADJOINT_SOURCE`) that is the same C for every plant and is compiled
+  once per machine.
+
+The arithmetic is the MX chain's, in its order:
 
 * forward: the blocks as in the cost, every block's state kept;
 * the last state's adjoint: ``w1`` on the ITSE and ``w2`` on the ISCO entries;
@@ -19,8 +28,10 @@ order:
   gains' adjoint is the sum of the blocks' in this order, last block first.
 
 Each addition is the one CasADi's MX reverse sweep makes (two terms at a
-time, so the order within each is immaterial), so ``J`` and the gradient are
-CasADi's, bit for bit (up to the sign of an exact zero).
+time, so the order within each is immaterial), and the interpreter runs each
+SX instruction as the IEEE operation the emitted C would, on the same work
+slots in the same order, so ``J`` and the gradient are CasADi's, bit for bit
+(up to the sign of an exact zero).
 """
 
 from __future__ import annotations
@@ -31,43 +42,165 @@ import threading
 import casadi as ca
 import numpy as np
 
-from .compile import GRADIENT_CFLAGS, UNIT_SEPARATOR, build_library
+from .compile import ADJOINT_CFLAGS, GRADIENT_CFLAGS, UNIT_SEPARATOR, build_library
 from .graph import SampledLoop
-from .kernel import emit_chunked, streams, total_cost
+from .kernel import UnsupportedGraph, _check_dense, emit_chunked, streams, total_cost
 
-__all__ = ["GradientKernel"]
+__all__ = ["GradientKernel", "adjoint_program"]
 
 #: Longest block of the gradient's forward pass (a divisor of the chain's block length).
 FORWARD_BLOCK = 10
-#: Translation units of the adjoint's pieces, compiled in parallel (besides the one of the rest).
+#: Translation units of the forward pieces, compiled in parallel (besides the one of the rest).
 UNITS = 2
 
+# The adjoint's instructions as data: (op, out, a, b) per SX instruction, run by ADJOINT_SOURCE.
+(IN_S, IN_H, IN_G, IN_R, IN_W, IN_AS, IN_AP, CONST, ADD, SUB, MUL, DIV, SQ, NEG, TWICE, ASSIGN,
+ OUT_S, OUT_H, OUT_G, END) = range(20)
+_ARITH = {ca.OP_ADD: ADD, ca.OP_SUB: SUB, ca.OP_MUL: MUL, ca.OP_DIV: DIV,
+          ca.OP_SQ: SQ, ca.OP_NEG: NEG, ca.OP_TWICE: TWICE, ca.OP_ASSIGN: ASSIGN}
+_BINARY_OPS = {ADD, SUB, MUL, DIV}
+# What each op does, in C, on the fields o, a, b of its instruction: the C that
+# toolkit.loop.kernel.emit_chunked emits for that SX instruction (the same IEEE operation on the
+# same operands), so the values are the emitted code's.
+_C = {IN_S: "v[o] = s[a]", IN_H: "v[o] = hp[a][b]", IN_G: "v[o] = g[a]", IN_R: "v[o] = r[a]",
+      IN_W: "v[o] = w[a]", IN_AS: "v[o] = as[a]", IN_AP: "v[o] = 0.0 + ap[a][b]", CONST: "v[o] = K[a]",
+      ADD: "v[o] = v[a] + v[b]", SUB: "v[o] = v[a] - v[b]", MUL: "v[o] = v[a] * v[b]", DIV: "v[o] = v[a] / v[b]",
+      SQ: "v[o] = v[a] * v[a]", NEG: "v[o] = -v[a]", TWICE: "v[o] = v[a] + v[a]", ASSIGN: "v[o] = v[a]",
+      OUT_S: "aso[o] = v[a]", OUT_H: "ah[b][o] = v[a]", OUT_G: "ag[o] = v[a]"}
+#: Ops run two at a time (one dispatch for two consecutive instructions): code PAIR0 + 7 x first + second.
+_PAIRED = (ADD, SUB, MUL, SQ, TWICE, NEG, DIV)
+PAIR0 = END + 1
 
-def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
-    """C source of ``int toolkit_grad(g, r, wJ, s0, wts, wf, J, grad)`` for ``loop``, and ``wf``.
 
-    The adjoint runs ``loop``'s own blocks (``wts``: their weight columns); the
-    forward pass shorter ones (``wf``: theirs).
+def _interpreter(name: str, index: str) -> str:
+    """C of the interpreter ``name`` of programs whose fields are of C type ``index``."""
+    def body(op, at):
+        stmt = _C[op]
+        for f, k in (("o", 1), ("a", 2), ("b", 3)):
+            stmt = stmt.replace(f"[{f}]", f"[c[{at + k}]]")
+        return stmt + ";"
+    labels = [f"L{k}" for k in range(PAIR0 + len(_PAIRED) ** 2)]
+    lines = [f"void {name}(const {index} *restrict c, const double *restrict K, const double *restrict s,",
+             "    double *const *restrict hp, const double *restrict g, const double *restrict r, const double *restrict w,",
+             "    const double *restrict as, double *const *restrict ap, double *restrict aso, double *const *restrict ah,",
+             "    double *restrict ag, double *restrict v) {",
+             "  static const void *const T[] = {" + ", ".join(f"&&{x}" for x in labels) + "};",
+             "  goto *T[c[0]];"]
+    for op in _C:
+        lines.append(f"  L{op}: {body(op, 0)} c += 4; goto *T[c[0]];")
+    lines.append(f"  L{END}: return;")
+    for i, x in enumerate(_PAIRED):
+        for j, y in enumerate(_PAIRED):
+            lines.append(f"  L{PAIR0 + len(_PAIRED) * i + j}: {body(x, 0)} {body(y, 4)} c += 8; goto *T[c[0]];")
+    lines.append("}")
+    return "\n".join(lines)
+
+
+#: The interpreter of an adjoint program: the same C for every plant, compiled once per machine.
+#: Threaded dispatch (each case jumps to the next instruction's case itself, an indirect jump the
+#: branch predictor learns per case), and pairs of arithmetic instructions dispatched as one; the
+#: fields are 16-bit where every index fits, else 32-bit (:func:`adjoint_program`).
+ADJOINT_SOURCE = ("#include <stdint.h>\n" + _interpreter("tk_adjoint16", "uint16_t") + "\n"
+                  + _interpreter("tk_adjoint32", "int32_t") + "\n")
+
+
+def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tuple[np.ndarray, np.ndarray]:
+    """The SX adjoint block ``adj`` (``block.reverse(1)``) as a program of :data:`ADJOINT_SOURCE`.
+
+    Parameters
+    ----------
+    adj : casadi.Function
+        ``(s, hist, gains, r, w, s_next, u_new, adj_s_next, adj_u_new) -> (adj_s, adj_hist, adj_gains, ...)``.
+    stream : dict
+        History entry ``nz -> (delay line, offset)`` (:func:`toolkit.loop.kernel.streams`).
+    Hm : list of int
+        The delay lines' history lengths.
+    L : int
+        Steps per block.
+
+    Returns
+    -------
+    (ndarray of int32, shape (n, 4); ndarray of float)
+        ``(op, out, a, b)`` per instruction, in ``adj``'s order, and the constants.
+
+    Raises
+    ------
+    UnsupportedGraph
+        An SX operation the interpreter does not run.
+    """
+    _check_dense(adj)
+    rows, consts = [], []
+    for k in range(adj.n_instructions()):
+        op = adj.instruction_id(k)
+        if op == ca.OP_CONST:
+            rows.append((CONST, adj.instruction_output(k)[0], len(consts), 0))
+            consts.append(adj.instruction_constant(k))
+        elif op == ca.OP_INPUT:
+            o = adj.instruction_output(k)[0]
+            i, nz = adj.instruction_input(k)
+            if i == 1:
+                rows.append((IN_H, o, *stream[nz]))
+            elif i == 8:  # the adjoint of a new input: 0 + what the later blocks accumulated there
+                m, q = divmod(nz, L)
+                rows.append((IN_AP, o, m, Hm[m] + q))
+            elif i in (0, 2, 3, 4, 7):
+                rows.append(({0: IN_S, 2: IN_G, 3: IN_R, 4: IN_W, 7: IN_AS}[i], o, nz, 0))
+            else:
+                raise ValueError(f"the adjoint block reads input {i}")
+        elif op == ca.OP_OUTPUT:
+            a = adj.instruction_input(k)[0]
+            i, nz = adj.instruction_output(k)
+            if i == 0:
+                rows.append((OUT_S, nz, a, 0))
+            elif i == 1:  # a history sample's adjoint, added to the accumulated one by the driver
+                m, off = stream[nz]
+                rows.append((OUT_H, off, a, m))
+            elif i == 2:
+                rows.append((OUT_G, nz, a, 0))
+        elif op in _ARITH:
+            code, ins = _ARITH[op], adj.instruction_input(k)
+            rows.append((code, adj.instruction_output(k)[0], ins[0], ins[1] if code in _BINARY_OPS else 0))
+        else:
+            raise UnsupportedGraph(f"SX operation {op} is not run by the adjoint's interpreter")
+    rows.append((END, 0, 0, 0))
+    code = np.array(rows, dtype=np.int64).reshape(-1, 4)
+    # pairs of consecutive arithmetic instructions: the first's op becomes the pair's, the second's is skipped
+    paired = np.isin(code[:, 0], _PAIRED)
+    k = 0
+    idx = {op: i for i, op in enumerate(_PAIRED)}
+    ops = code[:, 0].copy()
+    while k < len(code) - 1:
+        if paired[k] and paired[k + 1]:
+            ops[k] = PAIR0 + len(_PAIRED) * idx[code[k, 0]] + idx[code[k + 1, 0]]
+            k += 2
+        else:
+            k += 1
+    code[:, 0] = ops
+    dtype = np.uint16 if code.max() < 2 ** 16 else np.int32
+    return np.ascontiguousarray(code.astype(dtype)), np.array(consts, dtype=float)
+
+
+def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+    """C source of ``int toolkit_grad(g, r, wJ, s0, wts, wf, code, K, adjoint, J, grad)`` for ``loop``.
+
+    The forward pass runs blocks shorter than ``loop``'s, compiled (``wf``:
+    their weight columns); the adjoint runs ``loop``'s own blocks (``wts``:
+    their weight columns) as the program ``code`` (constants ``K``) of the interpreter ``adjoint`` (:data:`ADJOINT_SOURCE`).
+
+    Returns
+    -------
+    (str, ndarray, ndarray, ndarray)
+        The source, ``wf``, and the adjoint's program and constants (:func:`adjoint_program`).
     """
     n, L, nb = loop.n, loop.L, loop.n_blocks
-    blk = loop._block
-    adj = blk.reverse(1)
     Hm, stream = streams(loop)
     ns, NS, NG = len(Hm), loop.n_state, 3 * n
     length = [h + nb * L for h in Hm]
     offs = np.concatenate([[0], np.cumsum(length)]).astype(int)
     lay = loop.state_layout
     it, isc = lay["itse"], lay["isco"]
-
-    def hist(m, off):
-        return f"hp[{m}][{off}]"
-
-    def reads_fwd(i, nz):
-        if i == 0:
-            return f"s[{nz}]"
-        if i == 1:
-            return hist(*stream[nz])
-        return ("g", "r", "w")[i - 2] + f"[{nz}]"
+    adj = loop._block.reverse(1)
+    code, consts = adjoint_program(adj, stream, Hm, L)
 
     # The forward pass needs the state only at the chain's block boundaries: it runs a short block
     # (d steps, d dividing L) whose values are the same bits, in a fraction of the code.
@@ -75,53 +208,44 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
     short = SampledLoop(loop.plant, loop.h, loop.horizon, loop.derivative_filter, block=d)
     short.__dict__["elements"] = loop.elements
 
+    def reads_fwd(i, nz):
+        if i == 0:
+            return f"s[{nz}]"
+        if i == 1:
+            m, off = stream[nz]
+            return f"hp[{m}][{off}]"
+        return ("g", "r", "w")[i - 2] + f"[{nz}]"
+
     def writes_fwd(i, nz):
         if i == 0:
             return f"so[{nz}]"
         m, q = divmod(nz, d)
         return f"hp[{m}][{Hm[m] + q}]"
 
-
-    def reads_adj(i, nz):
-        if i <= 4:
-            return reads_fwd(i, nz)
-        if i == 7:
-            return f"as[{nz}]"
-        if i == 8:  # the adjoint of a new input: 0 + what the later blocks accumulated there
-            m, q = divmod(nz, L)
-            return f"(0.0 + ap[{m}][{Hm[m] + q}])"
-        raise ValueError(f"the adjoint block reads input {i}")
-
-    def writes_adj(i, nz):
-        if i == 0:
-            return f"aso[{nz}]"
-        if i == 1:  # a history sample's adjoint: (0 + accumulated) + this block's, in place
-            m, off = stream[nz]
-            return f"ah[{m}][{off}]"
-        return f"ag[{nz}]" if i == 2 else ""
-
     P = ("const double *restrict s, double *restrict so, double *const *restrict hp, const double *restrict g, "
          "const double *restrict r, const double *restrict w")
-    A = "s, so, hp, g, r, w"
-    PA = (P + ", const double *restrict as, double *const *restrict ap, double *restrict aso, "
-          "double *const *restrict ah, double *restrict ag")
-    AA = A + ", as, ap, aso, ah, ag"
-    fp, fpieces, fdriver = emit_chunked(short.block_function(), "fwd", P, A, reads_fwd, writes_fwd)
-    rp, rpieces, rdriver = emit_chunked(adj, "rev", PA, AA, reads_adj, writes_adj)
-    header = ["#include <stdlib.h>", "#include <string.h>", "typedef double V;", "#define bc(x) (x)", *fp, *rp]
-    # The adjoint's pieces go to UNITS translation units that gcc compiles in parallel.
-    units = [[] for _ in range(min(UNITS, len(rpieces)))]
-    for i, piece in enumerate(rpieces):
-        units[i * len(units) // len(rpieces)] += piece
-    lines = [line for piece in fpieces for line in piece] + fdriver + rdriver
-    lines += [
-        "/* J and dJ/dgains; s0 the initial state; wts the blocks' weight columns (n_blocks x 5L). 0 on success */",
+    fp, fpieces, fdriver = emit_chunked(short.block_function(), "fwd", P, "s, so, hp, g, r, w", reads_fwd, writes_fwd)
+    header = ["#include <stdlib.h>", "#include <string.h>", "typedef double V;",
+              "#define bc(x) (x)", *fp,
+              "typedef void (*adjoint_fn)(const void *, const double *, const double *, double *const *, "
+              "const double *, const double *, const double *, const double *, double *const *, double *, "
+              "double *const *, double *, double *);"]
+    # The forward pieces go to UNITS translation units that gcc compiles in parallel.
+    units = [[] for _ in range(min(UNITS, len(fpieces)))]
+    for i, piece in enumerate(fpieces):
+        units[i * len(units) // len(fpieces)] += piece
+    nv = max(1, adj.sz_w())
+    lines = fdriver + [
+        "/* J and dJ/dgains; s0 the initial state; wts the blocks' weight columns (n_blocks x 5L), wf the forward",
+        "   blocks'; code and K the adjoint block's program and constants for adjoint. 0 on success */",
         "int toolkit_grad(const double *g, const double *r, const double *wJ, const double *s0, const double *wts, "
-        "const double *wf, double *J, double *grad) {",
-        f"  double *mem = calloc({2 * offs[-1] + (nb + 1) * NS + 2 * NS + NG + sum(Hm)}, sizeof(double));",
+        "const double *wf, const void *code, const double *K, adjoint_fn adjoint, "
+        "double *J, double *grad) {",
+        f"  double *mem = calloc({2 * offs[-1] + (nb + 1) * NS + 2 * NS + NG + sum(Hm) + nv}, sizeof(double));",
         "  if (!mem) return 1;",
         f"  double *U = mem, *A = mem + {offs[-1]}, *S = mem + {2 * offs[-1]};",
-        f"  double *as = S + {(nb + 1) * NS}, *aso = as + {NS}, *ag = aso + {NS}, *tmp = ag + {NG};",
+        f"  double *as = S + {(nb + 1) * NS}, *aso = as + {NS}, *ag = aso + {NS}, *tmp = ag + {NG}, "
+        f"*v = tmp + {sum(Hm)};",
         f"  double *hp[{ns}], *ap[{ns}], *ah[{ns}], acc[{NG}];",
         *[f"  ah[{m}] = tmp + {sum(Hm[:m])};" for m in range(ns)],
         f"  double cur[{NS}], nxt[{NS}];",
@@ -142,7 +266,7 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
         f"  for (long b = {nb - 1}; b >= 0; --b) {{",
         *[f"    hp[{m}] = U + {offs[m]} + b * {L}; ap[{m}] = A + {offs[m]} + b * {L};" for m in range(ns)],
         f"    memset(tmp, 0, {sum(Hm)} * sizeof(double));",
-        f"    rev(S + b * {NS}, S + (b + 1) * {NS}, hp, g, r, wts + b * {5 * L}, as, ap, aso, ah, ag);",
+        f"    adjoint(code, K, S + b * {NS}, hp, g, r, wts + b * {5 * L}, as, ap, aso, ah, ag, v);",
         # each history sample's adjoint: (0 + what the later blocks gave it) + this block's
         *[f"    for (int k = 0; k < {Hm[m]}; ++k) ap[{m}][k] = (0.0 + ap[{m}][k]) + ah[{m}][k];" for m in range(ns)],
         f"    if (b == {nb - 1}) memcpy(acc, ag, {NG} * sizeof(double));",
@@ -159,7 +283,7 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
     src = "\n".join(header) + "\n" + UNIT_SEPARATOR + "\n".join(lines) + "\n"
     for unit in units:
         src += UNIT_SEPARATOR + "\n".join(unit) + "\n"
-    return src, np.ascontiguousarray(wf)
+    return src, np.ascontiguousarray(wf), code, consts
 
 
 class GradientKernel:
@@ -184,14 +308,23 @@ class GradientKernel:
 
     def __init__(self, loop: SampledLoop, *, cache=None, compiler=None):
         self.loop = loop
-        src, self._wf = gradient_source(loop)
-        lib, self.how = build_library(src, GRADIENT_CFLAGS, cache=cache, compiler=compiler, what="the gradient")
+        src, self._wf, self._code, self._K = gradient_source(loop)
+        # The interpreter first: its source is the same for every plant, so it is compiled once per machine.
+        interp, how = build_library(ADJOINT_SOURCE, ADJOINT_CFLAGS, cache=cache, compiler=compiler,
+                                    what="the gradient")
+        lib, self.how = (build_library(src, GRADIENT_CFLAGS, cache=cache, compiler=compiler, what="the gradient")
+                         if interp is not None else (None, "vm"))
         if lib is None:
             raise RuntimeError("the gradient could not be compiled")
+        if how == "compiled":
+            self.how = "compiled"
+        self._interp = ctypes.CDLL(str(interp))
+        self._adjoint = ctypes.cast(self._interp.tk_adjoint16 if self._code.dtype == np.uint16
+                                    else self._interp.tk_adjoint32, ctypes.c_void_p)
         self._lib = ctypes.CDLL(str(lib))
         vp = ctypes.c_void_p
         self._fn = self._lib.toolkit_grad
-        self._fn.argtypes = [vp] * 8
+        self._fn.argtypes = [vp] * 11
         self._fn.restype = ctypes.c_int
         self._wts = np.ascontiguousarray(np.asarray(loop.weights).T)
         self._lock = threading.Lock()
@@ -219,6 +352,7 @@ class GradientKernel:
         J = np.zeros(1)
         grad = np.zeros(g.size)
         if self._fn(g.ctypes.data, r.ctypes.data, wJ.ctypes.data, s0.ctypes.data, self._wts.ctypes.data,
-                    self._wf.ctypes.data, J.ctypes.data, grad.ctypes.data):
+                    self._wf.ctypes.data, self._code.ctypes.data, self._K.ctypes.data,
+                    self._adjoint, J.ctypes.data, grad.ctypes.data):
             raise MemoryError("the gradient's buffers could not be allocated")
         return float(J[0]), grad

@@ -44,10 +44,13 @@ CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
 #: -ffp-contract=off keeps gcc from fusing a*b+c into one rounding (FMA), which -march=native allows
 #: by default: every operation stays the IEEE operation of the SX graph, so the bits do not change.
 KERNEL_CFLAGS = ("-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
-#: The gradient (:mod:`toolkit.loop.adjoint`): its SX code is long (a block of up to 100 steps and its
-#: adjoint, tens of thousands of operations) and -O0 compiles it several times faster than -O1, at about
-#: twice the run time of a gradient that the polish calls tens of times; the same build for every CPU.
+#: The gradient's forward pass (:mod:`toolkit.loop.adjoint`): a block of up to 10 steps, thousands of
+#: operations on the 4x4 plants, which -O0 compiles several times faster than -O1; the same build for
+#: every CPU.
 GRADIENT_CFLAGS = ("-O0", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
+#: The gradient's adjoint interpreter (:data:`toolkit.loop.adjoint.ADJOINT_SOURCE`): one short loop for
+#: every plant, so -O2; no contraction, and the same build for every CPU.
+ADJOINT_CFLAGS = ("-O2", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
 
 
 #: Cuts a C source into a header and translation units that :func:`build_library` compiles in parallel.
