@@ -8,8 +8,8 @@ import pytest
 import toolkit
 from toolkit.loop import compile as compile_mod
 from toolkit.loop.graph import SampledLoop
-from toolkit.loop.limits import (COARSE_STEP_LIMIT, MAX_BLOCK_OPS, MAX_HISTORY, MAX_STEPS, LimitError, LimitWarning,
-                                 check_work, estimate_work, option)
+from toolkit.loop.limits import (COARSE_STEP_LIMIT, MAX_BLOCK_OPS, MAX_COMPILE_SECONDS, MAX_HISTORY, MAX_STEPS,
+                                 NOTICE_SECONDS, LimitError, LimitWarning, check_work, estimate_work, option)
 from toolkit.plants.model import Element, Plant
 
 
@@ -53,6 +53,19 @@ def test_the_vm_has_no_compile_limit():
     with pytest.warns(LimitWarning, match="J may be off"):  # a step of the shortest delay
         p = toolkit.Problem("WB", step=1.0, horizon=1e6, backend="vm")
     assert p.work.steps == 1e6 and p.work.compile_seconds > 600
+
+
+def test_the_notice_models_the_kernels_not_casadis_chain():
+    """The kernels' C does not grow with the steps; CasADi's C of the chain does (and still sets the refusal)."""
+    ty = toolkit.load_plant("TY")
+    short, long_ = estimate_work(ty, 0.05, ty.horizon), estimate_work(ty, 0.02, ty.horizon)
+    assert short.kernel_seconds == long_.kernel_seconds < 10
+    assert long_.compile_seconds > 4 * short.compile_seconds
+    assert NOTICE_SECONDS < long_.build_seconds + long_.compile_seconds < MAX_COMPILE_SECONDS
+    assert check_work(ty, 0.02, ty.horizon, compiled=True)[1] == []
+    # a plant that builds long: the notice names both compiled functions
+    _, notices = check_work(_plant(18, delay=4.0, horizon=10.0), 0.05, 10.0, compiled=True)
+    assert len(notices) == 1 and "building and compiling the cost and its gradient will take about" in notices[0]
 
 
 def test_history_and_block_limits():

@@ -5,7 +5,12 @@ built or compiled, what its closed loop will cost (:func:`estimate_work`): the
 number of steps ``N = T/h``, the delay-line history ``sum_j H_j`` (the longest
 delay on each input over the step), the SX operations of one unrolled block
 (steps per block x arithmetic per step, which grows with the number of elements
-and their order), the generated C and the time to build and compile it.
+and their order), and the time to build and compile it: as the toolkit's own
+kernels do (the cost's :mod:`toolkit.loop.kernel`, the gradient's
+:mod:`toolkit.loop.adjoint`: short blocks in a loop, so their C does not grow
+with ``N``), and as CasADi's C of the whole chain, which grows with ``N`` and is
+what the cost falls back to where the kernel cannot emit its block (and what a
+set of models compiles, :mod:`toolkit.loop.parametric`).
 :func:`check_work` turns an estimate above a limit into a one-line
 :class:`LimitError` naming the limit and the way around it, and one near a
 limit into a :class:`LimitWarning`.
@@ -39,9 +44,9 @@ __all__ = ["LimitError", "LimitWarning", "Work", "estimate_work", "check_work", 
 MAX_STEPS = 1_000_000
 #: Most samples in the delay lines, ``sum_j H_j`` (``H_j``: the longest delay on input ``j`` over the step).
 MAX_HISTORY = 100_000
-#: Most SX operations in one unrolled block of steps (about 75 s to build in Python).
+#: Most SX operations in one unrolled block of steps (about 35 s to build in Python).
 MAX_BLOCK_OPS = 1_000_000
-#: Most estimated seconds to compile the cost to C (``backend="vm"`` does not compile).
+#: Most estimated seconds to compile CasADi's C of the cost's chain (``backend="vm"`` does not compile).
 MAX_COMPILE_SECONDS = 600.0
 #: An estimated build and compile time above this gives a :class:`LimitWarning`.
 NOTICE_SECONDS = 60.0
@@ -52,7 +57,19 @@ COARSE_STEP_NOTICE = 0.5
 
 # Fitted to the block of the catalogue plants (CasADi instructions per step).
 _OPS_PER_LOOP = 17
-_BUILD_SECONDS_PER_OP = 7.5e-5
+# Building the block and its adjoint in Python (CPU seconds per SX operation of the block).
+_BUILD_SECONDS_PER_OP = 3.4e-5
+# The kernels, fitted to CPU seconds of WB, OR, OLMR, TY and A1 at their default step: reading the
+# adjoint block into a program (per operation of the block); building and emitting a short block and
+# compiling it, per operation of the short blocks: the cost kernel's block and tail (KERNEL_BLOCK steps
+# each, -O2) and the gradient's forward block (FORWARD_BLOCK steps, -O0); the interpreter, once.
+_PROGRAM_SECONDS_PER_OP = 1.7e-5
+_SHORT_BUILD_SECONDS_PER_OP = 4.5e-5
+_KERNEL_COMPILE_SECONDS_PER_OP = 3e-4
+_FORWARD_COMPILE_SECONDS_PER_OP = 1e-4
+_INTERPRETER_SECONDS = 0.6
+_KERNEL_STEPS = 16   # toolkit.loop.kernel: a block of KERNEL_BLOCK = 8 steps and a tail of fewer
+_FORWARD_STEPS = 10  # toolkit.loop.adjoint.FORWARD_BLOCK
 _BUILD_SECONDS_PER_SEGMENT = 2e-4
 _COMPILE_SECONDS_PER_OP = 2.5e-4
 _COMPILE_SECONDS_PER_BYTE = 3e-6
@@ -151,9 +168,12 @@ class Work:
     blocks : float
         Blocks in the chain.
     code_bytes : float
-        Estimated size of the generated C of the cost.
+        Estimated size of CasADi's C of the cost's chain.
     build_seconds, compile_seconds : float
-        Estimated time to build the graph in Python and to compile it with gcc.
+        Estimated time to build the graph in Python and to compile CasADi's C of the chain with gcc.
+    kernel_seconds : float
+        Estimated time (CPU seconds) to build and compile the cost kernel and the gradient, the
+        compiled backend's first ``cost`` and ``gradient``.
     """
 
     steps: float
@@ -166,6 +186,7 @@ class Work:
     code_bytes: float
     build_seconds: float
     compile_seconds: float
+    kernel_seconds: float = 0.0
 
 
 def estimate_work(plant: Plant, step: float, horizon: float) -> Work:
@@ -205,11 +226,17 @@ def estimate_work(plant: Plant, step: float, horizon: float) -> Work:
     segments = 2 * n
     chain_bytes = blocks * (_BYTES_PER_WEIGHT * 5 * L + _BYTES_PER_SEGMENT * segments)
     code = _BYTES_PER_OP * block_ops + chain_bytes
+    kernel_steps, forward_steps = min(_KERNEL_STEPS, steps + 1), min(_FORWARD_STEPS, L)
+    kernels = ((_BUILD_SECONDS_PER_OP + _PROGRAM_SECONDS_PER_OP) * block_ops
+               + (_SHORT_BUILD_SECONDS_PER_OP * (kernel_steps + forward_steps)
+                  + _KERNEL_COMPILE_SECONDS_PER_OP * kernel_steps
+                  + _FORWARD_COMPILE_SECONDS_PER_OP * forward_steps) * per_step + _INTERPRETER_SECONDS)
     return Work(steps=steps, elements=elements, history=history, longest_delay=longest, block=L,
                 block_ops=block_ops, blocks=float(blocks), code_bytes=code,
                 build_seconds=_BUILD_SECONDS_PER_OP * block_ops + _BUILD_SECONDS_PER_SEGMENT * segments * blocks,
                 compile_seconds=(_COMPILE_SECONDS_PER_OP * block_ops + _COMPILE_SECONDS_PER_BYTE * code
-                                 + _COMPILE_SECONDS_PER_MB_CUBED * (code / 1e6) ** 3))
+                                 + _COMPILE_SECONDS_PER_MB_CUBED * (code / 1e6) ** 3),
+                kernel_seconds=kernels)
 
 
 def check_work(plant: Plant, step: float, horizon: float, *, compiled: bool,
@@ -277,14 +304,18 @@ def check_work(plant: Plant, step: float, horizon: float, *, compiled: bool,
         raise LimitError(f"{name} ({w.elements} elements) needs about {w.block_ops:.3g} operations per block of "
                          f"{w.block} steps (limit MAX_BLOCK_OPS = {MAX_BLOCK_OPS:.0e}), about "
                          f"{w.build_seconds / 60:.0f} min to build: use {way}")
+    # Refused on the estimate of CasADi's C, whose size grows with the steps: where a kernel cannot be
+    # emitted the cost falls back to it, and a set of models (toolkit.loop.parametric) compiles it.
     if compiled and w.compile_seconds > MAX_COMPILE_SECONDS:
         raise LimitError(f"compiling the cost ({w.steps:.0f} steps, about {w.code_bytes / 1e6:.0f} MB of C) "
                          f"would take about {w.compile_seconds / 60:.0f} min (limit MAX_COMPILE_SECONDS = "
                          f"{MAX_COMPILE_SECONDS:g} s): use {option('backend_vm')}, a longer step "
                          f"({option('step')}) or a shorter horizon ({option('horizon')})")
-    total = w.build_seconds + (w.compile_seconds if compiled else 0.0)
+    # compiled: the kernels (the first cost and gradient); on the VM, the MX chain of blocks
+    total = w.kernel_seconds if compiled else w.build_seconds
     if total > NOTICE_SECONDS:
         notices.append(f"{name} at step {step:g} ({w.steps:.0f} steps, {w.elements} elements): building "
-                       + ("and compiling " if compiled else "") + f"the cost will take about "
-                       f"{total:.0f} s" + (" (compiled once, then cached)" if compiled else ""))
+                       + ("and compiling " if compiled else "")
+                       + ("the cost and its gradient" if compiled else "the cost") + " will take about "
+                       + f"{total:.0f} s" + (" (compiled once, then cached)" if compiled else ""))
     return w, notices
