@@ -38,11 +38,12 @@ from __future__ import annotations
 
 import ctypes
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import casadi as ca
 import numpy as np
 
-from .compile import ADJOINT_CFLAGS, GRADIENT_CFLAGS, UNIT_SEPARATOR, build_library
+from .compile import ADJOINT_CFLAGS, GRADIENT_CFLAGS, UNIT_SEPARATOR, build_library, find_compiler
 from .graph import SampledLoop
 from .kernel import UnsupportedGraph, _check_dense, emit_chunked, streams, total_cost
 
@@ -181,16 +182,21 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
 
 
 def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
-    """C source of ``int toolkit_grad(g, r, wJ, s0, wts, wf, code, K, adjoint, J, grad)`` for ``loop``.
+    """:func:`forward_source` and :func:`adjoint_program` of ``loop``: ``(source, wf, code, K)``."""
+    src, wf = forward_source(loop)
+    Hm, stream = streams(loop)
+    return (src, wf, *adjoint_program(loop._block.reverse(1), stream, Hm, loop.L))
+
+
+def forward_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
+    """C source of ``int toolkit_grad(g, r, wJ, s0, wts, wf, code, K, nv, adjoint, J, grad)`` for ``loop``, and ``wf``.
 
     The forward pass runs blocks shorter than ``loop``'s, compiled (``wf``:
     their weight columns); the adjoint runs ``loop``'s own blocks (``wts``:
-    their weight columns) as the program ``code`` (constants ``K``) of the interpreter ``adjoint`` (:data:`ADJOINT_SOURCE`).
-
-    Returns
-    -------
-    (str, ndarray, ndarray, ndarray)
-        The source, ``wf``, and the adjoint's program and constants (:func:`adjoint_program`).
+    their weight columns) as the program ``code`` (constants ``K``, ``nv`` work
+    slots) of the interpreter ``adjoint`` (:data:`ADJOINT_SOURCE`). The source
+    needs ``loop``'s layout only, not its block, so that gcc can compile it
+    while the block and its adjoint are built.
     """
     n, L, nb = loop.n, loop.L, loop.n_blocks
     Hm, stream = streams(loop)
@@ -199,8 +205,6 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray, np.ndarray, np.
     offs = np.concatenate([[0], np.cumsum(length)]).astype(int)
     lay = loop.state_layout
     it, isc = lay["itse"], lay["isco"]
-    adj = loop._block.reverse(1)
-    code, consts = adjoint_program(adj, stream, Hm, L)
 
     # The forward pass needs the state only at the chain's block boundaries: it runs a short block
     # (d steps, d dividing L) whose values are the same bits, in a fraction of the code.
@@ -234,14 +238,13 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray, np.ndarray, np.
     units = [[] for _ in range(min(UNITS, len(fpieces)))]
     for i, piece in enumerate(fpieces):
         units[i * len(units) // len(fpieces)] += piece
-    nv = max(1, adj.sz_w())
     lines = fdriver + [
         "/* J and dJ/dgains; s0 the initial state; wts the blocks' weight columns (n_blocks x 5L), wf the forward",
         "   blocks'; code and K the adjoint block's program and constants for adjoint. 0 on success */",
         "int toolkit_grad(const double *g, const double *r, const double *wJ, const double *s0, const double *wts, "
-        "const double *wf, const void *code, const double *K, adjoint_fn adjoint, "
+        "const double *wf, const void *code, const double *K, long nv, adjoint_fn adjoint, "
         "double *J, double *grad) {",
-        f"  double *mem = calloc({2 * offs[-1] + (nb + 1) * NS + 2 * NS + NG + sum(Hm) + nv}, sizeof(double));",
+        f"  double *mem = calloc({2 * offs[-1] + (nb + 1) * NS + 2 * NS + NG + sum(Hm)} + nv, sizeof(double));",
         "  if (!mem) return 1;",
         f"  double *U = mem, *A = mem + {offs[-1]}, *S = mem + {2 * offs[-1]};",
         f"  double *as = S + {(nb + 1) * NS}, *aso = as + {NS}, *ag = aso + {NS}, *tmp = ag + {NG}, "
@@ -283,7 +286,7 @@ def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray, np.ndarray, np.
     src = "\n".join(header) + "\n" + UNIT_SEPARATOR + "\n".join(lines) + "\n"
     for unit in units:
         src += UNIT_SEPARATOR + "\n".join(unit) + "\n"
-    return src, np.ascontiguousarray(wf), code, consts
+    return src, np.ascontiguousarray(wf)
 
 
 class GradientKernel:
@@ -308,23 +311,32 @@ class GradientKernel:
 
     def __init__(self, loop: SampledLoop, *, cache=None, compiler=None):
         self.loop = loop
-        src, self._wf, self._code, self._K = gradient_source(loop)
-        # The interpreter first: its source is the same for every plant, so it is compiled once per machine.
-        interp, how = build_library(ADJOINT_SOURCE, ADJOINT_CFLAGS, cache=cache, compiler=compiler,
-                                    what="the gradient")
-        lib, self.how = (build_library(src, GRADIENT_CFLAGS, cache=cache, compiler=compiler, what="the gradient")
-                         if interp is not None else (None, "vm"))
-        if lib is None:
+        src, self._wf = forward_source(loop)
+        Hm, stream = streams(loop)
+
+        def build(source, flags):
+            return build_library(source, flags, cache=cache, compiler=compiler, what="the gradient")
+        if (compiler or find_compiler()) is None:  # build_library warns once and falls back
+            interp, lib = build(ADJOINT_SOURCE, ADJOINT_CFLAGS), (None, "vm")
+        else:  # gcc compiles the interpreter (once per machine) and the forward pass while Python builds the block
+            with ThreadPoolExecutor(2) as pool:
+                jobs = [pool.submit(build, ADJOINT_SOURCE, ADJOINT_CFLAGS), pool.submit(build, src, GRADIENT_CFLAGS)]
+                adj = loop._block.reverse(1)
+                self._code, self._K = adjoint_program(adj, stream, Hm, loop.L)
+                interp, lib = (job.result() for job in jobs)
+        (interp, how), (lib, self.how) = interp, lib
+        if interp is None or lib is None:
             raise RuntimeError("the gradient could not be compiled")
         if how == "compiled":
             self.how = "compiled"
+        self._nv = max(1, adj.sz_w())
         self._interp = ctypes.CDLL(str(interp))
         self._adjoint = ctypes.cast(self._interp.tk_adjoint16 if self._code.dtype == np.uint16
                                     else self._interp.tk_adjoint32, ctypes.c_void_p)
         self._lib = ctypes.CDLL(str(lib))
         vp = ctypes.c_void_p
         self._fn = self._lib.toolkit_grad
-        self._fn.argtypes = [vp] * 11
+        self._fn.argtypes = [vp] * 8 + [ctypes.c_long, vp, vp, vp]
         self._fn.restype = ctypes.c_int
         self._wts = np.ascontiguousarray(np.asarray(loop.weights).T)
         self._lock = threading.Lock()
@@ -353,6 +365,6 @@ class GradientKernel:
         grad = np.zeros(g.size)
         if self._fn(g.ctypes.data, r.ctypes.data, wJ.ctypes.data, s0.ctypes.data, self._wts.ctypes.data,
                     self._wf.ctypes.data, self._code.ctypes.data, self._K.ctypes.data,
-                    self._adjoint, J.ctypes.data, grad.ctypes.data):
+                    self._nv, self._adjoint, J.ctypes.data, grad.ctypes.data):
             raise MemoryError("the gradient's buffers could not be allocated")
         return float(J[0]), grad
