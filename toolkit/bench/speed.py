@@ -65,8 +65,22 @@ def _all_cores_rate(fn, threads: int, reps: int, inner: int) -> float:
     return best
 
 
-def _first_calls(plant: str, step: float | None, g) -> tuple[float, float]:
-    """Seconds of the first ``cost`` and the first ``gradient`` of a new Problem with an empty compile cache."""
+def _cpu_seconds() -> float:
+    """CPU seconds of this process (all its threads) and of its finished children (gcc); NaN without POSIX."""
+    try:
+        import resource
+    except ImportError:
+        return float("nan")
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _first_calls(plant: str, step: float | None, g) -> tuple[float, float, float, float]:
+    """Wall and CPU seconds of the first ``cost`` and ``gradient`` of a new Problem with an empty compile cache.
+
+    Returns ``(cost wall, gradient wall, cost CPU, gradient CPU)``; the CPU
+    seconds (the process's and gcc's) change little with the machine's load.
+    """
     from ..loop.problem import Problem
 
     old = os.environ.get("TOOLKIT_CACHE")
@@ -74,17 +88,17 @@ def _first_calls(plant: str, step: float | None, g) -> tuple[float, float]:
         os.environ["TOOLKIT_CACHE"] = tmp
         try:
             p = Problem(plant, step=step)
-            t0 = time.perf_counter()
+            c0, t0 = _cpu_seconds(), time.perf_counter()
             p.cost(g)
-            t1 = time.perf_counter()
+            c1, t1 = _cpu_seconds(), time.perf_counter()
             p.gradient(g)
-            t2 = time.perf_counter()
+            c2, t2 = _cpu_seconds(), time.perf_counter()
         finally:
             if old is None:
                 os.environ.pop("TOOLKIT_CACHE", None)
             else:
                 os.environ["TOOLKIT_CACHE"] = old
-    return t1 - t0, t2 - t1
+    return t1 - t0, t2 - t1, c1 - c0, c2 - c1
 
 
 def bench_one(plant: str, step: float | None, quick: bool = False, compile_times: bool = True) -> dict:
@@ -97,7 +111,8 @@ def bench_one(plant: str, step: float | None, quick: bool = False, compile_times
     key = p.plant.key or p.plant.name
     g = np.asarray(GAINS[key]["ca"]) if key in GAINS else np.tile([0.1, 0.01, 0.0], p.n)
     reps = 3 if quick else 5
-    first_cost, first_grad = _first_calls(plant, step, g) if compile_times else (float("nan"),) * 2
+    first_cost, first_grad, cpu_cost, cpu_grad = (_first_calls(plant, step, g) if compile_times
+                                                   else (float("nan"),) * 4)
     p.cost(g)
     p.gradient(g)  # compile (or load) both before timing
     m = 64
@@ -127,6 +142,7 @@ def bench_one(plant: str, step: float | None, quick: bool = False, compile_times
             "cost_over_c": t_c / t_cost,
             "batch_over_numpy": t_np / t_batch,
             "first_cost_s": first_cost, "first_gradient_s": first_grad,
+            "first_cost_cpu_s": cpu_cost, "first_gradient_cpu_s": cpu_grad,
             "J": p.cost(g), "J_c_loop": c(g)[0]}
 
 
@@ -189,9 +205,10 @@ def run_bench(plants=None, quick: bool = False, scaling: bool = True) -> dict:
                 continue
             p = Problem(key)
             g = np.asarray(GAINS[key]["ca"]) if key in GAINS else np.tile([0.1, 0.01, 0.0], p.n)
-            c, gr = _first_calls(key, None, g)
+            c, gr, cc, cg = _first_calls(key, None, g)
             out["compile"].append({"plant": key, "step": p.step, "steps": p.loop.N,
-                                   "first_cost_s": c, "first_gradient_s": gr})
+                                   "first_cost_s": c, "first_gradient_s": gr,
+                                   "first_cost_cpu_s": cc, "first_gradient_cpu_s": cg})
     if scaling:
         out["scaling"] = run_scaling(quick)
     return out
@@ -219,9 +236,10 @@ def format_bench(res: dict) -> str:
         lines.append(f"cost_batch over all cores of the C loop: worst {worst['batch_over_c_all_cores']:.2f} "
                      f"({worst['plant']} h = {worst['step']:g}; bar: >= 0.8); over {cpus} x one core: worst "
                      f"{min(r['batch_over_c'] / cpus for r in rows):.2f}")
-        for r in res.get("compile", []):
-            lines.append(f"{r['plant']:5} {r['step']:6g} {r['steps']:6d} first cost {r['first_cost_s']:.2f} s, "
-                         f"first gradient {r['first_gradient_s']:.2f} s (build + compile, empty cache)")
+        for r in rows + res.get("compile", []):
+            lines.append(f"{r['plant']:5} {r['step']:6g} {r['steps']:6d} first cost {r['first_cost_s']:.2f} s "
+                         f"({r['first_cost_cpu_s']:.2f} s CPU), first gradient {r['first_gradient_s']:.2f} s "
+                         f"({r['first_gradient_cpu_s']:.2f} s CPU) (build + compile, empty cache)")
         slow = max(rows + res.get("compile", []), key=lambda r: max(r["first_cost_s"], r["first_gradient_s"]))
         lines.append(f"slowest first call from an empty cache: "
                      f"{max(slow['first_cost_s'], slow['first_gradient_s']):.2f} s ({slow['plant']} "
