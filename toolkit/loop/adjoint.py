@@ -5,8 +5,9 @@ and, in reverse, as many calls of the block's adjoint (``block.reverse(1)``, an
 SX function), with the delay-line history copied between them. CasADi's C for
 it is one unrolled function of all those calls and copies, and gcc's time on
 it grows to tens of seconds at 10,000 steps; even the adjoint block alone, as
-C (tens of thousands of instructions), took gcc 4-8 s of CPU at ``-O0`` on the
-4x4 plants. So this module runs the same two SX functions from a loop, with
+C (tens of thousands of instructions), keeps gcc busy for seconds at ``-O0``
+on the 4x4 plants (the README's speed section has the measurements). So this
+module runs the same two SX functions from a loop, with
 each delay line a linear buffer (no copies) and its adjoint accumulated in
 place:
 
