@@ -35,7 +35,7 @@ import numpy as np
 from .compile import KERNEL_CFLAGS, build_library
 from .graph import SampledLoop
 
-__all__ = ["CostKernel", "KERNEL_BLOCK"]
+__all__ = ["CostKernel", "KERNEL_BLOCK", "UnsupportedGraph"]
 
 #: Steps per block of the kernel: short enough to stay in the instruction cache.
 KERNEL_BLOCK = 8
@@ -168,6 +168,64 @@ def total_cost(loop: SampledLoop, state: str, indent: str) -> list[str]:
             f"{indent}x = wJ[0]; x *= a; y = wJ[1]; y *= c; x += y;"]
 
 
+#: The C every kernel starts with: the vector width ``W`` of the CPU, the vector type ``V``, a broadcast.
+PRELUDE = ("#include <string.h>",
+           "#if defined(__AVX512F__)", "#define W 8", "#elif defined(__AVX__)", "#define W 4",
+           "#else", "#define W 2", "#endif",
+           "typedef double V __attribute__((vector_size(W * sizeof(double))));",
+           "static inline V bc(double x) { V v; for (int l = 0; l < W; ++l) v[l] = x; return v; }")
+
+
+def buffer_layout(history, block: int) -> tuple[int, np.ndarray]:
+    """Room ``S`` after each delay line's history and the lines' offsets in one work buffer (in vectors).
+
+    A line of history ``H`` holds ``H + S`` vectors: blocks append in place
+    until the next would pass ``S``, then the last ``H`` move back to the start
+    (every ``S`` steps, at least twice the history: the move costs little).
+    """
+    S = block * max(2, math.ceil(2 * max(history) / block))
+    return S, np.concatenate([[0], np.cumsum([h + S for h in history])]).astype(int)
+
+
+def call_block(call: str, length: int, S: int, offs, history) -> list[str]:
+    """C lines running one block (``call``, a statement) at ``p`` in the work buffer, moving the lines back first.
+
+    The block reads ``hp[m]`` (line ``m``'s history) and appends ``length``
+    inputs after it; the state pointers ``s`` and ``so`` swap afterwards.
+    """
+    ns = len(history)
+    out = [f"      if (p + {length} > {S}) {{"]
+    out += [f"        memmove(buf + {offs[m]}, buf + {offs[m]} + p, {history[m]} * sizeof(V));" for m in range(ns)]
+    out += ["        p = 0;", "      }"]
+    out += [f"      hp[{m}] = buf + {offs[m]} + p;" for m in range(ns)]
+    out += [f"      {call}", f"      {{ V *t = s; s = so; so = t; }} p += {length};"]
+    return out
+
+
+def size_functions(offs) -> list[str]:
+    """C of ``toolkit_kernel_lanes`` (the vector width) and ``toolkit_kernel_work`` (the work buffer's doubles)."""
+    return ["int toolkit_kernel_lanes(void) { return W; }",
+            f"long toolkit_kernel_work(void) {{ return ({offs[-1]} + 1) * W; }}"]
+
+
+def block_weights(weights, L: int, n_blocks: int, block: int) -> tuple[int, int, np.ndarray]:
+    """A chain's per-sample weights (``(5L, n_blocks)``) cut into kernel blocks of ``block`` steps.
+
+    Returns
+    -------
+    (int, int, ndarray)
+        Full blocks, the tail block's length (0: none) and the weights, block
+        after block, each a ``5 x length`` column as the block reads ``w``.
+    """
+    total = n_blocks * L
+    nb, tail = divmod(total, block)
+    steps = np.asarray(weights).reshape(5, L, n_blocks).transpose(0, 2, 1).reshape(5, total)
+    cols = [steps[:, b * block:(b + 1) * block].ravel() for b in range(nb)]
+    if tail:
+        cols.append(steps[:, nb * block:].ravel())
+    return nb, tail, np.ascontiguousarray(np.concatenate(cols))
+
+
 def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, dict]:
     """C source of the kernel for ``loop``, and its layout (blocks, weights, work size).
 
@@ -177,20 +235,14 @@ def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, di
     n, Tf = loop.n, loop.derivative_filter
     total = loop.n_blocks * loop.L
     Lk = max(1, min(int(block), total))
-    nb, tail = divmod(total, Lk)
+    nb, tail, wts = block_weights(loop.weights, loop.L, loop.n_blocks, Lk)
     Hm, stream = streams(loop)
     ns, NS, NG = len(Hm), loop.n_state, 3 * n
-    S = Lk * max(2, math.ceil(2 * max(Hm) / Lk))  # room after each buffer's history: refilled every S steps
-    cap = [h + S for h in Hm]
-    offs = np.concatenate([[0], np.cumsum(cap)]).astype(int)
+    S, offs = buffer_layout(Hm, Lk)
     lay = loop.state_layout
     it, isc = lay["itse"], lay["isco"]
 
-    lines = ["#include <string.h>",
-             "#if defined(__AVX512F__)", "#define W 8", "#elif defined(__AVX__)", "#define W 4",
-             "#else", "#define W 2", "#endif",
-             "typedef double V __attribute__((vector_size(W * sizeof(double))));",
-             "static inline V bc(double x) { V v; for (int l = 0; l < W; ++l) v[l] = x; return v; }"]
+    lines = list(PRELUDE)
 
     def reads(i, nz):
         if i == 0:
@@ -221,16 +273,10 @@ def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, di
         lines.append("}")
 
     def call(name, length, wexpr):
-        out = [f"      if (p + {length} > {S}) {{"]
-        out += [f"        memmove(buf + {offs[m]}, buf + {offs[m]} + p, {Hm[m]} * sizeof(V));" for m in range(ns)]
-        out += ["        p = 0;", "      }"]
-        out += [f"      hp[{m}] = buf + {offs[m]} + p;" for m in range(ns)]
-        out += [f"      {name}(s, so, hp, g, r, {wexpr});", f"      {{ V *t = s; s = so; so = t; }} p += {length};"]
-        return out
+        return call_block(f"{name}(s, so, hp, g, r, {wexpr});", length, S, offs, Hm)
 
     lines += [
-        "int toolkit_kernel_lanes(void) { return W; }",
-        f"long toolkit_kernel_work(void) {{ return ({offs[-1]} + 1) * W; }}",
+        *size_functions(offs),
         "/* m candidates, gains row-major (m x NG); s0 the initial state; wts the blocks' weight columns;",
         "   J (m), and if terms is not NULL, itse and isco per candidate (m x 2n); work: toolkit_kernel_work doubles */",
         "int toolkit_kernel(long m, const double *G, const double *s0, const double *r, const double *wts, "
@@ -260,15 +306,81 @@ def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, di
         "  return 0;",
         "}",
     ]
-    steps = np.asarray(loop.weights).reshape(5, loop.L, loop.n_blocks).transpose(0, 2, 1).reshape(5, total)
-    cols = [steps[:, b * Lk:(b + 1) * Lk].ravel() for b in range(nb)]
-    if tail:
-        cols.append(steps[:, nb * Lk:].ravel())
-    return "\n".join(lines) + "\n", {"block": Lk, "blocks": nb, "tail": tail,
-                                     "weights": np.ascontiguousarray(np.concatenate(cols))}
+    return "\n".join(lines) + "\n", {"block": Lk, "blocks": nb, "tail": tail, "weights": wts}
 
 
-class CostKernel:
+def in_threads(units: int, workers: int, run) -> None:
+    """``run(a, b)`` over contiguous shares of ``range(units)`` on up to ``workers`` threads (this one included).
+
+    The kernels are called through ctypes, which releases the GIL for the
+    call, so the threads run in parallel; each share is one call.
+    """
+    nt = max(1, min(int(workers), units))
+    cuts = [t * units // nt for t in range(nt + 1)]
+    threads = [threading.Thread(target=run, args=(cuts[t], cuts[t + 1])) for t in range(1, nt)]
+    for th in threads:
+        th.start()
+    if cuts[0] < cuts[1]:
+        run(cuts[0], cuts[1])
+    for th in threads:
+        th.join()
+
+
+class KernelLibrary:
+    """A compiled kernel: its entry point ``toolkit_kernel``, vector width and per-thread work buffer.
+
+    Parameters
+    ----------
+    src : str
+        C source defining ``toolkit_kernel_lanes``, ``toolkit_kernel_work`` (the
+        work buffer's size in doubles) and ``toolkit_kernel`` (pointer and long
+        arguments only, returning int).
+    what : str
+        What it computes, for the compiler's warning.
+    cache, compiler
+        As for :func:`toolkit.loop.compile.build_library`.
+    n_args : int
+        ``toolkit_kernel``'s number of arguments.
+    longs : sequence of int
+        Which of them are ``long`` (the others are pointers).
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or compiling failed (after a :class:`CompilerWarning`).
+    """
+
+    def __init__(self, src: str, what: str, cache=None, compiler=None, n_args: int = 9, longs=(0,)):
+        lib, self.how = build_library(src, KERNEL_CFLAGS, cache=cache, compiler=compiler, what=what)
+        if lib is None:
+            raise RuntimeError("the kernel could not be compiled")
+        self._lib = ctypes.CDLL(str(lib))
+        self._lib.toolkit_kernel_lanes.restype = ctypes.c_int
+        self._lib.toolkit_kernel_work.restype = ctypes.c_long
+        self._fn = self._lib.toolkit_kernel
+        self._fn.argtypes = [ctypes.c_long if i in longs else ctypes.c_void_p for i in range(n_args)]
+        self._fn.restype = ctypes.c_int
+        self.lanes = int(self._lib.toolkit_kernel_lanes())
+        self._work = int(self._lib.toolkit_kernel_work())
+        self._local = threading.local()
+        self._s0 = {}
+
+    def _initial_state(self, loop: SampledLoop, r: np.ndarray) -> np.ndarray:
+        """``loop``'s fold state at ``t = 0`` for the set-points ``r`` (it depends on them only), cached."""
+        key = r.tobytes()
+        s0 = self._s0.get(key)
+        if s0 is None:
+            s0 = self._s0[key] = np.ascontiguousarray(np.array(loop.initial_state(ca.DM(r))).ravel())
+        return s0
+
+    def _buffer(self) -> np.ndarray:
+        buf = getattr(self._local, "work", None)
+        if buf is None:
+            buf = self._local.work = np.empty(self._work)
+        return buf
+
+
+class CostKernel(KernelLibrary):
     """The compiled kernel of ``loop``: ``J`` (and the per-loop terms) of many gain vectors at once.
 
     Parameters
@@ -293,26 +405,7 @@ class CostKernel:
     def __init__(self, loop: SampledLoop, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):
         self.loop = loop
         src, self.layout = kernel_source(loop, block)
-        lib, self.how = build_library(src, KERNEL_CFLAGS, cache=cache, compiler=compiler, what="the population cost")
-        if lib is None:
-            raise RuntimeError("the kernel could not be compiled")
-        self._lib = ctypes.CDLL(str(lib))
-        self._lib.toolkit_kernel_lanes.restype = ctypes.c_int
-        self._lib.toolkit_kernel_work.restype = ctypes.c_long
-        vp = ctypes.c_void_p
-        self._fn = self._lib.toolkit_kernel
-        self._fn.argtypes = [ctypes.c_long, vp, vp, vp, vp, vp, vp, vp, vp]
-        self._fn.restype = ctypes.c_int
-        self.lanes = int(self._lib.toolkit_kernel_lanes())
-        self._work = int(self._lib.toolkit_kernel_work())
-        self._local = threading.local()
-        self._s0 = {}
-
-    def _buffer(self) -> np.ndarray:
-        buf = getattr(self._local, "work", None)
-        if buf is None:
-            buf = self._local.work = np.empty(self._work)
-        return buf
+        super().__init__(src, "the population cost", cache, compiler)
 
     def __call__(self, G, r, wJ, *, workers: int = 1, terms: bool = False):
         """``J`` of each row of ``G`` (shape ``(m, 3n)``, finite), set-points ``r``, weights ``wJ``.
@@ -339,29 +432,15 @@ class CostKernel:
         m, n = G.shape[0], self.loop.n
         r = np.ascontiguousarray(r, dtype=float)
         wJ = np.ascontiguousarray(wJ, dtype=float)
-        key = r.tobytes()
-        s0 = self._s0.get(key)
-        if s0 is None:  # the fold state at t = 0 depends on the set-points only
-            s0 = self._s0[key] = np.ascontiguousarray(np.array(self.loop.initial_state(ca.DM(r))).ravel())
+        s0 = self._initial_state(self.loop, r)
         wts = self.layout["weights"]
         J = np.empty(m)
         T = np.empty((m, 2 * n)) if terms else None
 
-        def run(a, b):
-            if a < b:
-                self._fn(b - a, G[a:].ctypes.data, s0.ctypes.data, r.ctypes.data, wts.ctypes.data, wJ.ctypes.data,
-                         J[a:].ctypes.data, None if T is None else T[a:].ctypes.data, self._buffer().ctypes.data)
+        def run(c0, c1):  # vectors c0 .. c1 - 1 of lanes rows each
+            a, b = c0 * self.lanes, min(m, c1 * self.lanes)
+            self._fn(b - a, G[a:].ctypes.data, s0.ctypes.data, r.ctypes.data, wts.ctypes.data, wJ.ctypes.data,
+                     J[a:].ctypes.data, None if T is None else T[a:].ctypes.data, self._buffer().ctypes.data)
 
-        chunks = -(-m // self.lanes)
-        nt = max(1, min(int(workers), chunks))
-        if nt == 1:
-            run(0, m)
-        else:  # ctypes releases the GIL for the call: the threads run in parallel
-            cuts = [min(m, (t * chunks // nt) * self.lanes) for t in range(nt + 1)]
-            threads = [threading.Thread(target=run, args=(cuts[t], cuts[t + 1])) for t in range(1, nt)]
-            for th in threads:
-                th.start()
-            run(cuts[0], cuts[1])
-            for th in threads:
-                th.join()
+        in_threads(-(-m // self.lanes), workers, run)
         return (J, T[:, :n], T[:, n:]) if terms else J

@@ -49,6 +49,7 @@ import numpy as np
 
 from .compile import compile_functions
 from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop, pid_step
+from .parametric_kernel import ParametricKernel, UnsupportedGraph
 from .sampling import MINUS, PLUS
 
 __all__ = ["ParametricLoop", "ParametricCost"]
@@ -265,6 +266,38 @@ class ParametricLoop:
     def n_gains(self) -> int:
         return 3 * self.n
 
+    @property
+    def frame(self) -> SampledLoop:
+        """The nominal model's loop at this block length: state layout, initial state, per-sample weights."""
+        return self._frame
+
+    @property
+    def lag_positions(self) -> tuple[int, ...]:
+        """Positions in ``P`` of the gathered elements' lags ``d``, in the order of :meth:`delayed_reads`."""
+        return tuple(lay.d_pos for lay in self._layout if lay.gathered)
+
+    def delayed_reads(self, length: int | None = None) -> list[tuple[int, str, int, int | None]]:
+        """What each entry of :meth:`block_function`'s ``dl`` input is, for a block of ``length`` steps.
+
+        Returns
+        -------
+        list of (int, str, int, int or None)
+            ``(j, sign, offset, e)`` per entry: ``u<sign>_j[k0 + offset - d_e]``
+            with ``d_e`` the lag at ``P[lag_positions[e]]`` (a gathered
+            element), or ``u<sign>_j[k0 + offset]`` when ``e`` is None (a tapped
+            read); ``k0`` is the block's first step.
+        """
+        L = self.L if length is None else int(length)
+        out, e = [], 0
+        for lay in self._layout:
+            if lay.gathered:
+                j = lay.key[1]
+                out += [(j, PLUS, q - 1, e) for q in range(L + 1)]
+                out += [(j, MINUS, q, e) for q in range(L + 1)]
+                e += 1
+        out += [(j, sign, t - H, None) for j, H in enumerate(self.tapped) for sign in (PLUS, MINUS) for t in range(H)]
+        return out
+
     def _offsets(self, length: int) -> dict[tuple[int, str], int]:
         """Start of each ``(input j, sign)`` segment of an input store of ``W_j + length`` values per segment."""
         off, pos = {}, 0
@@ -296,15 +329,20 @@ class ParametricLoop:
         return ca.vertcat(*parts, ca.DM(tail)) if tail else ca.vertcat(*parts)
 
     # ------------------------------------------------------------------ graph
-    def block_function(self) -> ca.Function:
+    def block_function(self, length: int | None = None) -> ca.Function:
         """SX function ``(s, dl, P, gains, r, w) -> (s_next, u_new)`` for one block of ``L`` steps.
 
         ``dl`` holds, per gathered element, its ``L + 1`` inputs ``u+[k0-d-1+q]``
         and ``L + 1`` inputs ``u-[k0-d+q]``, then per input ``j`` the last
         ``H_j`` (:attr:`tapped`) inputs ``u+_j`` and ``u-_j`` before the block;
-        the rest as :meth:`SampledLoop.block_function`.
+        the rest as :meth:`SampledLoop.block_function`. ``length`` (default
+        :attr:`L`, at most it) gives a block of that many steps with the same
+        per-step operations: the gathered reads still predate the block.
         """
-        n, L, h, Tf = self.n, self.L, self.h, self.derivative_filter
+        n, h, Tf = self.n, self.h, self.derivative_filter
+        L = self.L if length is None else int(length)
+        if not 1 <= L <= self.L:
+            raise ValueError(f"a block of the parametric loop has 1 to {self.L} steps, got {length!r}")
         frame = self._frame
         lay_s = frame.state_layout
         n_dl = sum(2 * (L + 1) for lay in self._layout if lay.gathered) + 2 * sum(self.tapped)
@@ -497,6 +535,11 @@ _LIB_LOCK = threading.Lock()
 class ParametricCost:
     """The cost of a set of models, evaluated with one compiled library for the whole set.
 
+    The costs run in the set's SIMD kernel (:class:`~toolkit.loop.parametric_kernel.ParametricKernel`,
+    CasADi's bits), else (the ``"vm"`` backend, an SX operation the kernel does not
+    emit, no C compiler) in CasADi's cost mapped over the (candidate, model)
+    pairs; the gradients in CasADi's compiled reverse mode.
+
     Parameters
     ----------
     loop : ParametricLoop or sequence of SampledLoop
@@ -537,6 +580,8 @@ class ParametricCost:
         self.how = None
         self._maps = {}
         self._lock = threading.Lock()
+        self._kern = None       # the SIMD kernel of the costs; False: none (vm backend, unsupported, no compiler)
+        self._vm_only = False   # no compiler: the CasADi functions run on the VM without trying again
 
     @property
     def K(self) -> int:
@@ -562,14 +607,15 @@ class ParametricCost:
         """
         if which not in ("cost", "grad"):
             raise ValueError(f"which must be 'cost' or 'grad', got {which!r}")
-        key = (self.loop.structure, which, self.backend)
+        backend = "vm" if self._vm_only else self.backend
+        key = (self.loop.structure, which, backend)
         with _LIB_LOCK:
             hit = _LIBRARIES.get(key)
             if hit is None:
                 lp = self.loop
                 f = lp.cost_function() if which == "cost" else lp.gradient_function()
                 how = "vm"
-                if self.backend != "vm":
+                if backend != "vm":
                     (f,), how = compile_functions([f])
                     if self.backend == "compiled" and how == "vm":
                         raise RuntimeError("backend='compiled' but no C compiler could be used")
@@ -578,6 +624,28 @@ class ParametricCost:
             elif self.how is None:
                 self._record("cached" if hit[1] != "vm" else "vm")
         return hit[0]
+
+    def kernel(self) -> ParametricKernel | None:
+        """The set's SIMD cost kernel (:mod:`toolkit.loop.parametric_kernel`), or None where CasADi's cost runs.
+
+        None on the ``"vm"`` backend, for a block with an SX operation the
+        kernel does not emit, and without a working C compiler (then the
+        CasADi functions run on the VM; ``backend="compiled"`` raises instead).
+        """
+        with self._lock:
+            if self._kern is None:
+                self._kern = False
+                if self.backend != "vm":
+                    try:
+                        self._kern = ParametricKernel(self.loop)
+                        self._record(self._kern.how)
+                    except UnsupportedGraph:
+                        pass
+                    except RuntimeError:  # no compiler or a failed compile: warned by build_library
+                        self._vm_only = True  # the gradient would fail (and warn) the same way
+                        if self.backend == "compiled":
+                            raise RuntimeError("backend='compiled' but no C compiler could be used") from None
+            return self._kern or None
 
     def _record(self, how):
         self.how = how if self.how in (None, how) else f"{self.how}+{how}"
@@ -601,7 +669,7 @@ class ParametricCost:
         return G
 
     def costs(self, G, workers: int | None = None) -> np.ndarray:
-        """``J`` of every row of ``G`` on every model: shape ``(m, K)``, in one mapped call.
+        """``J`` of every row of ``G`` on every model: shape ``(m, K)``, in one call (see :meth:`kernel`).
 
         Parameters
         ----------
@@ -621,10 +689,14 @@ class ParametricCost:
             return np.zeros((0, K))
         bad = ~np.all(np.isfinite(G), axis=1)
         Gs = np.where(bad[:, None], 0.0, G)
-        fm = self._mapped("cost", m * K, workers)
-        # column c = i*K + k: population member i on model k
-        J = np.array(fm(np.repeat(Gs, K, axis=0).T, np.tile(self.loop.params, (m, 1)).T,
-                        self.setpoints, self.weights)[0]).reshape(m, K)
+        k = self.kernel()
+        if k is not None:
+            J = k(Gs, self.loop.params, self.setpoints, self.weights, workers=workers or self.workers)
+        else:
+            fm = self._mapped("cost", m * K, workers)
+            # column c = i*K + k: population member i on model k
+            J = np.array(fm(np.repeat(Gs, K, axis=0).T, np.tile(self.loop.params, (m, 1)).T,
+                            self.setpoints, self.weights)[0]).reshape(m, K)
         return np.where(np.isfinite(J) & ~bad[:, None], J, np.inf)
 
     def costs_and_gradients(self, x, workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
