@@ -5,13 +5,14 @@ stabilizable models of a :class:`~toolkit.plants.model_set.ModelSet` box of
 ``+-rel`` on every gain and delay: random ``"corners"``, whose delays stay on the
 step grid, or a Latin hypercube, ``"lhs"``, whose delays fall off it) is
 evaluated by a :class:`~toolkit.loop.robust_problem.RobustProblem` (one
-parametric library for the set), in one process and side by side with the
-nominal :class:`~toolkit.loop.problem.Problem`:
+library for the set: its SIMD cost kernel, CasADi's gradient), in one process
+and side by side with the nominal :class:`~toolkit.loop.problem.Problem`:
 
 * a population of ``m`` gain vectors on every model, one
   :meth:`~toolkit.loop.robust_problem.RobustProblem.costs` call, against ``K``
   :meth:`~toolkit.loop.problem.Problem.cost_batch` calls of the nominal plant
-  (the same population);
+  (the same population), both on every CPU (wall time) and on one thread
+  (CPU time, which other jobs on the machine do not inflate);
 * the ``K`` models' gradients at one point (the worst-case epigraph's
   constraint Jacobian), one
   :meth:`~toolkit.loop.robust_problem.RobustProblem.model_gradients` call
@@ -36,15 +37,19 @@ import numpy as np
 __all__ = ["run_robust_bench", "format_robust_bench"]
 
 
-def _best_pair(a, b, reps: int, inner: int) -> tuple[float, float]:
-    """Best time per call of ``a`` and of ``b``, their repeats interleaved so that load shared by both cancels."""
+def _best_pair(a, b, reps: int, inner: int, clock=time.perf_counter) -> tuple[float, float]:
+    """Best time per call of ``a`` and of ``b``, their repeats interleaved so that load shared by both cancels.
+
+    ``clock`` is wall time by default; :func:`time.thread_time` (this thread's
+    CPU time) measures one-thread calls without the time other jobs take.
+    """
     best = [float("inf"), float("inf")]
     for _ in range(reps):
         for i, fn in enumerate((a, b)):
-            t0 = time.perf_counter()
+            t0 = clock()
             for _ in range(inner):
                 fn()
-            best[i] = min(best[i], (time.perf_counter() - t0) / inner)
+            best[i] = min(best[i], (clock() - t0) / inner)
     return best[0], best[1]
 
 
@@ -86,6 +91,9 @@ def bench_plant(key: str, K: int = 16, m: int = 32, rel: float = 0.2, kind: str 
     p.cost_batch(G)
     rp.costs(G)
     t_nom, t_par = _best_pair(lambda: [p.cost_batch(G) for _ in range(K)], lambda: rp.costs(G), reps, 1)
+    # the same on one thread, in CPU time: the kernels' work, whatever else the machine runs
+    t_nom1, t_par1 = _best_pair(lambda: [p.cost_batch(G, workers=1) for _ in range(K)],
+                                lambda: rp.costs(G, workers=1), reps, 1, clock=time.thread_time)
     inner = 1 if quick else 3
     t_nom_g, t_par_g = _best_pair(lambda: [p.gradient(g) for _ in range(K)],
                                   lambda: rp.model_gradients(g), reps, inner)
@@ -97,6 +105,8 @@ def bench_plant(key: str, K: int = 16, m: int = 32, rel: float = 0.2, kind: str 
     return {"plant": name, "step": p.step, "steps": p.loop.N, "K": K, "m": m, "kind": kind, "rel": rel,
             "block_nominal": p.loop.L, "block_parametric": pc.loop.L, "params": pc.loop.n_params,
             "eval_nominal_s": t_nom, "eval_parametric_s": t_par, "eval_ratio": t_par / t_nom,
+            "eval_nominal_cpu_s": t_nom1, "eval_parametric_cpu_s": t_par1, "eval_ratio_cpu": t_par1 / t_nom1,
+            "kernel": pc.kernel() is not None,
             "grad_nominal_s": t_nom_g, "grad_parametric_s": t_par_g, "grad_ratio": t_par_g / t_nom_g,
             "grad_parametric_1thread_s": t_par_g1, "grad_ratio_1thread": t_par_g1 / t_nom_g,
             "compile_nominal_s": t_nominal_compile, "compile_parametric_s": t_param_compile,
@@ -170,21 +180,25 @@ def format_robust_bench(res: dict) -> str:
         return "no plants"
     r0 = rows[0]
     lines = [f"K = {r0['K']} models (nominal + {r0['K'] - 1} stabilizable ones of the box +-{r0['rel']:g} on gains "
-             f"and delays), population m = {r0['m']}, {res['cpus']} CPUs; one parametric library (RobustProblem) "
-             f"against K nominal calls",
+             f"and delays), population m = {r0['m']}, {res['cpus']} CPUs; the set's cost (RobustProblem: "
+             f"{'the SIMD kernel' if r0['kernel'] else 'CasADi'}) against K nominal calls",
              f"{'plant':5} {'set':8} {'steps':>6} {'L nom/par':>9} {'eval nom s':>10} {'eval par s':>10} "
-             f"{'ratio':>6} {'grad nom s':>10} {'grad par s':>10} {'ratio':>6} {'1 thr':>6} "
+             f"{'ratio':>6} {'1 cpu':>6} {'grad nom s':>10} {'grad par s':>10} {'ratio':>6} {'1 thr':>6} "
              f"{'compile nom s':>13} {'par s':>6} {'ratio':>6} {'|dJ/J| vs Problem':>17}"]
     for r in rows:
         lines.append(f"{r['plant']:5} {r['kind']:8} {r['steps']:6d} {r['block_nominal']:4d}/{r['block_parametric']:<4d} "
                      f"{r['eval_nominal_s']:10.4f} {r['eval_parametric_s']:10.4f} {r['eval_ratio']:6.2f} "
+                     f"{r['eval_ratio_cpu']:6.2f} "
                      f"{r['grad_nominal_s']:10.4f} {r['grad_parametric_s']:10.4f} {r['grad_ratio']:6.2f} "
                      f"{r['grad_ratio_1thread']:6.2f} "
                      f"{r['compile_nominal_s']:13.1f} {r['compile_parametric_s']:6.1f} {r['compile_ratio']:6.2f} "
                      f"{r['max_rel_diff_J']:17.1e}")
     worst = max(r["eval_ratio"] for r in rows)
-    lines.append(f"largest cost-evaluation ratio: {worst:.2f} (target <= 1.2)")
-    lines.append(f"eval: K nominal cost_batch calls against one costs call, both on {res['cpus']} threads; grad: K "
+    worst_cpu = max(r["eval_ratio_cpu"] for r in rows)
+    lines.append(f"largest cost-evaluation ratio: {worst:.2f} (target <= 1.2); on one thread in CPU time: "
+                 f"{worst_cpu:.2f}")
+    lines.append(f"eval: K nominal cost_batch calls against one costs call, both on {res['cpus']} threads (wall "
+                 "time; '1 cpu': both on one thread, CPU time); grad: K "
                  "serial Problem.gradient calls against one costs_and_gradients call (threads; '1 thr': on one); "
                  "compile: time to the cost's first result (graph, C, gcc) in a fresh cache")
     return "\n".join(lines)
