@@ -12,7 +12,8 @@ from toolkit.loop import parametric_kernel
 from toolkit.loop.compile import CompilerWarning, compile_functions
 from toolkit.loop.graph import SampledLoop
 from toolkit.loop.parametric import ParametricCost, ParametricLoop
-from toolkit.loop.parametric_kernel import ParametricKernel, UnsupportedGraph, parametric_kernel_source
+from toolkit.loop.parametric_kernel import (ParametricKernel, UnsupportedGraph, coefficient_patterns,
+                                            parametric_kernel_source)
 from toolkit.plants.model_set import ModelSet
 
 #: A stabilizing PI start for OLMR (not in the paper's gains), as tests/loop/test_parametric.py.
@@ -117,7 +118,23 @@ def test_every_set_of_one_structure_shares_the_source():
     a = ParametricLoop([SampledLoop(pl, h, T) for pl in (wb, corner(1.2, 1.2), corner(0.8, 0.8))])
     b = ParametricLoop([SampledLoop(pl, h, T) for pl in (corner(1.1, 1.0), corner(0.9, 0.8), corner(1.05, 1.2))])
     assert a.structure == b.structure and not np.array_equal(a.params, b.params)
-    assert parametric_kernel_source(a)[0] == parametric_kernel_source(b)[0]
+    pa, pb = coefficient_patterns(a, a.params), coefficient_patterns(b, b.params)
+    assert pa == pb
+    assert parametric_kernel_source(a, patterns=pa)[0] == parametric_kernel_source(b, patterns=pb)[0]
+
+
+def test_specialized_blocks_give_the_general_blocks_bits(tmp_path, paper_gains):
+    """A Latin-hypercube set runs its off-grid models and its nominal one in blocks specialized to their
+    zero and equal coefficients; the general block gives the same bits (finite and not)."""
+    p, pl = _box_set("OR", "lhs", K=4, horizon=40.0)
+    k = ParametricKernel(pl, cache=tmp_path)
+    var = k.variants(pl.params)
+    assert len(k.layout["patterns"]) == 2 and set(var) == {1, 2}  # the nominal model and the off-grid ones
+    G = _population(paper_gains["OR"]["ca"], np.random.default_rng(6))
+    J = k(G, pl.params, p.setpoints, p.weights)
+    k.variants = lambda P: np.zeros(len(P), dtype=np.intc)
+    np.testing.assert_array_equal(_bits(J), _bits(k(G, pl.params, p.setpoints, p.weights)))
+    assert not np.all(np.isfinite(J))
 
 
 def test_delayed_reads_are_the_cost_graphs_gather():

@@ -85,6 +85,13 @@ def _statements(f: ca.Function, reads, writes, var):
             raise UnsupportedGraph(f"SX operation {op} is not emitted by the kernel")
 
 
+def check_emittable(f: ca.Function) -> None:
+    """Raise :class:`UnsupportedGraph` unless :func:`emit_block` can write ``f`` (dense, known operations)."""
+    _check_dense(f)
+    for _ in _statements(f, lambda i, nz: "", lambda i, nz: "", str):
+        pass
+
+
 def emit_block(f: ca.Function, reads, writes) -> list[str]:
     """C lines of the body of a function computing the SX function ``f``, instruction by instruction.
 

@@ -21,38 +21,122 @@ change no arithmetic:
   - d`` for the gathered ones; a full buffer moves its last ``W_j`` samples
   back to its start.
 
+The general block reads every coefficient some model of the set has. A
+model whose delays are off the step grid has zeros where an on-grid one has
+not (and the reverse), and equal coefficients where the on-grid one has
+different ones (its output slope is the same from either side), so the kernel
+also carries up to :data:`MAX_VARIANTS` blocks specialized to the set's
+commonest patterns of zero and equal coefficients
+(:func:`coefficient_patterns`); each model runs in the first that fits it.
+
 Every operation is the SX instruction's IEEE operation in the same order,
 compiled with ``-ffp-contract=off``, and the loop runs the CasADi chain's
 padded number of steps, so every model's ``J`` is the same bits as
-:class:`ParametricCost`'s CasADi cost, non-finite values included. A work
+:class:`ParametricCost`'s CasADi cost (a specialized block leaves out only
+products with a zero coefficient and repeats of one product: the same finite
+bits, see :func:`_specialized`, and a blown-up response non-finite in both). A work
 unit is one model and one vector of candidates; threads take contiguous
 units as they free up (a counter in the kernel).
 """
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from .kernel import (KERNEL_BLOCK, PRELUDE, KernelLibrary, UnsupportedGraph, block_weights, buffer_layout,
-                     call_block, emit_block, in_threads, size_functions, total_cost)
+                     call_block, check_emittable, emit_block, in_threads, size_functions, total_cost)
 from .sampling import PLUS
 
 __all__ = ["ParametricKernel", "UnsupportedGraph", "parametric_kernel_source"]
 
 
-def parametric_kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict]:
+#: At most this many specialized variants of the block (beside the general one), for the commonest patterns.
+MAX_VARIANTS = 2
+
+
+def coefficient_patterns(loop, params, limit: int = MAX_VARIANTS) -> list[tuple[tuple, tuple]]:
+    """The commonest patterns of zero and of equal coefficients among the rows of ``params``.
+
+    A row's pattern is the positions of its zero coefficients, and each
+    nonzero coefficient equal to an earlier one with that earlier position
+    (the lags are left out: the arithmetic does not read them). A Latin-hypercube
+    set, for instance, has two: the nominal model (delays on the step grid) and
+    the others, whose delays are off the grid, whose gathered elements do not
+    read the on-grid slot and whose output slopes from either side are equal.
+
+    Returns
+    -------
+    list of (tuple of int, tuple of (int, int))
+        Up to ``limit`` patterns, commonest first (ties: the first model's), each
+        ``(zeros, same)`` with ``same`` the ``(position, earlier equal position)``
+        pairs; a pattern with neither is left out (the general block is that).
+    """
+    skip = set(loop.lag_positions)
+    coef = [i for i in range(loop.n_params) if i not in skip]
+    found: dict = {}
+    for k, row in enumerate(np.asarray(params, dtype=float)):
+        first, same = {}, []
+        for i in coef:
+            v = float(row[i])
+            if v == 0.0:
+                continue
+            if v in first:
+                same.append((i, first[v]))
+            else:
+                first[v] = i
+        key = (tuple(i for i in coef if row[i] == 0.0), tuple(same))
+        if key[0] or key[1]:
+            found.setdefault(key, []).append(k)
+    return sorted(found, key=lambda key: (-len(found[key]), found[key][0]))[:limit]
+
+
+def _specialized(f: ca.Function, pattern) -> ca.Function:
+    """``f`` with its ``P`` input's zeros and equal entries of ``pattern`` substituted, simplified, CSE'd.
+
+    ``c * x`` with ``c = 0`` drops out of its sum and two products of equal
+    coefficients with one input become one: for every finite response the
+    same bits as ``f`` (adding a zero product changes at most the sign of a
+    zero, which no later operation turns into another finite value), and a
+    response that overflows still reaches J through the ISCO and ITSE sums.
+    """
+    zeros, same = pattern
+    ins = f.sx_in()
+    P = ins[2]
+    rep = [P[i] for i in range(P.numel())]
+    for i in zeros:
+        rep[i] = ca.SX(0)
+    for i, j in same:
+        rep[i] = P[j]
+    outs = ca.substitute(f.call(ins), [P], [ca.vertcat(*rep)])
+    return ca.Function(f.name() + "_v", ins, [ca.densify(o) for o in outs], {"cse": True})
+
+
+def parametric_kernel_source(loop, block: int = KERNEL_BLOCK, patterns=()) -> tuple[str, dict]:
     """C source of the set's kernel for the :class:`~toolkit.loop.parametric.ParametricLoop` ``loop``, and its layout.
 
-    The source depends only on ``loop.structure`` (the numbers of the models
-    are the ``P`` rows passed at run time), so every set of one structure
-    shares the library.
+    The source depends only on ``loop.structure`` and ``patterns`` (the
+    numbers of the models are the ``P`` rows passed at run time), so every set
+    of one structure and the same patterns shares the library.
+
+    Parameters
+    ----------
+    loop : ParametricLoop
+        The set.
+    block : int
+        Steps per kernel block (at most ``loop.L``).
+    patterns : sequence
+        Coefficient patterns (:func:`coefficient_patterns`): the kernel gets the
+        general block and one specialized block per pattern, and runs each
+        model in the variant its ``variants`` entry names (0 the general one).
 
     Returns
     -------
     (str, dict)
         The source, and ``block``, ``blocks``, ``tail`` (steps per kernel
-        block, full blocks, the tail block's steps) and ``weights`` (per block,
-        the ``5 x length`` per-sample weights).
+        block, full blocks, the tail block's steps), ``weights`` (per block,
+        the ``5 x length`` per-sample weights) and ``patterns`` (those emitted:
+        a pattern whose block the emitter cannot write is dropped).
 
     Raises
     ------
@@ -70,7 +154,19 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict
     S, offs = buffer_layout(Hm, Lk)
     lines = list(PRELUDE)
     blocks = [("block", Lk)] + ([("tail", tail)] if tail else [])
-    for name, length in blocks:
+    general = {length: loop.block_function(length) for _, length in blocks}
+    kept = []
+    for pattern in patterns:
+        try:
+            fs = {length: _specialized(general[length], pattern) for _, length in blocks}
+            for fv in fs.values():
+                check_emittable(fv)
+        except UnsupportedGraph:
+            continue
+        kept.append((pattern, fs))
+    variants = [general] + [fs for _, fs in kept]
+    for (name, length), (v, fs) in ((b, vf) for vf in enumerate(variants) for b in blocks):
+        name = f"{name}{v}"
         dl = loop.delayed_reads(length)
 
         def reads(i, nz, dl=dl):
@@ -88,7 +184,7 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict
             m, q = divmod(nz, length)
             return f"n{m}[{q}]"
 
-        f = loop.block_function(length)
+        f = fs[length]
         lines.append(f"static void {name}(const V *restrict s, V *restrict so, V *const *hp, const V *restrict g, "
                      "const V *restrict pv, const long *restrict dg, const double *restrict r, "
                      "const double *restrict w) {")
@@ -103,14 +199,21 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict
     def call(name, length, wexpr):
         return call_block(f"{name}(s, so, hp, g, pv, dg, r, {wexpr});", length, S, offs, Hm)
 
+    params = ("const V *restrict, V *restrict, V *const *, const V *restrict, const V *restrict, "
+              "const long *restrict, const double *restrict, const double *restrict")
+    for name, _ in blocks:
+        lines.append(f"static void (*const {name}s[])({params}) = "
+                     f"{{{', '.join(f'{name}{v}' for v in range(len(variants)))}}};")
+
     lines += [
         *size_functions(offs),
         "/* m candidates (gains row-major, m x NG) on the K models of P (row-major, K x NP), in K * ceil(m / W)",
         "   work units (unit u: model u / ceil(m / W), one vector of candidates), each taken by the next free",
         "   thread from the counter *next (start it at 0; every thread calls this with its own work buffer);",
-        "   s0 the initial state; wts the blocks' weight columns; J (m x K); work: toolkit_kernel_work doubles */",
-        "int toolkit_kernel(long m, long K, long *next, const double *G, const double *Pm, const double *s0, "
-        "const double *r, const double *wts, const double *wJ, double *J, double *work) {",
+        "   var[k] the block variant of model k; s0 the initial state; wts the blocks' weight columns; J (m x K);",
+        "   work: toolkit_kernel_work doubles */",
+        "int toolkit_kernel(long m, long K, long *next, const int *var, const double *G, const double *Pm, "
+        "const double *s0, const double *r, const double *wts, const double *wJ, double *J, double *work) {",
         "  V *buf = (V *) (((unsigned long) work + sizeof(V) - 1) & ~(unsigned long) (sizeof(V) - 1));",
         f"  V sa[{NS}], sb[{NS}], g[{NG}], pv[{max(1, NP)}]; V *hp[{ns}]; long dg[{max(1, len(lags))}];",
         "  long chunks = (m + W - 1) / W, units = K * chunks;",
@@ -119,6 +222,8 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict
         "    if (u >= units) break;",
         "    long k = u / chunks, c0 = (u % chunks) * W;",
         f"    const double *P = Pm + k * {NP};",
+        "    void (*const blk)(" + params + ") = blocks[var[k]];",
+        *(["    void (*const tl)(" + params + ") = tails[var[k]];"] if tail else []),
         f"    for (int i = 0; i < {NP}; ++i) pv[i] = bc(P[i]);",
         *[f"    dg[{e}] = (long) P[{p}];" for e, p in enumerate(lags)],
         f"    for (int i = 0; i < {NG}; ++i) for (int l = 0; l < W; ++l) "
@@ -128,9 +233,9 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict
         *[f"    memset(buf + {offs[m]}, 0, {Hm[m]} * sizeof(V));" for m in range(ns)],
         "    long p = 0;",
         f"    for (long b = 0; b < {nb}; ++b) {{",
-        *call("block", Lk, f"wts + b * {5 * Lk}"),
+        *call("blk", Lk, f"wts + b * {5 * Lk}"),
         "    }",
-        *(["    {", *call("tail", tail, f"wts + {nb * 5 * Lk}"), "    }"] if tail else []),
+        *(["    {", *call("tl", tail, f"wts + {nb * 5 * Lk}"), "    }"] if tail else []),
         "    for (int l = 0; l < W && c0 + l < m; ++l) {",
         *total_cost(frame, "s[{}][l]", "      "),
         "      J[(c0 + l) * K + k] = x;",
@@ -140,7 +245,8 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict
         "}",
     ]
     assert nb * Lk + tail == total
-    return "\n".join(lines) + "\n", {"block": Lk, "blocks": nb, "tail": tail, "weights": wts}
+    return "\n".join(lines) + "\n", {"block": Lk, "blocks": nb, "tail": tail, "weights": wts,
+                                     "patterns": [pattern for pattern, _ in kept]}
 
 
 class ParametricKernel(KernelLibrary):
@@ -167,8 +273,20 @@ class ParametricKernel(KernelLibrary):
 
     def __init__(self, loop, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):
         self.loop = loop
-        src, self.layout = parametric_kernel_source(loop, block)
-        super().__init__(src, "the set's cost", cache, compiler, n_args=11, longs=(0, 1))
+        src, self.layout = parametric_kernel_source(loop, block, coefficient_patterns(loop, loop.params))
+        super().__init__(src, "the set's cost", cache, compiler, n_args=12, longs=(0, 1))
+
+    def variants(self, P) -> np.ndarray:
+        """The block variant each row of ``P`` runs in: the first pattern it fits, else 0 (the general block)."""
+        P = np.asarray(P, dtype=float)
+        var = np.zeros(P.shape[0], dtype=np.intc)
+        for v, (zeros, same) in enumerate(self.layout["patterns"], 1):
+            fits = np.all(P[:, list(zeros)] == 0.0, axis=1)
+            if same:
+                a, b = (list(c) for c in zip(*same))
+                fits &= np.all(P[:, a] == P[:, b], axis=1)
+            var[(var == 0) & fits] = v
+        return var
 
     def __call__(self, G, P, r, wJ, *, workers: int = 1) -> np.ndarray:
         """``J`` of each row of ``G`` on each model of ``P``.
@@ -207,9 +325,10 @@ class ParametricKernel(KernelLibrary):
         units = K * -(-m // self.lanes)
         nt = max(1, min(int(workers), units))
         counter = np.zeros(1, dtype=np.int64)  # the next unit to take, shared by the threads
+        var = self.variants(P)
 
         def run(a, b):
-            self._fn(m, K, counter.ctypes.data, G.ctypes.data, P.ctypes.data, s0.ctypes.data, r.ctypes.data,
+            self._fn(m, K, counter.ctypes.data, var.ctypes.data, G.ctypes.data, P.ctypes.data, s0.ctypes.data, r.ctypes.data,
                      wts.ctypes.data, wJ.ctypes.data, J.ctypes.data, self._buffer().ctypes.data)
 
         # each thread takes units as it frees up: a thread slowed by other load takes fewer
