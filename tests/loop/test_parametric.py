@@ -139,11 +139,13 @@ def test_one_compile_serves_two_sets_of_one_structure(tmp_path, monkeypatch, pap
     ca_.costs(g)
     assert ca_.how == "compiled"
     Jb = cb.costs(g)
-    assert cb.how == "cached"
+    assert cb.how == "cached" and ca_.kernel() is not None  # the costs' SIMD kernel: one for both sets
     assert len(list(tmp_path.glob("*.so"))) == 1
-    # a fresh process would find it on disk: the generated C is the same
+    # CasADi's cost (the gradient's, and the fallback): a fresh process would find it on disk, the same C
     (_,), how = compile_functions([b.cost_function()], cache=tmp_path)
-    assert how == "cached" and len(list(tmp_path.glob("*.so"))) == 1
+    assert how == "compiled" and len(list(tmp_path.glob("*.so"))) == 2
+    (_,), how = compile_functions([a.cost_function()], cache=tmp_path)
+    assert how == "cached" and len(list(tmp_path.glob("*.so"))) == 2
     ref = [toolkit.Problem(q.plant, step=h, horizon=T, backend="vm").cost(g) for q in b.loops]
     np.testing.assert_allclose(Jb[0], ref, rtol=1e-12)
     # other delays (a longer window): another structure
