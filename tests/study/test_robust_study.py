@@ -1,6 +1,5 @@
 """The robust study's three phases on the runner: nominal, robust, validation (toolkit.study.robust_study)."""
 
-import json
 import subprocess
 import sys
 from pathlib import Path

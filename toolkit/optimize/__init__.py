@@ -19,8 +19,8 @@ from .genetic import ga
 from .ipopt_options import ipopt_info, linear_solvers
 from .ipopt_polish import polish
 from .stable_cost import STABILITY_MODES, StableCost
-from .refine import RefineResult, refine_robust
-from .tuning import TuneResult, tune
+from .refine import RefineResult
+from .tuning import TuneResult, refine_robust, tune
 
 #: Every optimizer by name: the paper's three (``PAPER_ALGORITHMS``), then the baselines.
 OPTIMIZERS = {"ga": ga, "es": es, "ca": ca, "de": de, "cmaes": cmaes}

@@ -2,7 +2,7 @@
 
 A controller tuned for the worst case over a finite set of models (16 random corners of a box, say)
 is robust on those models, not on the box: a model between them, or towards a corner the set does
-not hold, can cost more, or be unstable. :func:`refine_robust` closes that gap the way MATLAB's
+not hold, can cost more, or be unstable. :func:`toolkit.refine_robust` closes that gap the way MATLAB's
 ``systune`` does with model arrays: after the tuning it draws a *search sample* of the same box,
 evaluates the controller on it, adds the worst search models to the tuning set and retunes from the
 current controller, for a few rounds, until the search finds nothing worse than the set's own worst
@@ -48,7 +48,7 @@ import time
 import numpy as np
 from scipy.optimize import OptimizeResult
 
-__all__ = ["refine_robust", "RefineResult", "search_seed", "REFINE_ROUNDS", "SEARCH_MODELS", "REFINE_ADD",
+__all__ = ["refine_rounds", "RefineResult", "search_seed", "REFINE_ROUNDS", "SEARCH_MODELS", "REFINE_ADD",
            "REFINE_TOL", "SEARCH_SAMPLES"]
 
 #: Default number of retunes.
@@ -64,7 +64,7 @@ SEARCH_SAMPLES = ("lhs", "corners")
 
 
 class RefineResult(OptimizeResult):
-    """Result of :func:`refine_robust`.
+    """Result of :func:`toolkit.refine_robust`.
 
     Attributes
     ----------
@@ -173,65 +173,18 @@ def _worse(J, ok, worst, tol) -> list[int]:
     return bad + worse
 
 
-def _default_retune(method, budget, seed, polish, stability, polish_options, workers):
-    from .tuning import tune
-
-    def retune(rp, x):
-        res = tune(rp, method, budget=budget, seed=seed, polish=polish, stability=stability,
-                   polish_options=polish_options, workers=workers, x0=x)
-        return res.x, {"method": method, "J_ea": float(res.fun_ea), "J": float(res.fun), "nfev": int(res.nfev),
-                       "polish": None if res.polish is None else str(res.polish.status)}
-    return retune
-
-
-def refine_robust(problem, x, *, rounds: int = REFINE_ROUNDS, n_search: int = SEARCH_MODELS,
+def refine_rounds(problem, x, retune, *, rounds: int = REFINE_ROUNDS, n_search: int = SEARCH_MODELS,
                   add: int = REFINE_ADD, tol: float = REFINE_TOL, search: str = "lhs",
-                  stability: str = "require", retune=None, method: str = "cmaes", budget: int | None = None,
-                  seed=0, polish: bool = True, polish_options: dict | None = None,
-                  workers: int | None = None) -> RefineResult:
-    """Refine a robust controller's tuning set from its own worst models (module notes).
+                  stability: str = "require") -> RefineResult:
+    """The rounds of :func:`toolkit.refine_robust` with a given ``retune(refined_problem, x) -> (gains, info)``.
 
-    Parameters
-    ----------
-    problem : RobustProblem
-        The tuning set's problem (a box: corners or a Latin-hypercube sample); ``x`` was tuned on it.
-    x : array_like, shape (3n,)
-        The controller to refine, e.g. ``tune(problem, ...).x``.
-    rounds : int
-        Most retunes (0: search once and report, change nothing).
-    n_search : int
-        Models drawn per search sample (before the non-stabilizable ones are left out).
-    add : int
-        Most models added per round (module notes, "One round").
-    tol : float
-        Relative tolerance of "worse than the set's worst J".
-    search : {"lhs", "corners"}
-        How a search sample draws from the box.
-    stability : {"require", "settle", "ignore"}
-        The verdict on every model (``"settle"``: every mode decays within the horizon; ``"ignore"``:
-        plain stability is still reported, and unstable search models still added) and the default
-        retune's stability mode (:func:`toolkit.tune`).
-    retune : callable, optional
-        ``retune(refined_problem, x) -> (gains, info)`` with ``info`` a JSON-ready dict; default
-        :func:`toolkit.tune` ``(refined_problem, method, budget=budget, seed=seed, polish=polish,
-        stability=stability, polish_options=polish_options, workers=workers, x0=x)``.
-    method, budget, seed, polish, polish_options, workers
-        Of the default retune (the same in every round: same seed, same result).
-
-    Returns
-    -------
-    RefineResult
-
-    Raises
-    ------
-    ValueError
-        Not a RobustProblem, a set given as a list (no box to search), bad gains or a bad argument.
+    :func:`toolkit.refine_robust` (in :mod:`toolkit.optimize.tuning`, since its default retune is
+    :func:`toolkit.tune`, which in turn calls it for ``tune(..., refine=)``) checks the arguments the
+    same way and documents them; this is the algorithm of the module notes.
     """
     t0 = time.perf_counter()
     x = _check(problem, x, rounds, n_search, add, tol, search, stability)
     decay = 1.0 / problem.horizon if stability == "settle" else 0.0
-    if retune is None:
-        retune = _default_retune(method, budget, seed, polish, stability, polish_options, workers)
     rp, log, converged, failed = problem, [], False, False
     base_seed = problem.models.seed
     for r in range(rounds + 1):

@@ -9,7 +9,9 @@ import time
 import numpy as np
 from scipy.optimize import OptimizeResult
 
-__all__ = ["TuneResult", "tune"]
+from .refine import REFINE_ADD, REFINE_ROUNDS, REFINE_TOL, SEARCH_MODELS, RefineResult, refine_rounds
+
+__all__ = ["TuneResult", "tune", "refine_robust"]
 
 
 class TuneResult(OptimizeResult):
@@ -258,7 +260,6 @@ def _check_refine(problem, refine) -> dict | None:
     """``refine`` of :func:`tune` as :func:`toolkit.refine_robust`'s keywords, or None (ValueError)."""
     import inspect
 
-    from .refine import refine_robust
     if refine is None or (isinstance(refine, (int, np.integer)) and not isinstance(refine, bool) and refine == 0):
         return None
     if getattr(problem, "models", None) is None:
@@ -286,7 +287,6 @@ def _check_refine(problem, refine) -> dict | None:
 def _refine(problem, out, opts, **tune_kw) -> None:
     """Refine ``out``'s controller (:func:`toolkit.refine_robust`) and put the refined one in ``out``."""
     from ..loop.stability import is_stable
-    from .refine import refine_robust
     rr = refine_robust(problem, out.x, **opts, **tune_kw)
     rp = rr.problem
     Jk = rp.model_costs(rr.x)
@@ -318,3 +318,61 @@ def _check_start(problem, optimizer, method: str, x0):
         i = int(out[0])
         raise ValueError(f"x0 is outside the box: gain {i + 1} is {g[i]:g}, bounds [{lo[i]:g}, {hi[i]:g}]")
     return g
+
+
+def refine_robust(problem, x, *, rounds: int = REFINE_ROUNDS, n_search: int = SEARCH_MODELS,
+                  add: int = REFINE_ADD, tol: float = REFINE_TOL, search: str = "lhs",
+                  stability: str = "require", retune=None, method: str = "cmaes", budget: int | None = None,
+                  seed=0, polish: bool = True, polish_options: dict | None = None,
+                  workers: int | None = None) -> RefineResult:
+    """Refine a robust controller's tuning set from its own worst models (module notes).
+
+    Parameters
+    ----------
+    problem : RobustProblem
+        The tuning set's problem (a box: corners or a Latin-hypercube sample); ``x`` was tuned on it.
+    x : array_like, shape (3n,)
+        The controller to refine, e.g. ``tune(problem, ...).x``.
+    rounds : int
+        Most retunes (0: search once and report, change nothing).
+    n_search : int
+        Models drawn per search sample (before the non-stabilizable ones are left out).
+    add : int
+        Most models added per round (module notes, "One round").
+    tol : float
+        Relative tolerance of "worse than the set's worst J".
+    search : {"lhs", "corners"}
+        How a search sample draws from the box.
+    stability : {"require", "settle", "ignore"}
+        The verdict on every model (``"settle"``: every mode decays within the horizon; ``"ignore"``:
+        plain stability is still reported, and unstable search models still added) and the default
+        retune's stability mode (:func:`toolkit.tune`).
+    retune : callable, optional
+        ``retune(refined_problem, x) -> (gains, info)`` with ``info`` a JSON-ready dict; default
+        :func:`toolkit.tune` ``(refined_problem, method, budget=budget, seed=seed, polish=polish,
+        stability=stability, polish_options=polish_options, workers=workers, x0=x)``.
+    method, budget, seed, polish, polish_options, workers
+        Of the default retune (the same in every round: same seed, same result).
+
+    Returns
+    -------
+    RefineResult
+
+    Raises
+    ------
+    ValueError
+        Not a RobustProblem, a set given as a list (no box to search), bad gains or a bad argument.
+    """
+    if retune is None:
+        retune = _default_retune(method, budget, seed, polish, stability, polish_options, workers)
+    return refine_rounds(problem, x, retune, rounds=rounds, n_search=n_search, add=add, tol=tol, search=search,
+                         stability=stability)
+
+
+def _default_retune(method, budget, seed, polish, stability, polish_options, workers):
+    def retune(rp, x):
+        res = tune(rp, method, budget=budget, seed=seed, polish=polish, stability=stability,
+                   polish_options=polish_options, workers=workers, x0=x)
+        return res.x, {"method": method, "J_ea": float(res.fun_ea), "J": float(res.fun), "nfev": int(res.nfev),
+                       "polish": None if res.polish is None else str(res.polish.status)}
+    return retune
