@@ -250,7 +250,7 @@ def _robust_optimize(rp, x0, budget, seed, decay, polish_options, sigma0=SIGMA0)
 
 def _refine(rp, x, refine, seed, guard, polish_options):
     """:func:`toolkit.refine_robust` of ``x`` on ``rp`` with the study's retune (CMA-ES, then the polish)."""
-    from ..optimize.refine import refine_robust
+    from ..optimize.tuning import refine_robust
     decay = 1.0 / rp.horizon if guard == "settle" else 0.0
 
     def retune(problem, g):
