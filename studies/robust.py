@@ -5,7 +5,8 @@ For every plant, (a) the nominal optimum (the best polished stable run of the pa
 n x n study's records at the same step, else a fresh CA tune with the Ipopt polish),
 (b) a robust controller (worst case over the nominal plant and 16 models of a Latin-hypercube
 sample of the +-20 % box of every gain and delay, ``--tuning-sample corners``: random corners;
-CMA-ES from the nominal optimum on the cost guarded by stability on every model, the polish,
+CMA-ES from the nominal optimum on the cost guarded by stability on every model and on 16 random
+corners of the box outside the cost (``--guard-models``), the polish,
 then the set refined from the controller's own worst models in up to ``--refine-rounds`` rounds:
 a search sample of the box seeded from the tuning seed, its worst and unstable models added, a
 retune from the current controller; where no controller is stable on every stabilizable tuning
@@ -50,6 +51,14 @@ QUICK = {"plants": ["WB"], "budget": 2000, "robust_budget": 300, "tuning_models"
          "refine": {"rounds": 1, "n_search": 8, "add": 2, "budget": 100, "sigma0": 0.1}}
 
 
+def _guard_spec(text: str):
+    """``--guard-models``: ``none``, or as ``tune --guard-models`` (``corners``, ``corners:N``, ``lhs:N``)."""
+    from toolkit.cli.args import guard_models_spec
+    if text.strip() == "none":
+        return "none"
+    return guard_models_spec(text)
+
+
 def parser() -> argparse.ArgumentParser:
     from toolkit import DEFAULT_BUDGET, plant_names
     from toolkit.study.robust_study import BAND_MODELS, ROBUST_BUDGET, TUNING_MODELS, VALIDATION_MODELS
@@ -80,6 +89,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--tuning-sample", choices=["lhs", "corners"], default=None,
                     help="how the initial tuning set draws its models from the box (default lhs, as the "
                          "validation; corners: random corners)")
+    ap.add_argument("--guard-models", type=_guard_spec, default=None, metavar="SPEC",
+                    help="models of the box whose stability the robust tuning also requires, outside its cost: "
+                         "corners:N, lhs:N or none (default corners:16; corners:N of the tuning models with "
+                         "--quick)")
     ap.add_argument("--refine-rounds", type=rounds_int, default=None, metavar="N",
                     help="most retunes of the tuning set's refinement from the controller's worst models "
                          "(default 3, 1 with --quick; 0: no refinement)")
@@ -123,8 +136,9 @@ def main(argv=None) -> int:
         return _report(full if (full / "robust.json").is_file() else quick, args.report_dir)
     from toolkit import DEFAULT_BUDGET, default_step, load_plant
     from toolkit.study import Runner, versions, write_study_meta
-    from toolkit.study.robust_study import (BAND_MODELS, PERTURB, REFINE, ROBUST_BUDGET, SIZES, TUNING_MODELS,
-                                            TUNING_SAMPLE, VALIDATION_MODELS, run_robust_study, study_seeds)
+    from toolkit.study.robust_study import (BAND_MODELS, GUARD_MODELS, PERTURB, REFINE, ROBUST_BUDGET, SIZES,
+                                            TUNING_MODELS, TUNING_SAMPLE, VALIDATION_MODELS, run_robust_study,
+                                            study_seeds)
     q = args.quick
     plants = args.plants or (QUICK["plants"] if q else list(DEFAULT_PLANTS))
     for p in plants:
@@ -143,6 +157,12 @@ def main(argv=None) -> int:
     if args.refine_rounds is not None:
         refine["rounds"] = args.refine_rounds
     refine = refine if refine["rounds"] else None
+    if args.guard_models is None:
+        guard_models = dict(GUARD_MODELS, n=tuning_models) if q else dict(GUARD_MODELS)
+    elif args.guard_models == "none":
+        guard_models = None
+    else:
+        guard_models = {"sample": args.guard_models[0], "n": args.guard_models[1]}
     steps = {p: float(STUDY_STEPS.get(p, default_step(load_plant(p)))) for p in plants}
     if args.nominal_results is not None:
         nominal_results = [str(d) for d in args.nominal_results]
@@ -154,8 +174,10 @@ def main(argv=None) -> int:
         ref = "no refinement" if refine is None else (
             f"refined in up to {refine['rounds']} rounds of {refine['n_search']} search models "
             f"(+{refine['add']} each, retune budget {refine['budget']})")
+        guard = "" if guard_models is None else (
+            f", stable also on {guard_models['n'] or 'all'} {guard_models['sample']} models outside the cost")
         print(f"robust study: plants {','.join(plants)}, sizes {'/'.join(f'+-{100 * s:g} %' for s in SIZES)} "
-              f"on {','.join(PERTURB)}, {tuning_models} tuning {how} + the nominal plant, {ref}, "
+              f"on {','.join(PERTURB)}, {tuning_models} tuning {how} + the nominal plant{guard}, {ref}, "
               f"{validation_models} held-out models, CMA-ES budget {robust_budget}, seed {args.seed}, "
               f"{jobs} jobs; results in {out}", flush=True)
         for p in plants:
@@ -190,7 +212,8 @@ def main(argv=None) -> int:
                                  budget=budget, robust_budget=robust_budget, tuning_models=tuning_models,
                                  validation_models=validation_models, band_models=band_models,
                                  polish_options=polish_options, settle=not args.stable_only,
-                                 tuning_sample=tuning_sample, refine=refine, fresh=args.fresh, progress=progress)
+                                 tuning_sample=tuning_sample, guard_models=guard_models, refine=refine,
+                                 fresh=args.fresh, progress=progress)
 
         rc, wall, state = run_with_progress(None, study, line=line)
         if rc:
@@ -199,7 +222,7 @@ def main(argv=None) -> int:
                 "perturb": list(PERTURB), "budget": budget, "robust_budget": robust_budget,
                 "tuning_models": tuning_models, "validation_models": validation_models, "band_models": band_models,
                 "polish_options": polish_options, "settle": not args.stable_only,
-                "tuning_sample": tuning_sample, "refine": refine,
+                "tuning_sample": tuning_sample, "guard_models": guard_models, "refine": refine,
                 "nominal_results": nominal_results, "quick": bool(q),
                 "seeds": {p: study_seeds(args.seed, p) for p in plants}, "jobs": jobs, "wall_time": wall,
                 "computed_units": state["computed"],
@@ -208,7 +231,7 @@ def main(argv=None) -> int:
         write_study_meta(out / "robust.json", meta, ("plants", "steps", "seed0", "sizes", "perturb", "budget",
                                                      "robust_budget", "tuning_models", "validation_models",
                                                      "band_models", "polish_options", "settle", "tuning_sample",
-                                                     "refine"), state["computed"])
+                                                     "guard_models", "refine"), state["computed"])
         if not args.no_report:
             return _report(out, args.report_dir)
         return 0

@@ -211,3 +211,7 @@ def test_robust_argument_checks():
                      ("WB,,VL", "empty plant file name"), ("nope.toml", "nope.toml")):
         with pytest.raises(argparse.ArgumentTypeError, match=msg):
             models_spec(bad)
+    from toolkit.cli.args import guard_models_spec
+    assert guard_models_spec("corners:8") == ("corners", 8)
+    with pytest.raises(argparse.ArgumentTypeError, match="--guard-models draws from the box"):
+        guard_models_spec("WB,VL")

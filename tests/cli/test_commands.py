@@ -384,6 +384,24 @@ def test_tune_robust_json(capsys):
     assert err.strip().splitlines()[0].startswith(f"note: tuning over {r['models']} models")
 
 
+def test_tune_robust_guard_models(capsys):
+    argv = ["tune", "--plant", "WB", "--algorithm", "ga", "--budget", "40", "--robust", "0.2", "--models", "lhs:2",
+            "--guard-models", "corners:3", "--model-seed", "1", "--backend", "vm"]
+    rc = main(argv + ["--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    r = json.loads(out)
+    assert r["model_set"]["kind"] == "lhs" and r["guard_model_set"]["kind"] == "corners"
+    assert r["guard_model_set"]["size"] + r["guard_model_set"]["excluded"] == 4 and r["guard_model_set"]["seed"] == 1
+    assert main(argv) == 0
+    assert "stable also on: " in capsys.readouterr().out
+    for bad, needle in ((["--guard-models", "corners:3"], "--guard-models needs --robust R"),
+                        (["--robust", "0.2", "--guard-models", "WB"], "--guard-models draws from the box")):
+        rc = main(["tune", "--plant", "WB", "--algorithm", "ga", "--budget", "40"] + bad)
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and err.count("\n") == 1, err
+
+
 def test_tune_robust_refine_json_and_text(capsys):
     argv = ["tune", "--plant", "WB", "--algorithm", "cmaes", "--budget", "30", "--robust", "0.2", "--step", "0.05",
             "--models", "corners:2", "--model-seed", "3", "--x0", "0.31202,0.0465099,0.397351,-0.175697,-0.0136746,"

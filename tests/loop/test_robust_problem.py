@@ -103,3 +103,22 @@ def test_one_library_for_the_set_and_its_cost_function(rp, wb_set):
     assert mixed.evaluator.startswith("per-model: element (1,1) has order 2")
     np.testing.assert_allclose(mixed.model_costs(X_WB), [Problem(p, step=mixed.step, backend="vm").cost(X_WB)
                                                           for p in (wb, two)], rtol=1e-12)
+
+
+def test_guard_models_enter_stability_not_the_cost():
+    # the paper's WB gains are stable on the nominal plant and unstable on some +-20 % corners
+    nominal_only = ModelSet.from_plants("WB", [])
+    corners = ModelSet.box("WB", 0.2, sample="corners", n=16, seed=1)
+    rp = RobustProblem(nominal_only, backend="vm", guard_models=corners)
+    assert rp.K == 1 and len(rp.guard_loops) == len(corners) - 1
+    assert rp.cost(X_WB) == pytest.approx(14.64, rel=2e-3)        # the cost: the nominal plant alone
+    assert is_stable(RobustProblem(nominal_only, backend="vm"), X_WB)
+    assert not is_stable(rp, X_WB)                                  # the guard: the corners as well
+    assert f"guard_models=ModelSet('WB', {len(corners)} models" in repr(rp)
+    # the refinement's sets keep the guard models
+    from toolkit.optimize.refine import _like
+    assert _like(rp, corners).guard_models is corners and _like(rp, corners, guard=False).guard_models is None
+    with pytest.raises(ValueError, match="guard_models must be a ModelSet or None"):
+        RobustProblem(nominal_only, guard_models=[corners])
+    with pytest.raises(ValueError, match="same nominal plant and pairing"):
+        RobustProblem(nominal_only, guard_models=ModelSet.box("VL", 0.2, sample="corners", n=2))

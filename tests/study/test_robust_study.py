@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 #: The polished optimum of WB (README), stored as a tuning study's record would hold it.
 WB_OPT = [0.269159, 0.0018056, 0.254824, -0.258006, -0.0119598, -0.549329]
 TINY = dict(robust_budget=40, sizes=(0.2, 0.1), tuning_models=2, validation_models=4, band_models=2,
-            backend="vm", refine={"rounds": 1, "n_search": 4, "add": 2, "budget": 20, "sigma0": 0.1})
+            backend="vm", guard_models=None, refine={"rounds": 1, "n_search": 4, "add": 2, "budget": 20, "sigma0": 0.1})
 
 
 def _tuning_records(root: Path) -> Path:
@@ -68,6 +68,7 @@ def test_robust_sizes_tried_largest_first(study):
     assert rob["size"] == (sizes[-1] if ok[-1] else None) and rob["stable_on_all"] is ok[-1]
     first = rob["attempts"][0]
     assert first["set"]["size"] - len(first["set"].get("added", ())) + first["set"]["excluded"] == 3
+    assert "guard_set" not in first and rob["guard_set"] is None
     # both controllers validated on the kept size's box (the smallest tried when none was kept)
     size = rob["size"] or 0.1
     for c in ("nominal", "robust"):
@@ -96,6 +97,24 @@ def test_refinement_recorded_and_its_seeds_kept_out_of_the_validation(study):
     for c in ("nominal", "robust"):
         v = recs[f"validation-{c}"]
         assert v["key"]["tuning_seeds"] == rob["seeds"] and v["validation"]["seed"] not in rob["seeds"]
+
+
+def test_guard_models_outside_the_cost():
+    from toolkit import ModelSet, RobustProblem, load_plant
+    from toolkit.study.robust_study import robust_unit
+    spec = dict(unit="robust", plant="WB", step=0.05, x0=WB_OPT, sizes=[0.05], perturb=["gain", "delay"],
+                tuning_models=2, tuning_seed=11, seed=5, budget=20, guards=["stable"], polish_options={"max_iter": 3},
+                tuning_sample="lhs", refine=None, backend="vm", guard_models={"sample": "corners", "n": 3})
+    rec = robust_unit(spec)
+    att = rec["attempts"][0]
+    g = rec["guard_set"]
+    assert g == att["guard_set"] and g["kind"] == "corners" and g["seed"] == 11 and g["size"] + g["excluded"] == 4
+    assert len(att["J_models"]) == att["set"]["size"] == 3          # the cost: the nominal and the 2 LHS models
+    # the record's verdict is stability on the LHS models and on the guard's corners
+    wb = load_plant("WB")
+    rp = RobustProblem(ModelSet.box(wb, 0.05, sample="lhs", n=2, seed=11), backend="vm",
+                       guard_models=ModelSet.box(wb, 0.05, sample="corners", n=3, seed=11))
+    assert rec["stable_on_all"] is rp.stable_on_all(rec["gains"]) is True
 
 
 def test_validation_records(study):

@@ -29,7 +29,7 @@ __all__ = ["Parser", "names", "positive_int", "nonneg_int", "seed_int", "budget_
            "CLI_SPELLING", "first_line", "clock", "raise_interrupt", "run_with_progress", "unit_line", "phase_line",
            "add_stability_flags", "stability_mode", "add_polish_flags", "polish_options",
            "add_cluster_flags", "study_executor", "worker_note", "fraction", "perturb_kinds", "models_spec",
-           "add_robust_flags", "robust_requested", "model_set", "add_refine_flags", "refine_options", "rounds_int", "refine_rounds"]
+           "add_robust_flags", "robust_requested", "model_set", "guard_models_spec", "guard_model_set", "add_refine_flags", "refine_options", "rounds_int", "refine_rounds"]
 
 #: Largest accepted seed (numpy's seeds are unbounded; 2**64 - 1 keeps every record an unsigned 64-bit int).
 MAX_SEED = 2**64 - 1
@@ -457,6 +457,14 @@ def models_spec(text: str) -> tuple:
     return ("list", [plant_arg(t) for t in items])
 
 
+def guard_models_spec(text: str) -> tuple:
+    """``--guard-models``: ``corners``, ``corners:N`` or ``lhs:N`` (as :func:`models_spec`, no files)."""
+    spec = models_spec(text)
+    if spec[0] == "list":
+        raise argparse.ArgumentTypeError("--guard-models draws from the box: corners, corners:N or lhs:N")
+    return spec
+
+
 #: The robust options' defaults (the tuning set of :func:`model_set`).
 ROBUST_DEFAULTS = {"perturb": ["gain", "delay"], "models": ("corners", 16), "model_seed": 0}
 
@@ -474,22 +482,27 @@ def add_robust_flags(parser: argparse.ArgumentParser, seed_flag: str = "--model-
                              "default corners:16")
     parser.add_argument(seed_flag, type=seed_int, dest="model_seed", metavar="S",
                         help="seed of the models drawn from the box (default 0)")
+    parser.add_argument("--guard-models", type=guard_models_spec, metavar="SPEC",
+                        help="with --robust: models of the box whose stability the tuning also requires, "
+                             "outside the cost: corners, corners:N or lhs:N, drawn with the set's seed "
+                             "(e.g. --models lhs:16 --guard-models corners:16)")
 
 
 def robust_requested(args, flag: str = "--model-seed") -> bool:
     """Whether the robust flags ask for a set of models; a one-line ``argparse.ArgumentTypeError`` for
     flags that need ``--robust`` (or a file list) and are given without, or that contradict it."""
     listed = args.models is not None and args.models[0] == "list"
+    guard = getattr(args, "guard_models", None) is not None
     if listed:
         for name, given in (("--robust", args.robust is not None), ("--perturb", args.perturb is not None),
-                            (flag, args.model_seed is not None)):
+                            (flag, args.model_seed is not None), ("--guard-models", guard)):
             if given:
                 raise argparse.ArgumentTypeError(f"{name} sizes or draws a box of models; --models FILE,... "
                                                  "gives the models themselves")
         return True
     if args.robust is None:
         for name, given in (("--perturb", args.perturb is not None), ("--models", args.models is not None),
-                            (flag, args.model_seed is not None)):
+                            (flag, args.model_seed is not None), ("--guard-models", guard)):
             if given:
                 raise argparse.ArgumentTypeError(f"{name} needs --robust R (or --models FILE,...)")
         return False
@@ -511,6 +524,20 @@ def model_set(args, plant):
     perturb = args.perturb or ROBUST_DEFAULTS["perturb"]
     seed = ROBUST_DEFAULTS["model_seed"] if args.model_seed is None else args.model_seed
     return ModelSet.box(plant, args.robust, perturb, sample=kind, n=what, seed=seed)
+
+
+def guard_model_set(args, plant):
+    """The guard models of ``--guard-models`` (:class:`toolkit.RobustProblem`'s ``guard_models``), or None.
+
+    Drawn from the same box as :func:`model_set` (``args.robust``, ``args.perturb``) with the same seed.
+    """
+    from .. import ModelSet
+    if getattr(args, "guard_models", None) is None:
+        return None
+    kind, n = args.guard_models
+    perturb = args.perturb or ROBUST_DEFAULTS["perturb"]
+    seed = ROBUST_DEFAULTS["model_seed"] if args.model_seed is None else args.model_seed
+    return ModelSet.box(plant, args.robust, perturb, sample=kind, n=n, seed=seed)
 
 
 #: Most retunes ``--refine`` takes.

@@ -186,10 +186,11 @@ def cmd_tune(args):
 def _robust_problem(args):
     """The :class:`toolkit.RobustProblem` of ``tune --robust`` / ``--models FILE,...``."""
     from .. import RobustProblem
-    from .args import model_set
+    from .args import guard_model_set, model_set
     kw = {} if args.weights is None else {"weights": args.weights}
     return RobustProblem(model_set(args, args.plant), step=args.step, horizon=args.horizon, backend=args.backend,
-                         setpoints=args.setpoints, aggregate=args.aggregate or "max", **kw)
+                         setpoints=args.setpoints, aggregate=args.aggregate or "max",
+                         guard_models=guard_model_set(args, args.plant), **kw)
 
 
 def tune_payload(problem, res) -> dict:
@@ -216,6 +217,8 @@ def tune_payload(problem, res) -> dict:
         out.update(models=res.models, excluded=res.excluded, worst_model=res.worst_model,
                    worst_model_label=res.worst_model_label, worst_J=res.worst_J, aggregate=res.aggregate,
                    J_nominal=res.fun_nominal, model_J=res.model_J.tolist(), model_set=final.models.describe())
+        if problem.guard_models is not None:
+            out["guard_model_set"] = problem.guard_models.describe()
         if rr is not None:
             out["refine"] = refine_payload(rr)
         if pol is not None and pol.get("active") is not None:
@@ -253,6 +256,10 @@ def format_tune(r: dict) -> str:
             + ("" if ms["seed"] is None else f", seed {ms['seed']}"))
         lines.append(f"  models: {r['models']} ({how}; the nominal included, {r['excluded']} left out as not "
                      "stabilizable)")
+        if "guard_model_set" in r:
+            gs = r["guard_model_set"]
+            lines.append(f"  stable also on: {gs['size'] - 1} {gs['kind']} models of the box (not in the cost; "
+                         f"{gs['excluded']} left out as not stabilizable)")
     if "nominal_J" in r:
         lines.append(f"  started from the nominal tuning: J = {r['nominal_J']:.8g} at {fmt(r['nominal_gains'])}"
                      f"; there {J} = {r['J_x0']:.8g}")

@@ -65,6 +65,12 @@ class RobustProblem:
         As :class:`toolkit.Problem`'s.
     workers : int, optional
         Threads for :meth:`cost_batch`; default the number of CPUs.
+    guard_models : ModelSet, optional
+        Models whose stability :meth:`stable_on_all` also requires, outside the cost (around the same
+        nominal plant and pairing; its nominal is not checked twice). Stability is usually lost first at
+        the box's corners, while the cost is better taken over its interior, which a validation
+        sample draws: ``ModelSet.box(..., sample="corners", n=16)`` here beside a Latin-hypercube
+        ``models``.
 
     Attributes
     ----------
@@ -75,20 +81,29 @@ class RobustProblem:
         Number of models.
     loops : tuple of SampledLoop
         Each model's sampled loop (the stability verdicts use them).
+    guard_models : ModelSet or None
+    guard_loops : tuple of SampledLoop
+        The sampled loops of ``guard_models`` but its nominal (empty without one).
     evaluator : str
         ``"parametric"`` (one library for the set) or ``"per-model: <why>"``.
 
     Raises
     ------
     ValueError
-        A bad aggregate or any argument :class:`toolkit.Problem` refuses.
+        A bad aggregate, guard models around another nominal plant or pairing, or any argument
+        :class:`toolkit.Problem` refuses.
     """
 
     def __init__(self, models: ModelSet, step: float | None = None, horizon: float | None = None,
                  weights=(1.0, 1.0), setpoints=None, aggregate: str = "max", derivative_filter: float = 0.0,
-                 backend: str = "auto", workers: int | None = None):
+                 backend: str = "auto", workers: int | None = None, guard_models: ModelSet | None = None):
         if not isinstance(models, ModelSet):
             raise ValueError(f"models must be a ModelSet, got {type(models).__name__}")
+        if guard_models is not None:
+            if not isinstance(guard_models, ModelSet):
+                raise ValueError(f"guard_models must be a ModelSet or None, got {type(guard_models).__name__}")
+            if guard_models.nominal != models.nominal or guard_models.pairing != models.pairing:
+                raise ValueError("guard_models must be around the same nominal plant and pairing as models")
         if aggregate not in AGGREGATES:
             raise ValueError(f"aggregate must be one of {', '.join(AGGREGATES)}, got {aggregate!r}")
         self.models = models
@@ -100,6 +115,10 @@ class RobustProblem:
         self.loops = (nom.loop,) + tuple(
             SampledLoop(p.paired(models.pairing), nom.step, nom.horizon, nom.loop.derivative_filter)
             for p in models.plants[1:])
+        self.guard_models = guard_models
+        self.guard_loops = () if guard_models is None else tuple(
+            SampledLoop(p.paired(models.pairing), nom.step, nom.horizon, nom.loop.derivative_filter)
+            for p in guard_models.plants[1:])
         try:
             self._set_loop = ParametricLoop(self.loops)
             self.evaluator = "parametric"
@@ -112,7 +131,7 @@ class RobustProblem:
     def _reset(self):
         self._problems = None
         self._set_cost = None
-        self._order = list(range(self.K))
+        self._order = list(range(self.K + len(self.guard_loops)))
 
     def __getstate__(self):
         d = self.__dict__.copy()
@@ -183,8 +202,9 @@ class RobustProblem:
         return self.nominal.how
 
     def __repr__(self):
+        guard = "" if self.guard_models is None else f", guard_models={self.guard_models!r}"
         return (f"RobustProblem({self.models!r}, aggregate={self.aggregate!r}, step={self.step:g}, "
-                f"horizon={self.horizon:g})")
+                f"horizon={self.horizon:g}{guard})")
 
     def check_gains(self, gains) -> np.ndarray:
         """Gains as a float vector of length ``3n``, or a ValueError naming the problem."""
@@ -310,7 +330,8 @@ class RobustProblem:
 
     # ------------------------------------------------------------------ stability on every model
     def stable_on_all(self, gains, decay: float = 0.0) -> bool:
-        """Whether ``gains`` stabilize every model (each verdict as :func:`toolkit.is_stable`).
+        """Whether ``gains`` stabilize every model and every guard model (each verdict as
+        :func:`toolkit.is_stable`).
 
         Models are visited last-failure first (a model that rejected an earlier
         point is asked first next time), so a rejection usually costs one
@@ -318,8 +339,9 @@ class RobustProblem:
         run stays reproducible.
         """
         from .stability import is_stable
+        loops = self.loops + self.guard_loops
         for pos, k in enumerate(self._order):
-            if not is_stable(self.loops[k], gains, decay):
+            if not is_stable(loops[k], gains, decay):
                 if pos:
                     self._order.insert(0, self._order.pop(pos))
                 return False

@@ -124,13 +124,15 @@ def search_seed(seed: int, round_: int) -> int:
     return int(ss.generate_state(1, np.uint64)[0] % np.uint64(2 ** 63))
 
 
-def _like(problem, models):
-    """A RobustProblem of ``models`` with ``problem``'s step, horizon, weights, set-points, aggregate, filter."""
+def _like(problem, models, guard: bool = True):
+    """A RobustProblem of ``models`` with ``problem``'s step, horizon, weights, set-points, aggregate, filter
+    and (``guard``) guard models."""
     from ..loop.robust_problem import RobustProblem
     nom = problem.nominal
     return RobustProblem(models, step=nom.step, horizon=nom.horizon, weights=tuple(nom.weights),
                          setpoints=nom.setpoints, aggregate=problem.aggregate,
-                         derivative_filter=nom.loop.derivative_filter, backend=nom.backend, workers=nom.workers)
+                         derivative_filter=nom.loop.derivative_filter, backend=nom.backend, workers=nom.workers,
+                         guard_models=problem.guard_models if guard else None)
 
 
 def _check(problem, x, rounds, n_search, add, tol, search, stability):
@@ -158,7 +160,7 @@ def _search(problem, x, kind, n, seed, decay):
     from ..plants.model_set import ModelSet
     ms = problem.models
     search = ModelSet.box(ms.nominal, ms.sizes, list(ms.sizes), sample=kind, n=n, seed=seed, pairing=ms.pairing)
-    sp = _like(problem, search)
+    sp = _like(problem, search, guard=False)
     J = sp.model_costs(x)[1:] if len(search) > 1 else np.zeros(0)
     ok = np.array([bool(is_stable(loop, x, decay)) for loop in sp.loops[1:]], dtype=bool)
     return search, np.asarray(J, dtype=float), ok & np.isfinite(J)

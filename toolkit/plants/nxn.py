@@ -26,7 +26,6 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy import signal
 
 from .registry import register
 from .model import Element, Plant
@@ -66,6 +65,7 @@ def settling_time(element: Element, band: float = 0.02) -> float:
         return element.delay
     t_end = 15.0 * float(np.sum(1.0 / np.abs(poles.real)))
     t = np.linspace(0.0, t_end, 20001)
+    from scipy import signal  # here, not at import: scipy.signal alone takes about a second to import
     _, y = signal.step((np.multiply(element.gain, element.num), element.den), T=t)
     final = element.dcgain
     outside = np.flatnonzero(np.abs(y - final) > band * abs(final))

@@ -51,7 +51,7 @@ from .store import decode, encode
 from .tuning_study import load_results, unit_seed, versions
 
 __all__ = ["SCHEMA", "SIZES", "PERTURB", "SETTLE", "TUNING_MODELS", "VALIDATION_MODELS", "BAND_MODELS",
-           "ROBUST_BUDGET", "SIGMA0", "TUNING_SAMPLE", "REFINE", "NXN_POLISH", "study_seeds", "nominal_unit", "robust_unit", "validation_unit",
+           "ROBUST_BUDGET", "SIGMA0", "TUNING_SAMPLE", "GUARD_MODELS", "REFINE", "NXN_POLISH", "study_seeds", "nominal_unit", "robust_unit", "validation_unit",
            "unit_key", "unit_file", "run_robust_study", "load_robust_records"]
 
 #: Layout version of this study's files.
@@ -78,6 +78,12 @@ SIGMA0 = 0.3
 #: (README, "Validation and the robust study": the worst case over random corners is not the worst case
 #: over the box's interior, which the validation samples).
 TUNING_SAMPLE = "lhs"
+#: Models of the box whose stability the robust tuning also requires, outside its cost
+#: (:class:`toolkit.RobustProblem`'s ``guard_models``): ``sample`` and ``n`` of :meth:`toolkit.ModelSet.box`,
+#: drawn with the tuning seed. Stability is lost first at the box's corners, while the worst case over
+#: corners is not the worst case over the interior the validation samples (README, "Validation and the
+#: robust study"): the cost takes the Latin-hypercube set, the guard its corners as well.
+GUARD_MODELS = {"sample": "corners", "n": 16}
 #: The refinement of the tuning set (:func:`toolkit.refine_robust`): at most ``rounds`` retunes, each
 #: after a Latin-hypercube search sample of ``n_search`` models (seeded from the tuning seed) added its
 #: ``add`` worst models; a retune is CMA-ES of ``budget`` evaluations with step ``sigma0`` from the
@@ -273,7 +279,9 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
         ``unit="robust", plant, step, x0`` (the nominal optimum), ``sizes, perturb, tuning_models,
         tuning_seed, seed, budget, guards, polish_options``, optionally ``backend`` (of the set's
         :class:`toolkit.RobustProblem`, default ``"auto"``), ``tuning_sample`` (``"corners"``, the
-        default, or ``"lhs"``: how the initial tuning set draws from the box) and ``refine`` (None, or
+        default, or ``"lhs"``: how the initial tuning set draws from the box), ``guard_models`` (None, or
+        ``sample, n``: models of the box, drawn with the tuning seed, whose stability the tuning also
+        requires outside its cost) and ``refine`` (None, or
         ``rounds, n_search, add, budget, sigma0``: :func:`toolkit.refine_robust` after the tuning, each
         retune CMA-ES of ``budget`` evaluations with step ``sigma0`` from the current controller, then
         the polish); ``guards``: tried in order at each size, ``"settle"`` (every mode of every model
@@ -301,7 +309,11 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
     for size in spec["sizes"]:
         ms = ModelSet.box(nominal.plant, size, spec["perturb"], sample=spec.get("tuning_sample", "corners"),
                           n=spec["tuning_models"], seed=spec["tuning_seed"], pairing=nominal.pairing)
-        rp0 = RobustProblem(ms, step=nominal.step, workers=threads, backend=spec.get("backend", "auto"))
+        gm = spec.get("guard_models")
+        gs = None if not gm else ModelSet.box(nominal.plant, size, spec["perturb"], sample=gm["sample"], n=gm["n"],
+                                              seed=spec["tuning_seed"], pairing=nominal.pairing)
+        rp0 = RobustProblem(ms, step=nominal.step, workers=threads, backend=spec.get("backend", "auto"),
+                            guard_models=gs)
         for guard in spec["guards"]:
             t1 = time.perf_counter()
             decay = decays[guard]
@@ -319,7 +331,8 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
             k = int(np.argmax(Jk))
             att = {"size": float(size), "guard": guard, "decay": decay, "gains": x.tolist(), "J_set": J,
                    "J_models": Jk.tolist(), "J_nominal": float(Jk[0]), "stable_on_all": ok,
-                   "worst_model": rp.models.model_label(k), "set": rp.models.describe(), **info,
+                   "worst_model": rp.models.model_label(k), "set": rp.models.describe(),
+                   **({} if gs is None else {"guard_set": gs.describe()}), **info,
                    "seeds": list(rp.models.seeds), "wall_time": time.perf_counter() - t1}
             attempts.append(att)
             if ok:
@@ -331,6 +344,7 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
     return _record(spec, t0, size=None if kept is None else kept["size"], gains=best["gains"],
                    J_set=best["J_set"], J_nominal=best["J_nominal"], stable_on_all=kept is not None,
                    guard=best["guard"], settle=best["guard"] == "settle", decay=best["decay"], set=best["set"],
+                   guard_set=best.get("guard_set"),
                    attempts=attempts, tuning_seed=int(spec["tuning_seed"]), seed=int(spec["seed"]),
                    seeds=sorted({int(v) for a in attempts for v in a["seeds"]} | {int(spec["tuning_seed"])}))
 
@@ -405,7 +419,8 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
                      perturb=PERTURB, tuning_models: int = TUNING_MODELS,
                      validation_models: int = VALIDATION_MODELS, band_models: int = BAND_MODELS,
                      polish_options: dict | None = None, backend: str = "auto", settle: bool = SETTLE,
-                     tuning_sample: str = TUNING_SAMPLE, refine: dict | None = REFINE,
+                     tuning_sample: str = TUNING_SAMPLE, guard_models: dict | None = GUARD_MODELS,
+                     refine: dict | None = REFINE,
                      fresh: bool = False, progress=None) -> dict:
     """Run or resume the three phases for ``plants``; return every record by plant and unit.
 
@@ -440,6 +455,9 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
         then stability on every model (else stability alone).
     tuning_sample : {"lhs", "corners"}
         How the initial tuning set draws its ``tuning_models`` models from the box.
+    guard_models : dict or None
+        Models of the box whose stability the tuning also requires, outside its cost
+        (:data:`GUARD_MODELS`'s keys; None: none).
     refine : dict or None
         The refinement of the tuning set (:data:`REFINE`'s keys; None: none).
     fresh : bool
@@ -475,6 +493,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
                   tuning_seed=seeds[p]["tuning"], seed=seeds[p]["robust"], budget=int(robust_budget),
                   guards=["settle", "stable"] if settle else ["stable"], polish_options=_robust_polish(p, po),
                   tuning_sample=tuning_sample, refine=None if not refine else dict(refine),
+                  **({"guard_models": dict(guard_models)} if guard_models else {}),
                   **({} if backend == "auto" else {"backend": backend}))
              for p in plants]
     robust = {r["plant"]: r for r in runner.run(units_of(specs, robust_unit), fresh=fresh, progress=progress,
