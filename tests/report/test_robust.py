@@ -68,6 +68,7 @@ def store(tmp_path):
     atomic_write_json(out / "robust.json", {"plants": ["WB", "VL", "OR"], "quick": False, "tuning_models": 16,
                                             "validation_models": 3, "robust_budget": 3000, "wall_time": 120.0,
                                             "jobs": 2, "tuning_sample": "lhs",
+                                            "guard_models": {"sample": "corners", "n": 16},
                                             "refine": {"rounds": 3, "n_search": 64, "add": 4, "budget": 600}})
     return out
 
@@ -95,7 +96,8 @@ def test_render_reads_only(store, tmp_path, forbid_computing):
     for text in (r"{\RobNumPlants}{2}", r"{\RobNumStableAll}{1}", r"{\RobNumWorstBelow}{1}",
                  r"\newif\ifRobQuick\RobQuickfalse", r"{\RobStoreName}{\texttt{results-robust}}",
                  r"\newif\ifRobRefined\RobRefinedtrue", r"\newif\ifRobTuningLHS\RobTuningLHStrue",
-                 r"{\RobRefineRounds}{3}", r"{\RobSearchModels}{64}", r"{\RobAddedRange}{0--2}"):
+                 r"{\RobRefineRounds}{3}", r"{\RobSearchModels}{64}", r"{\RobAddedRange}{0--2}",
+                 r"\newif\ifRobGuardCorners\RobGuardCornerstrue", r"{\RobGuardModels}{16}"):
         assert text in macros
     crit = (gen / "criteria.tex").read_text()
     assert crit.count(r"\\") >= 3 and r"\textbf{no}" in crit

@@ -246,6 +246,10 @@ def _macros(s) -> Macros:
     ref = meta.get("refine") or {}
     m.flag("Refined", bool(ref))
     m.flag("TuningLHS", meta.get("tuning_sample", "corners") == "lhs")
+    guard = meta.get("guard_models") or {}
+    m.flag("GuardModels", bool(guard))
+    m.flag("GuardCorners", guard.get("sample") == "corners")
+    m["GuardModels"] = guard.get("n") or ("all" if guard else DASH)
     m["RefineRounds"] = ref.get("rounds", 0)
     m["SearchModels"] = ref.get("n_search", DASH)
     m["RefineAdd"] = ref.get("add", DASH)
