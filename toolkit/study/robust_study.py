@@ -87,8 +87,10 @@ GUARD_MODELS = {"sample": "corners", "n": 16}
 #: The refinement of the tuning set (:func:`toolkit.refine_robust`): at most ``rounds`` retunes, each
 #: after a Latin-hypercube search sample of ``n_search`` models (seeded from the tuning seed) added its
 #: ``add`` worst models; a retune is CMA-ES of ``budget`` evaluations with step ``sigma0`` from the
-#: current controller, then the polish.
-REFINE = {"rounds": 3, "n_search": 64, "add": 4, "budget": 600, "sigma0": 0.1}
+#: current controller, then the polish. A search as large as the validation sample: with 64 search models
+#: OR's refinement converged while the held-out sample still held a model (near ``det G(0) = 0``) where the
+#: robust controller's J exceeded the nominal optimum's worst.
+REFINE = {"rounds": 3, "n_search": 200, "add": 4, "budget": 600, "sigma0": 0.1}
 #: The robust polish of an n x n plant (n >= 3): the limited-memory Hessian, at most 60 iterations and
 #: 300 s of Ipopt (its ``max_wall_time``): the exact Hessian of OLMR's epigraph took over 15 minutes.
 NXN_POLISH = {"hessian": "limited-memory", "max_iter": 60, "max_wall_time": 300.0}
@@ -254,10 +256,10 @@ def _robust_optimize(rp, x0, budget, seed, decay, polish_options, sigma0=SIGMA0)
     return x, J, info
 
 
-def _refine(rp, x, refine, seed, guard, polish_options):
-    """:func:`toolkit.refine_robust` of ``x`` on ``rp`` with the study's retune (CMA-ES, then the polish)."""
+def _refine(rp, x, refine, seed, guard, decay, polish_options):
+    """:func:`toolkit.refine_robust` of ``x`` on ``rp`` with the study's retune (CMA-ES, then the polish), under
+    ``guard`` (``"settle"`` or ``"stable"``) and its ``decay``."""
     from ..optimize.tuning import refine_robust
-    decay = 1.0 / rp.horizon if guard == "settle" else 0.0
 
     def retune(problem, g):
         x1, _, info = _robust_optimize(problem, g, refine["budget"], seed, decay, polish_options,
@@ -321,7 +323,7 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
                                           spec.get("polish_options"))
             rp = rp0
             if refine and math.isfinite(J) and rp0.stable_on_all(x, decay):
-                rr = _refine(rp0, x, refine, spec["seed"], guard, spec.get("polish_options"))
+                rr = _refine(rp0, x, refine, spec["seed"], guard, decay, spec.get("polish_options"))
                 info["refine"] = {"rounds": rr.rounds, "added": rr.added, "seeds": rr.seeds,
                                   "converged": bool(rr.converged), "message": rr.message,
                                   "J_set_initial": J, "wall_time": float(rr.wall_time)}
