@@ -384,12 +384,9 @@ def test_skipped_samples_leave_the_count_unchanged(problems, paper_gains):
         full = nyquist_stable(plant, g)
         winding, finite, unresolved = _stability._winding(plant, g, 0.0)
         assert abs(winding - full["winding"]) < 1e-9 and unresolved == full["unresolved"] and finite
-        blocks = _stability._contour_blocks(plant, 0.0, 0.0)
-        kept = sum(t0.size if k is None else k.size for (_, _, t0, _), k in
-                   zip(_stability._contour(plant, None, None, 0.0),
-                       (_stability._needed_samples(b, g) for b in blocks)))
+        keep = _stability._needed_samples(_stability._stacked_contour(plant, 0.0, 0.0)[6], g)
         total = sum(t0.size for _, _, t0, _ in _stability._contour(plant, None, None, 0.0))
-        assert kept < total
+        assert keep is not None and keep.size < total
 
 
 def _bits(a):
@@ -419,7 +416,7 @@ def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
             for (_, to_s, t0, G0), (minors, sv, d) in zip(_stability._contour(plant, None, None, 0.0),
                                                           _stability._principal_minors(plant, None, None, 0.0, Tf)):
                 c_ref = controller_response(g, to_s(t0), Tf)
-                c = _stability._controller_rows(g, sv, d)
+                c = _stability._controller_rows(g, sv, d, _stability._reciprocal_parts(sv))
                 assert np.array_equal(_bits(c.T), _bits(c_ref))
                 assert np.array_equal(np.signbit(_bits(c.T)), np.signbit(_bits(c_ref)))
                 # the sum over the principal minors as it was written before, on (samples, n)
@@ -435,3 +432,65 @@ def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
             k = g.reshape(-1, 3)
             c_real = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
             assert np.array_equal(c_real, controller_response(g, sig.astype(complex), Tf).real)
+
+
+def _arg_change_reference(f, t, v, dmax=np.pi / 4, max_pass=40):
+    """The refinement as first written: every pass inserts the midpoints and recomputes every increment."""
+    d = np.angle(v[1:] / v[:-1])
+    for _ in range(max_pass):
+        bad = ~(np.abs(d) <= dmax)
+        if not bad.any():
+            break
+        bad &= np.abs(t[1:] - t[:-1]) > 1e-13 * np.maximum(np.abs(t[1:]), 1.0)
+        if not bad.any():
+            break
+        tm = 0.5 * (t[:-1][bad] + t[1:][bad])
+        pos = np.flatnonzero(bad) + 1
+        t, v = np.insert(t, pos, tm), np.insert(v, pos, f(tm))
+        d = np.angle(v[1:] / v[:-1])
+    return float(np.nansum(d)), t, v, int(np.sum(~(np.abs(d) <= dmax)))
+
+
+@pytest.mark.parametrize("rate", [3.0, 40.0, 1e4])
+def test_incremental_refinement_is_the_full_recomputation(rate):
+    """_arg_change recomputes only the bisected intervals' increments: the same samples, values,
+    unresolved count and phase change, bit for bit, as recomputing all of them every pass (a chirp
+    needs many passes; the fastest one exhausts them)."""
+    from toolkit.loop.stability import _arg_change
+
+    def f(t):
+        return np.exp(1j * rate * t ** 2) * (1.5 + np.cos(7 * t))
+
+    t0 = np.linspace(0.0, 3.0, 40)
+    ref = _arg_change_reference(f, t0, f(t0))
+    got = _arg_change(f, t0, v=f(t0))
+    assert got[0] == ref[0] and got[3] == ref[3]
+    assert np.array_equal(got[1], ref[1]) and np.array_equal(_bits(got[2]), _bits(ref[2]))
+    assert got[1].size > t0.size                            # it did refine
+
+
+@pytest.mark.parametrize("key", PAPER)
+def test_one_pass_verdict_is_the_reference_verdict_around_the_paper_gains(problems, paper_gains, key):
+    """80 gain vectors around the paper's gain sets (log-normal scalings of every gain, some with
+    a loop's sign flipped): is_stable gives the verdict of the straightforward computation (roots of
+    the neutral polynomial, the Nyquist count on the whole contour), and its winding number is the
+    whole contour's to rounding."""
+    from toolkit.loop import stability as _stability
+    from toolkit.loop.stability import is_stable
+    p = problems[key]
+    plant = p.loop.plant
+    rng = np.random.default_rng(hash(key) % 2 ** 32)
+    seen = set()
+    for k in range(80):
+        base = paper_gains[key][("ga", "es", "ca")[k % 3]]
+        g = base * np.exp(rng.normal(0.0, 0.2 if k % 2 else 0.8, base.size))
+        if k % 10 == 9:
+            g[3 * (k % 2):3 * (k % 2) + 3] *= -1.0
+        ref = _reference_is_stable(p, g)
+        assert is_stable(p, g) is ref, (key, g)
+        seen.add(ref)
+        if _stability.neutral_stable(plant, g) and not _stability.real_axis_root(plant, g):
+            winding, _, unresolved = _stability._winding(plant, g, 0.0)
+            full = nyquist_stable(plant, g)
+            assert abs(winding - full["winding"]) < 1e-9 and unresolved == full["unresolved"]
+    assert seen == {True, False}

@@ -280,19 +280,52 @@ def frequency_grid(plant: Plant, w_min: float | None = None, w_max: float | None
     return np.unique(np.concatenate(grids))
 
 
+_ELEMENT_GROUPS_CACHE: dict = {}
+
+
+def _element_groups(plant: Plant) -> list:
+    """The plant's nonzero elements grouped by the lengths of their numerator and denominator:
+    ``(rows, cols, gain, delay, num, den)`` per group, one row of ``num`` / ``den`` per element
+    (cached per plant)."""
+    out = _ELEMENT_GROUPS_CACHE.get(plant)
+    if out is None:
+        groups: dict = {}
+        n, m = plant.shape
+        for i in range(n):
+            for j in range(m):
+                el = plant[i, j]
+                if not el.is_zero:
+                    groups.setdefault((len(el.num), len(el.den)), []).append((i, j, el))
+        out = [(np.array([i for i, _, _ in g]), np.array([j for _, j, _ in g]),
+                np.array([el.gain for _, _, el in g], dtype=float)[:, None],
+                np.array([el.delay for _, _, el in g], dtype=float)[:, None],
+                np.array([el.num for _, _, el in g], dtype=float), np.array([el.den for _, _, el in g], dtype=float))
+               for g in groups.values()]
+        if len(_ELEMENT_GROUPS_CACHE) > 64:
+            _ELEMENT_GROUPS_CACHE.clear()
+        _ELEMENT_GROUPS_CACHE[plant] = out
+    return out
+
+
 def plant_response(plant: Plant, s) -> np.ndarray:
-    """``G(s)`` at complex ``s`` (exact delays), shape ``(len(s), n, m)``."""
+    """``G(s)`` at complex ``s`` (exact delays), shape ``(len(s), n, m)``.
+
+    Each element is ``gain * polyval(num, s) / polyval(den, s) * exp(-delay * s)``, evaluated for
+    all elements of one polynomial degree at once: the same operations as ``numpy.polyval`` (Horner
+    from zero) element by element, so the same bits as one element at a time.
+    """
     s = np.atleast_1d(np.asarray(s, dtype=complex))
     n, m = plant.shape
     out = np.zeros((s.size, n, m), dtype=complex)
-    for i in range(n):
-        for j in range(m):
-            el = plant[i, j]
-            if el.is_zero:
-                continue
-            with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-                out[:, i, j] = (el.gain * np.polyval(el.num, s) / np.polyval(el.den, s)
-                                * np.exp(-el.delay * s))
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        for rows, cols, gain, delay, num, den in _element_groups(plant):
+            N = np.zeros((rows.size, s.size), dtype=complex)
+            for pv in num.T:
+                N = N * s + pv[:, None]
+            D = np.zeros((rows.size, s.size), dtype=complex)
+            for pv in den.T:
+                D = D * s + pv[:, None]
+            out[:, rows, cols] = (gain * N / D * np.exp(-delay * s)).T
     return out
 
 
@@ -341,57 +374,75 @@ def _arg_change(f, t, dmax=math.pi / 4, max_pass=40, v=None):
     """
     t = np.asarray(t, dtype=float)
     v = f(t) if v is None else v
-    fresh = False  # d holds the increments of the current samples
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.angle(v[1:] / v[:-1])
+    return _refine(f, t, v, d, dmax, max_pass)
+
+
+def _refine(f, t, v, d, dmax=math.pi / 4, max_pass=40):
+    """:func:`_arg_change` from the samples ``t``, their values ``v`` and principal increments
+    ``d = angle(v[1:] / v[:-1])``.
+
+    A bisected interval's two new increments are computed from its ends and its midpoint alone,
+    and every other increment is kept: each is an elementwise function of its two samples, so
+    ``d`` stays, bit for bit, what ``angle(v[1:] / v[:-1])`` on the refined samples would be,
+    without a pass over the whole piece per bisection.
+    """
     for _ in range(max_pass):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            d = np.angle(v[1:] / v[:-1])
-        fresh = True
         bad = ~(np.abs(d) <= dmax)
         if not bad.any():
             break
-        bad &= np.abs(t[1:] - t[:-1]) > 1e-13 * np.maximum(np.abs(t[1:]), 1.0)
-        if not bad.any():
+        k = np.flatnonzero(bad)
+        k = k[np.abs(t[k + 1] - t[k]) > 1e-13 * np.maximum(np.abs(t[k + 1]), 1.0)]
+        if k.size == 0:
             break
-        tm = 0.5 * (t[:-1][bad] + t[1:][bad])
+        tm = 0.5 * (t[k] + t[k + 1])
         vm = f(tm)
-        pos = np.flatnonzero(bad) + 1
-        t = np.insert(t, pos, tm)
-        v = np.insert(v, pos, vm)
-        fresh = False
-    if not fresh:
         with np.errstate(divide="ignore", invalid="ignore"):
-            d = np.angle(v[1:] / v[:-1])
+            left, right = np.angle(vm / v[k]), np.angle(v[k + 1] / vm)
+        t = np.insert(t, k + 1, tm)
+        v = np.insert(v, k + 1, vm)
+        d = np.insert(d, k + 1, right)
+        d[k + np.arange(k.size)] = left     # where the bisected interval's increment moved to
     unresolved = int(np.sum(~(np.abs(d) <= dmax)))
     return float(np.nansum(d)), t, v, unresolved
+
+
+_HIGH_FREQUENCY_CACHE: dict = {}
 
 
 def _high_frequency_terms(plant: Plant, gains, derivative_filter: float):
     """``a_ij, theta_ij``: ``c_i(s) g_ij(s) -> a_ij exp(-theta_ij s)`` as ``|s| -> inf``.
 
     Returns ``(A, Theta, improper)``; ``improper`` when some ``c_i g_ij`` grows
-    like ``s`` (ideal derivative on a biproper element).
+    like ``s`` (ideal derivative on a biproper element). ``a_ij = c_inf_i gain_ij num_ij[0] / den_ij[0]``,
+    ``c_inf_i = Kd_i`` (ideal derivative) or ``Kp_i + Kd_i / Tf`` (``Kp_i + 0`` without a filter),
+    in that order of operations, on all elements at once (the plant's part is cached).
     """
-    n = plant.shape[0]
+    hit = _HIGH_FREQUENCY_CACHE.get(plant)
+    if hit is None:
+        n = plant.shape[0]
+        els = [[plant[i, j] for j in range(n)] for i in range(n)]
+        nonzero = np.array([[not el.is_zero for el in row] for row in els])
+        reldeg = np.array([[len(el.den) - len(el.num) for el in row] for row in els])
+        gain = np.array([[el.gain for el in row] for row in els], dtype=float)
+        num0 = np.array([[el.num[0] for el in row] for row in els], dtype=float)
+        den0 = np.array([[el.den[0] for el in row] for row in els], dtype=float)
+        delay = np.array([[el.delay for el in row] for row in els], dtype=float)
+        hit = (nonzero, reldeg, gain, num0, den0, delay)
+        if len(_HIGH_FREQUENCY_CACHE) > 64:
+            _HIGH_FREQUENCY_CACHE.clear()
+        _HIGH_FREQUENCY_CACHE[plant] = hit
+    nonzero, reldeg, gain, num0, den0, delay = hit
     g = np.asarray(gains, dtype=float).reshape(-1, 3)
-    A = np.zeros((n, n))
-    Th = np.zeros((n, n))
-    improper = False
-    for i in range(n):
-        Kp, _, Kd = g[i]
-        ideal = derivative_filter == 0.0 and Kd != 0.0
-        c_inf = Kd if ideal else (Kp + (Kd / derivative_filter if derivative_filter else 0.0))
-        for j in range(n):
-            el = plant[i, j]
-            if el.is_zero:
-                continue
-            reldeg = len(el.den) - len(el.num)
-            p = (1 if ideal else 0) - reldeg
-            if p > 0:
-                improper = True
-            elif p == 0:
-                A[i, j] = c_inf * el.gain * el.num[0] / el.den[0]
-                Th[i, j] = el.delay
-    return A, Th, improper
+    Kp, Kd = g[:, 0], g[:, 2]
+    ideal = (derivative_filter == 0.0) & (Kd != 0.0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        c_inf = np.where(ideal, Kd, Kp + (Kd / derivative_filter if derivative_filter else 0.0))
+        p = ideal[:, None].astype(int) - reldeg
+        tends = nonzero & (p == 0)
+        A = np.where(tends, c_inf[:, None] * gain * num0 / den0, 0.0)
+    return A, np.where(tends, delay, 0.0), bool(np.any(nonzero & (p > 0)))
 
 
 def _common_base(delays, max_den=1000):
@@ -1050,41 +1101,61 @@ CONTOUR_BLOCK = 32
 _SKIP_BOUND = 0.38
 
 
-_BLOCKS_CACHE: dict = {}
+_STACK_CACHE: dict = {}
 
 
-def _contour_blocks(plant: Plant, Tf: float, shift: float) -> list:
-    """Per contour piece, its samples cut in blocks of :data:`CONTOUR_BLOCK`: ``(start, gmax, smin, q, n,
-    block_of, interior)``, with ``gmax[b, i, j]`` the largest ``|g_ij|`` on block ``b``'s samples, ``smin[b]``
-    the smallest ``|s|`` and ``q[b]`` the largest ``|s / (Tf s + 1)|`` there, ``n`` the piece's sample
-    count, ``block_of`` each sample's block and ``interior`` whether it is neither the first nor the
-    last of its block (gain-independent, cached)."""
+def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
+    """The contour's pieces (:func:`_contour`, :func:`_principal_minors`) end to end, for one pass
+    of the verdict over all of them: ``(t, s, d, recip, minors, bounds, blocks, to_s)`` (gain-independent,
+    cached; ``to_s`` the pieces' maps ``t -> s``).
+
+    ``t``, ``s`` and ``minors`` are the pieces' samples, ``s`` and minors concatenated; ``d`` is
+    ``Tf s + 1`` on every sample, or None when every piece may skip the division by it
+    (:func:`_principal_minors`: with ``Tf = 0`` dividing by ``0 s + 1`` returns the same bits there
+    as not dividing); ``recip`` the :func:`_reciprocal_parts` of ``s``; ``bounds`` the pieces' first sample indices and the total. ``blocks``
+    cuts each piece in blocks of :data:`CONTOUR_BLOCK` samples: ``(gsum, smin, q, block_of,
+    interior)``, ``gsum[b, i]`` the sum over ``j`` of the largest ``|g_ij|`` on block ``b``, ``smin[b]``
+    the smallest ``|s|`` and ``q[b]`` the largest ``|s / (Tf s + 1)|`` there, ``block_of`` each
+    sample's block and ``interior`` whether it is neither the first nor the last of its block
+    (a skipped block keeps those two).
+    """
     key = (plant, float(Tf), shift)
-    out = _BLOCKS_CACHE.get(key)
+    out = _STACK_CACHE.get(key)
     if out is None:
-        out = []
-        for _, to_s, t0, G0 in _contour(plant, None, None, shift):
+        contour = _contour(plant, None, None, shift)
+        minors = _principal_minors(plant, None, None, shift, Tf)
+        sizes = [t0.size for _, _, t0, _ in contour]
+        bounds = np.concatenate([[0], np.cumsum(sizes)])
+        s = np.concatenate([sv for _, sv, _ in minors])
+        d = None if all(dv is None for _, _, dv in minors) else float(Tf) * s + 1.0
+        gsum, smin, q, block_of, interior = [], [], [], [], []
+        for (_, _, t0, G0), sv, first in zip(contour, np.split(s, bounds[1:-1]), bounds):
             start = np.arange(0, t0.size, CONTOUR_BLOCK)
-            sv = to_s(t0)
             with np.errstate(invalid="ignore", over="ignore"):
                 absG = np.abs(G0)
                 gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
-                smin = np.minimum.reduceat(np.abs(sv), start)
-                q = np.maximum.reduceat(np.abs(sv / (Tf * sv + 1.0)), start)
+                gsum.append(np.sum(gmax, axis=2))
+                smin.append(np.minimum.reduceat(np.abs(sv), start))
+                q.append(np.maximum.reduceat(np.abs(sv / (Tf * sv + 1.0)), start))
             size = np.diff(np.append(start, t0.size))
-            block_of = np.repeat(np.arange(start.size), size)
-            pos = np.arange(t0.size) - start[block_of]
-            # a skipped block keeps its first and last samples
-            interior = (pos >= 1) & (pos <= size[block_of] - 2)
-            out.append((start, gmax, smin, q, t0.size, block_of, interior))
-        if len(_BLOCKS_CACHE) > 16:
-            _BLOCKS_CACHE.clear()
-        _BLOCKS_CACHE[key] = out
+            local = np.repeat(np.arange(start.size), size)
+            pos = np.arange(t0.size) - start[local]
+            block_of.append(local + sum(b.size for b in smin[:-1]))
+            interior.append((pos >= 1) & (pos <= size[local] - 2))
+        blocks = (np.concatenate(gsum), np.concatenate(smin), np.concatenate(q), np.concatenate(block_of),
+                  np.concatenate(interior))
+        out = (np.concatenate([t0 for _, _, t0, _ in contour]), s, d, _reciprocal_parts(s),
+               np.concatenate([m for m, _, _ in minors], axis=1), bounds, blocks,
+               [to_s for _, to_s, _, _ in contour])
+        if len(_STACK_CACHE) > 16:
+            _STACK_CACHE.clear()
+        _STACK_CACHE[key] = out
     return out
 
 
 def _needed_samples(blocks, g) -> np.ndarray | None:
-    """Indices of a piece's samples the phase count needs at gains ``g`` (None: all).
+    """Indices of the contour's samples (:func:`_stacked_contour`) the phase count needs at gains
+    ``g`` (None: all).
 
     On a block where ``|F - 1| <= prod_i (1 + sup|c_i| sum_j sup|g_ij|) - 1 <= _SKIP_BOUND`` at
     every sample (``sup|c_i| <= |Kp| + |Ki| / min|s| + |Kd| max|s / (Tf s + 1)|``), every
@@ -1092,31 +1163,60 @@ def _needed_samples(blocks, g) -> np.ndarray | None:
     principal phase increments telescope, so its first and last samples carry the block's
     whole phase change, as every sample would.
     """
-    start, gmax, smin, q, n, block_of, interior = blocks
+    gsum, smin, q, block_of, interior = blocks
     k = np.abs(np.asarray(g, dtype=float).reshape(-1, 3))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cmax = k[None, :, 0] + k[None, :, 1] / smin[:, None] + k[None, :, 2] * q[:, None]
-    cmax = np.where(k[None, :, 1] == 0.0, k[None, :, 0] + k[None, :, 2] * q[:, None], cmax)
-    with np.errstate(invalid="ignore", over="ignore"):
-        b = np.prod(1.0 + cmax * np.sum(gmax, axis=2), axis=1) - 1.0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        cmax = k[:, 0] + k[:, 2] * q[:, None]
+        # a loop without integral action has no 1 / s term (|Ki| / min|s| would be 0 / 0 at s = 0)
+        cmax = np.where(k[:, 1] == 0.0, cmax, k[:, 0] + k[:, 1] / smin[:, None] + k[:, 2] * q[:, None])
+        b = np.prod(1.0 + cmax * gsum, axis=1) - 1.0
     skip = b <= _SKIP_BOUND
     if not skip.any():
         return None
     return np.flatnonzero(~(skip[block_of] & interior))
 
 
-def _controller_rows(g, s, d) -> np.ndarray:
+def _reciprocal_parts(s) -> tuple:
+    """``(a1, b1, a2, b2, scl)`` with ``x / s == (x a1 + b1) scl + 1j (b2 - x a2) scl`` bit for bit for
+    every real ``x`` (``s != 0``): numpy's complex division of ``x + 0j`` by ``s`` (Smith's rule,
+    ``rat = Im s / Re s``, ``scl = 1 / (Re s + Im s rat)`` when ``|Re s| >= |Im s|``, the mirror image
+    otherwise) with the gain-independent operations done once. ``x 1 = x`` and ``x + 0 * rat``,
+    ``0 - x rat``, ... are the operations numpy does, in its order."""
+    sr, si = s.real, s.imag
+    first = np.abs(sr) >= np.abs(si)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        rat = np.where(first, si / sr, sr / si)
+        scl = 1.0 / np.where(first, sr + si * rat, si + sr * rat)
+        zero = 0.0 * rat                            # +-0, or NaN where rat is not finite
+    return (np.where(first, 1.0, rat), np.where(first, zero, 0.0), np.where(first, rat, 1.0),
+            np.where(first, 0.0, zero), scl)
+
+
+def _controller_rows(g, s, d, recip) -> np.ndarray:
     """:func:`controller_response` as rows, shape ``(n, len(s))``, with ``d = Tf s + 1`` given (None:
-    ``Tf = 0`` on samples where dividing by it is exact, :func:`_principal_minors`): the same
-    operations in the same order, so the same bits, on contiguous rows."""
+    ``Tf = 0`` on samples where dividing by it is exact, :func:`_principal_minors`) and ``recip`` the
+    :func:`_reciprocal_parts` of ``s``: the same operations in the same order, so the same bits, on
+    contiguous rows, with ``Ki / s`` in real arithmetic (a complex division costs several real
+    operations per sample)."""
     k = np.asarray(g, dtype=float).reshape(-1, 3)
+    a1, b1, a2, b2, scl = recip
     out = np.empty((k.shape[0], s.size), dtype=complex)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    tmp = np.empty(s.size)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for i, (Kp, Ki, Kd) in enumerate(k):
+            # Kp + Ki / s: numpy adds Kp + 0j, so the imaginary part is 0 + Im(Ki / s)
+            np.multiply(Ki, a1, out=tmp)
+            tmp += b1
+            tmp *= scl
+            np.add(tmp, Kp, out=out[i].real)
+            np.multiply(Ki, a2, out=tmp)
+            np.subtract(b2, tmp, out=tmp)
+            tmp *= scl
+            np.add(tmp, 0.0, out=out[i].imag)
             if d is None and Kd != 0.0 and math.isfinite(Kd):
-                out[i] = Kp + Ki / s + Kd * s
+                out[i] += Kd * s
             else:
-                out[i] = Kp + Ki / s + Kd * s / (d if d is not None else 0.0 * s + 1.0)
+                out[i] += Kd * s / (d if d is not None else 0.0 * s + 1.0)
     return out
 
 
@@ -1142,29 +1242,42 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
 
     The same contour, refinement and count; ``F`` on the initial samples comes from the cached
     principal minors of ``G`` (:func:`_principal_minors`), on refined samples from
-    :func:`return_difference`.
+    :func:`return_difference`. The initial samples of all pieces are evaluated in one pass
+    (:func:`_stacked_contour`): ``F`` and its principal phase increments are elementwise, so each
+    piece's are the bits a pass over that piece alone gives; the increments across a junction of
+    two pieces are left out, and only a piece with an increment above the threshold is refined.
     """
-    def F(s):
-        return return_difference(plant, g, s, Tf)
-
+    t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
+    v = _det_from_minors(minors, _controller_rows(g, s, d, recip))
+    keep = _needed_samples(blocks, g)
+    if keep is not None:
+        # F on every sample, then the needed ones: cheaper than gathering the minors, ``s`` and ``d``
+        # first (and elementwise, so the same bits)
+        t, v = t[keep], v[keep]
+        bounds = np.searchsorted(keep, bounds)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inc = np.angle(v[1:] / v[:-1])
+    ok = np.abs(inc) <= math.pi / 4
     pieces = []
-    for (_, to_s, t0, _), (minors, sv, d), blocks in zip(_contour(plant, None, None, shift),
-                                                         _principal_minors(plant, None, None, shift, Tf),
-                                                         _contour_blocks(plant, Tf, shift)):
-        keep = _needed_samples(blocks, g)
-        if keep is None:
-            t1, c = t0, _controller_rows(g, sv, d)
+    for to_s, a, b in zip(maps, bounds[:-1].tolist(), bounds[1:].tolist()):
+        if ok[a:b - 1].all():
+            # no NaN increment either (it fails the test): the sum is np.nansum's
+            pieces.append((float(np.sum(inc[a:b - 1])), v[a:b], 0))
         else:
-            t1, c, minors = t0[keep], _controller_rows(g, sv[keep], None if d is None else d[keep]), minors[:, keep]
-        pieces.append(_arg_change(lambda t, to_s=to_s: F(to_s(t)), t1, v=_det_from_minors(minors, c)))
+            def F(tt, to_s=to_s):
+                return return_difference(plant, g, to_s(tt), Tf)
+            change, _, vp, unresolved = _refine(F, t[a:b], v[a:b], inc[a:b - 1])
+            pieces.append((change, vp, unresolved))
+    Fw = pieces[0][1]
+    unresolved = sum(p[2] for p in pieces)
     if shift:
-        (phi, _, Fw, un1), (dtop, _, _, un2), (dright, _, _, un3) = pieces
+        phi, dtop, dright = (p[0] for p in pieces)
         P = int(np.count_nonzero(g.reshape(-1, 3)[:, 1]))
         winding = P - (2 * phi + 2 * dtop + 2 * dright) / (2 * math.pi)
-        return float(winding), bool(np.all(np.isfinite(Fw))), un1 + un2 + un3
-    (phi, _, Fw, un1), (d0, _, _, un2), (dtop, _, _, un3), (dright, _, _, un4) = pieces
+        return float(winding), bool(np.all(np.isfinite(Fw))), unresolved
+    phi, d0, dtop, dright = (p[0] for p in pieces)
     winding = -(2 * phi + d0 + 2 * dtop + 2 * dright) / (2 * math.pi)
-    return float(winding), bool(np.all(np.isfinite(Fw))), un1 + un2 + un3 + un4
+    return float(winding), bool(np.all(np.isfinite(Fw))), unresolved
 
 
 _REAL_AXIS_CACHE: dict = {}
@@ -1218,8 +1331,9 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
         M = Gs * c[:, None, :]
         F = _det_identity_plus(M)
         scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
-    sign = np.sign(F[np.abs(F) > 1e-10 * scale])
-    return bool(np.any(sign[1:] != sign[:-1]))
+        thr = 1e-10 * scale
+    # a sign change among the samples with |F| > thr: both signs occur there
+    return bool(np.any(F > thr) and np.any(F < -thr))
 
 
 class VerdictLog:
