@@ -373,6 +373,18 @@ def test_verdict_log_counts_the_deciding_step(problems, paper_gains):
     assert is_stable(p, g) and outer.total == 3        # outside the block: not counted
 
 
+def test_verdict_log_records_the_calls_when_asked(problems, paper_gains):
+    from toolkit.loop.stability import is_stable, verdict_log
+    p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    with verdict_log(record=True) as rec, verdict_log() as plain:
+        is_stable(p, g)
+        is_stable(p, -g, 0.01)
+    assert plain.calls is None and len(rec.calls) == 2
+    (loop, g1, d1, s1, how1), (_, g2, d2, s2, how2) = rec.calls
+    assert loop is p.loop and np.array_equal(g1, g) and d1 == 0.0 and s1 and how1 == "nyquist"
+    assert np.array_equal(g2, -g) and d2 == 0.01 and not s2 and how2 == "screen"
+
+
 def test_skipped_samples_leave_the_count_unchanged(problems, paper_gains):
     """On PI gains |F - 1| is small at high frequency: blocks are skipped, and the count is that of
     the full contour (nyquist_stable) to rounding."""

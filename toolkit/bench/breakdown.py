@@ -20,11 +20,14 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["breakdown_rows", "format_breakdown", "study_steps", "main", "DEFAULT_ALGORITHMS"]
+__all__ = ["breakdown_rows", "format_breakdown", "study_steps", "main", "DEFAULT_ALGORITHMS", "guard_replay_rows",
+           "format_guard_replay", "load_reference_stability", "REPLAY_PLANTS"]
 
 ROOT = Path(__file__).resolve().parents[2]
 #: The algorithms of the default printout.
 DEFAULT_ALGORITHMS = ("ga", "es")
+#: The plants of the default guard replay: those whose guard took longest against their cost.
+REPLAY_PLANTS = ("WB", "OLMR", "TY")
 
 
 def study_steps() -> dict:
@@ -143,6 +146,124 @@ def format_breakdown(rows) -> str:
     return "\n".join(out)
 
 
+def load_reference_stability(path):
+    """Another version of :mod:`toolkit.loop.stability` (a file, e.g. ``git show
+    main:toolkit/loop/stability.py``), imported beside the current one in this process.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    module
+        ``toolkit.loop._stability_reference``: its relative imports resolve in :mod:`toolkit.loop`,
+        so it sees the same plants and loops as the current module.
+    """
+    name = "toolkit.loop._stability_reference"
+    spec = importlib.util.spec_from_file_location(name, Path(path))
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def guard_replay_rows(reference, plants=REPLAY_PLANTS, algorithms=DEFAULT_ALGORITHMS, budget: int | None = None,
+                      seed0: int = 0, repeats: int = 5, progress=None) -> list[dict]:
+    """CPU time of the guard's verdicts, reference version against current, on the guard's own workload.
+
+    Each plant's EA runs (:func:`toolkit.tune`, ``stability="require"``, no polish, the study's seed of
+    run 0, one BLAS thread) record every verdict (:func:`~toolkit.loop.stability.verdict_log` with
+    ``record=True``); each recorded call is then replayed through the reference's and the current
+    ``_verdict``, alternately, ``repeats`` times each, and the least CPU time (``time.process_time``)
+    of each call is summed: a busy machine inflates some repeats, seldom all of them.
+
+    Parameters
+    ----------
+    reference : module
+        :func:`load_reference_stability`.
+    plants : sequence of str
+        Catalogue keys (at the steps of ``studies/nxn.py``, :func:`study_steps`).
+    algorithms : sequence of str
+        The EA runs whose verdicts are recorded.
+    budget : int, optional
+        Evaluations of each run (default :data:`toolkit.DEFAULT_BUDGET`).
+    seed0 : int
+        The study's root seed.
+    repeats : int
+        Timed repeats of each call and version.
+    progress : callable, optional
+        Called with each row as it is finished.
+
+    Returns
+    -------
+    list of dict
+        ``plant, calls, by_step`` (``{step: count}``), ``reference`` and ``current`` seconds, ``ratio``
+        (reference / current) and ``mismatches`` (calls whose verdict differs between the versions or
+        from the recorded one).
+    """
+    from threadpoolctl import threadpool_limits
+
+    from ..loop import stability
+    from ..optimize.common import DEFAULT_BUDGET
+    from ..optimize.tuning import tune
+    from ..study.runner import cached_problem
+    from ..study.tuning_study import unit_seed
+
+    steps = study_steps()
+    budget = DEFAULT_BUDGET if budget is None else int(budget)
+    rows = []
+    for p in plants:
+        problem = cached_problem(p, step=steps.get(p))
+        calls = []
+        with threadpool_limits(limits=1, user_api="blas"):
+            for a in algorithms:
+                with stability.verdict_log(record=True) as log:
+                    tune(problem, a, budget=budget, seed=unit_seed(seed0, p, a, 0), polish=False, workers=1)
+                calls += log.calls
+            seconds = {"reference": 0.0, "current": 0.0}
+            by_step: dict = {}
+            mismatches = 0
+            for loop, g, decay, stable, step in calls:
+                by_step[step] = by_step.get(step, 0) + 1
+                out = {}
+                best = {"reference": float("inf"), "current": float("inf")}
+                for _ in range(repeats):
+                    for key, mod in (("reference", reference), ("current", stability)):
+                        t0 = time.process_time()
+                        out[key] = mod._verdict(loop, g, decay)[0]
+                        best[key] = min(best[key], time.process_time() - t0)
+                mismatches += not (out["reference"] == out["current"] == stable)
+                for key in seconds:
+                    seconds[key] += best[key]
+        row = {"plant": p, "calls": len(calls), "by_step": by_step, **seconds,
+               "ratio": seconds["reference"] / seconds["current"] if seconds["current"] > 0 else float("inf"),
+               "mismatches": mismatches}
+        rows.append(row)
+        if progress is not None:
+            progress(row)
+    return rows
+
+
+def format_guard_replay(rows) -> str:
+    """The rows of :func:`guard_replay_rows` as a table.
+
+    Parameters
+    ----------
+    rows : list of dict
+
+    Returns
+    -------
+    str
+    """
+    out = [f"{'plant':5} {'calls':>6} {'ref CPU s':>10} {'new CPU s':>10} {'ref/new':>8} {'mismatch':>8}  by step"]
+    for r in rows:
+        steps = ", ".join(f"{k} {v}" for k, v in sorted(r["by_step"].items()))
+        out.append(f"{r['plant']:5} {r['calls']:6d} {r['reference']:10.3f} {r['current']:10.3f} {r['ratio']:8.2f} "
+                   f"{r['mismatches']:8d}  {steps}")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     """``python -m toolkit.bench.breakdown [--plants ...] [--algorithms ...] [--budget N] [--json]``.
 
@@ -161,7 +282,16 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithms", default=",".join(DEFAULT_ALGORITHMS), help="comma-separated (default ga,es)")
     ap.add_argument("--budget", type=_positive, default=None, help="evaluations per EA run (default 8000)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--replay", metavar="STABILITY_PY",
+                    help="instead: replay the guard's verdicts through this version of toolkit/loop/stability.py "
+                         "and the current one (default plants WB,OLMR,TY)")
     args = ap.parse_args(argv)
+    if args.replay:
+        plants = [p.strip() for p in args.plants.split(",")] if args.plants else REPLAY_PLANTS
+        algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
+        rows = guard_replay_rows(load_reference_stability(args.replay), plants, algorithms, budget=args.budget)
+        print(json.dumps({"rows": rows}, indent=2) if args.json else format_guard_replay(rows))
+        return 0
     rows = run_breakdown(ap, args)
     print(json.dumps({"rows": rows}, indent=2) if args.json else format_breakdown(rows))
     return 0

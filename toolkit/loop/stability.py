@@ -408,41 +408,33 @@ def _refine(f, t, v, d, dmax=math.pi / 4, max_pass=40):
     return float(np.nansum(d)), t, v, unresolved
 
 
-_HIGH_FREQUENCY_CACHE: dict = {}
-
-
 def _high_frequency_terms(plant: Plant, gains, derivative_filter: float):
     """``a_ij, theta_ij``: ``c_i(s) g_ij(s) -> a_ij exp(-theta_ij s)`` as ``|s| -> inf``.
 
     Returns ``(A, Theta, improper)``; ``improper`` when some ``c_i g_ij`` grows
-    like ``s`` (ideal derivative on a biproper element). ``a_ij = c_inf_i gain_ij num_ij[0] / den_ij[0]``,
-    ``c_inf_i = Kd_i`` (ideal derivative) or ``Kp_i + Kd_i / Tf`` (``Kp_i + 0`` without a filter),
-    in that order of operations, on all elements at once (the plant's part is cached).
+    like ``s`` (ideal derivative on a biproper element).
     """
-    hit = _HIGH_FREQUENCY_CACHE.get(plant)
-    if hit is None:
-        n = plant.shape[0]
-        els = [[plant[i, j] for j in range(n)] for i in range(n)]
-        nonzero = np.array([[not el.is_zero for el in row] for row in els])
-        reldeg = np.array([[len(el.den) - len(el.num) for el in row] for row in els])
-        gain = np.array([[el.gain for el in row] for row in els], dtype=float)
-        num0 = np.array([[el.num[0] for el in row] for row in els], dtype=float)
-        den0 = np.array([[el.den[0] for el in row] for row in els], dtype=float)
-        delay = np.array([[el.delay for el in row] for row in els], dtype=float)
-        hit = (nonzero, reldeg, gain, num0, den0, delay)
-        if len(_HIGH_FREQUENCY_CACHE) > 64:
-            _HIGH_FREQUENCY_CACHE.clear()
-        _HIGH_FREQUENCY_CACHE[plant] = hit
-    nonzero, reldeg, gain, num0, den0, delay = hit
+    n = plant.shape[0]
     g = np.asarray(gains, dtype=float).reshape(-1, 3)
-    Kp, Kd = g[:, 0], g[:, 2]
-    ideal = (derivative_filter == 0.0) & (Kd != 0.0)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        c_inf = np.where(ideal, Kd, Kp + (Kd / derivative_filter if derivative_filter else 0.0))
-        p = ideal[:, None].astype(int) - reldeg
-        tends = nonzero & (p == 0)
-        A = np.where(tends, c_inf[:, None] * gain * num0 / den0, 0.0)
-    return A, np.where(tends, delay, 0.0), bool(np.any(nonzero & (p > 0)))
+    A = np.zeros((n, n))
+    Th = np.zeros((n, n))
+    improper = False
+    for i in range(n):
+        Kp, _, Kd = g[i]
+        ideal = derivative_filter == 0.0 and Kd != 0.0
+        c_inf = Kd if ideal else (Kp + (Kd / derivative_filter if derivative_filter else 0.0))
+        for j in range(n):
+            el = plant[i, j]
+            if el.is_zero:
+                continue
+            reldeg = len(el.den) - len(el.num)
+            p = (1 if ideal else 0) - reldeg
+            if p > 0:
+                improper = True
+            elif p == 0:
+                A[i, j] = c_inf * el.gain * el.num[0] / el.den[0]
+                Th[i, j] = el.delay
+    return A, Th, improper
 
 
 def _common_base(delays, max_den=1000):
@@ -1037,8 +1029,13 @@ def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
     t0 = time.perf_counter()
     stable, how = _verdict(problem_or_loop, gains, float(decay))
     dt = time.perf_counter() - t0
-    for log in _VERDICT_LOGS.get():
-        log.add(how, stable, dt)
+    logs = _VERDICT_LOGS.get()
+    call = None
+    if any(log.calls is not None for log in logs):
+        loop = problem_or_loop.loop if hasattr(problem_or_loop, "loop") else problem_or_loop
+        call = (loop, np.array(gains, dtype=float).ravel(), float(decay))
+    for log in logs:
+        log.add(how, stable, dt, call)
     return stable
 
 
@@ -1112,11 +1109,12 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
     ``t``, ``s`` and ``minors`` are the pieces' samples, ``s`` and minors concatenated; ``d`` is
     ``Tf s + 1`` on every sample, or None when every piece may skip the division by it
     (:func:`_principal_minors`: with ``Tf = 0`` dividing by ``0 s + 1`` returns the same bits there
-    as not dividing); ``recip`` the :func:`_reciprocal_parts` of ``s``; ``bounds`` the pieces' first sample indices and the total. ``blocks``
-    cuts each piece in blocks of :data:`CONTOUR_BLOCK` samples: ``(gsum, smin, q, block_of,
-    interior)``, ``gsum[b, i]`` the sum over ``j`` of the largest ``|g_ij|`` on block ``b``, ``smin[b]``
-    the smallest ``|s|`` and ``q[b]`` the largest ``|s / (Tf s + 1)|`` there, ``block_of`` each
-    sample's block and ``interior`` whether it is neither the first nor the last of its block
+    as not dividing); ``recip`` the :func:`_reciprocal_parts` of ``s``; ``bounds`` the pieces' first
+    sample indices and the total. ``blocks`` cuts each piece in blocks of :data:`CONTOUR_BLOCK`
+    samples: ``(gsum, smin, q, size, interior)``, ``gsum[i, b]`` the sum over ``j`` of the largest
+    ``|g_ij|`` on block ``b``, ``smin[b]`` the smallest ``|s|`` and ``q[b]`` the largest
+    ``|s / (Tf s + 1)|`` there, ``size[b]`` its sample count and ``interior`` whether a sample is
+    neither the first nor the last of its block
     (a skipped block keeps those two).
     """
     key = (plant, float(Tf), shift)
@@ -1128,7 +1126,7 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
         bounds = np.concatenate([[0], np.cumsum(sizes)])
         s = np.concatenate([sv for _, sv, _ in minors])
         d = None if all(dv is None for _, _, dv in minors) else float(Tf) * s + 1.0
-        gsum, smin, q, block_of, interior = [], [], [], [], []
+        gsum, smin, q, size, interior = [], [], [], [], []
         for (_, _, t0, G0), sv, first in zip(contour, np.split(s, bounds[1:-1]), bounds):
             start = np.arange(0, t0.size, CONTOUR_BLOCK)
             with np.errstate(invalid="ignore", over="ignore"):
@@ -1137,13 +1135,12 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
                 gsum.append(np.sum(gmax, axis=2))
                 smin.append(np.minimum.reduceat(np.abs(sv), start))
                 q.append(np.maximum.reduceat(np.abs(sv / (Tf * sv + 1.0)), start))
-            size = np.diff(np.append(start, t0.size))
-            local = np.repeat(np.arange(start.size), size)
+            size.append(np.diff(np.append(start, t0.size)))
+            local = np.repeat(np.arange(start.size), size[-1])
             pos = np.arange(t0.size) - start[local]
-            block_of.append(local + sum(b.size for b in smin[:-1]))
-            interior.append((pos >= 1) & (pos <= size[local] - 2))
-        blocks = (np.concatenate(gsum), np.concatenate(smin), np.concatenate(q), np.concatenate(block_of),
-                  np.concatenate(interior))
+            interior.append((pos >= 1) & (pos <= size[-1][local] - 2))
+        blocks = (np.ascontiguousarray(np.concatenate(gsum).T), np.concatenate(smin), np.concatenate(q),
+                  np.concatenate(size), np.concatenate(interior))
         out = (np.concatenate([t0 for _, _, t0, _ in contour]), s, d, _reciprocal_parts(s),
                np.concatenate([m for m, _, _ in minors], axis=1), bounds, blocks,
                [to_s for _, to_s, _, _ in contour])
@@ -1163,17 +1160,20 @@ def _needed_samples(blocks, g) -> np.ndarray | None:
     principal phase increments telescope, so its first and last samples carry the block's
     whole phase change, as every sample would.
     """
-    gsum, smin, q, block_of, interior = blocks
-    k = np.abs(np.asarray(g, dtype=float).reshape(-1, 3))
+    gsum, smin, q, size, interior = blocks
+    b = None
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        cmax = k[:, 0] + k[:, 2] * q[:, None]
-        # a loop without integral action has no 1 / s term (|Ki| / min|s| would be 0 / 0 at s = 0)
-        cmax = np.where(k[:, 1] == 0.0, cmax, k[:, 0] + k[:, 1] / smin[:, None] + k[:, 2] * q[:, None])
-        b = np.prod(1.0 + cmax * gsum, axis=1) - 1.0
-    skip = b <= _SKIP_BOUND
+        # one loop at a time (n is small, the blocks few): the operations of the broadcast bound
+        # cmax = |Kp| + |Ki| / smin + |Kd| q (|Kp| + |Kd| q without integral action), and of
+        # np.prod along the loops, in their order
+        for i, (Kp, Ki, Kd) in enumerate(np.abs(np.asarray(g, dtype=float).reshape(-1, 3)).tolist()):
+            cmax = Kp + Kd * q if Ki == 0.0 else Kp + Ki / smin + Kd * q
+            factor = 1.0 + cmax * gsum[i]
+            b = factor if b is None else b * factor
+    skip = b - 1.0 <= _SKIP_BOUND
     if not skip.any():
         return None
-    return np.flatnonzero(~(skip[block_of] & interior))
+    return np.flatnonzero(~(np.repeat(skip, size) & interior))
 
 
 def _reciprocal_parts(s) -> tuple:
@@ -1331,9 +1331,8 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
         M = Gs * c[:, None, :]
         F = _det_identity_plus(M)
         scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
-        thr = 1e-10 * scale
-    # a sign change among the samples with |F| > thr: both signs occur there
-    return bool(np.any(F > thr) and np.any(F < -thr))
+    sign = np.sign(F[np.abs(F) > 1e-10 * scale])
+    return bool(np.any(sign[1:] != sign[:-1]))
 
 
 class VerdictLog:
@@ -1348,16 +1347,19 @@ class VerdictLog:
         (the sampled spectral radius).
     unstable : int
         Verdicts that said unstable.
+    calls : list or None
+        With ``record=True``: ``(loop, gains, decay, stable, step)`` of every verdict, in order.
     """
 
     STEPS = ("nonfinite", "neutral", "screen", "nyquist", "fallback")
 
-    def __init__(self):
+    def __init__(self, record: bool = False):
         self.counts = dict.fromkeys(self.STEPS, 0)
         self.seconds = dict.fromkeys(self.STEPS, 0.0)
         self.unstable = 0
+        self.calls = [] if record else None
 
-    def add(self, step: str, stable: bool, seconds: float) -> None:
+    def add(self, step: str, stable: bool, seconds: float, call: tuple | None = None) -> None:
         """Count one verdict.
 
         Parameters
@@ -1368,10 +1370,14 @@ class VerdictLog:
             The verdict.
         seconds : float
             Its wall time.
+        call : tuple, optional
+            ``(loop, gains, decay)`` of the verdict, kept when the log records.
         """
         self.counts[step] = self.counts.get(step, 0) + 1
         self.seconds[step] = self.seconds.get(step, 0.0) + float(seconds)
         self.unstable += not stable
+        if self.calls is not None and call is not None:
+            self.calls.append((*call, bool(stable), step))
 
     def merge(self, other: "VerdictLog") -> None:
         """Add the counts and seconds of ``other``.
@@ -1402,15 +1408,21 @@ _VERDICT_LOGS: contextvars.ContextVar = contextvars.ContextVar("verdict_logs", d
 
 
 @contextlib.contextmanager
-def verdict_log():
+def verdict_log(record: bool = False):
     """Context manager: every :func:`is_stable` verdict inside the block is counted in the
     :class:`VerdictLog` it yields (nested blocks each count what happens inside them).
+
+    Parameters
+    ----------
+    record : bool
+        Also keep every verdict's loop, gains and decay (:attr:`VerdictLog.calls`), e.g. to
+        replay the guard's workload (:func:`toolkit.bench.breakdown.guard_replay_rows`).
 
     Yields
     ------
     VerdictLog
     """
-    log = VerdictLog()
+    log = VerdictLog(record)
     token = _VERDICT_LOGS.set(_VERDICT_LOGS.get() + (log,))
     try:
         yield log
