@@ -239,9 +239,9 @@ def guard_replay_rows(reference, plants=REPLAY_PLANTS, algorithms=DEFAULT_ALGORI
         row = {"plant": p, "calls": len(calls), "by_step": by_step, **seconds,
                "ratio": seconds["reference"] / seconds["current"] if seconds["current"] > 0 else float("inf"),
                "mismatches": mismatches}
-        rows.append(row)
         if progress is not None:
             progress(row)
+        rows.append(row)
     return rows
 
 
@@ -251,10 +251,12 @@ def format_guard_replay(rows) -> str:
     Parameters
     ----------
     rows : list of dict
+        One per plant.
 
     Returns
     -------
     str
+        A header, then a line per plant: its calls, both versions' CPU seconds and their ratio.
     """
     out = [f"{'plant':5} {'calls':>6} {'ref CPU s':>10} {'new CPU s':>10} {'ref/new':>8} {'mismatch':>8}  by step"]
     for r in rows:
