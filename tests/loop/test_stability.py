@@ -506,3 +506,39 @@ def test_one_pass_verdict_is_the_reference_verdict_around_the_paper_gains(proble
             full = nyquist_stable(plant, g)
             assert abs(winding - full["winding"]) < 1e-9 and unresolved == full["unresolved"]
     assert seen == {True, False}
+
+
+def test_small_increments_is_the_angle_test():
+    """The cheap classification of the phase increments is numpy.angle's, on ratios at the threshold,
+    on the axes, at signed zeros, infinities, NaN and subnormal real parts."""
+    from toolkit.loop.stability import _small_increments
+    rng = np.random.default_rng(5)
+    r = 10.0 ** rng.uniform(-300, 300, 4000)
+    phase = np.concatenate([rng.uniform(-np.pi, np.pi, 2000), np.pi / 4 + rng.normal(0, 1e-15, 1000),
+                            -np.pi / 4 + rng.normal(0, 1e-15, 1000)])
+    q = r * np.exp(1j * phase)
+    special = [0.0, -0.0, 1.0, -1.0, np.inf, -np.inf, np.nan, 5e-324, -5e-324, 2e-308, 1e308]
+    edge = np.array([complex(a, b) for a in special for b in special])
+    tiny = np.array([complex(3e-320, 2e-320), complex(3e-320, 3e-320), complex(2e-320, 3e-320),
+                     complex(2.3e-308, 2.3e-308 * (1 - 1e-16)), complex(1.0, np.nextafter(1.0, 2.0))])
+    for z in (q, edge, tiny):
+        with np.errstate(invalid="ignore"):
+            assert np.array_equal(_small_increments(z), np.abs(np.angle(z)) <= np.pi / 4)
+
+
+def test_telescoped_phase_change_is_the_sum_of_increments(problems, paper_gains):
+    """Where every increment is small the winding is theta_last - theta_first plus the crossings of
+    the negative real axis: the sum of the increments to rounding, also on loops that circle the
+    origin (a Kp scaling beyond the stability boundary)."""
+    from toolkit.loop import stability as _stability
+    plant = problems["WB"].loop.plant
+    g0 = np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    counts = set()
+    for k in (0.5, 1.0, 3.0, 6.0):
+        g = g0.copy()
+        g[[0, 3]] *= k
+        winding, _, unresolved = _stability._winding(plant, g, 0.0)
+        full = nyquist_stable(plant, g)
+        assert unresolved == full["unresolved"] == 0 and abs(winding - full["winding"]) < 1e-9
+        counts.add(int(round(winding)))
+    assert len(counts) > 1                              # stable and unstable counts both occur

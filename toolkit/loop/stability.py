@@ -1236,6 +1236,29 @@ def _det_from_minors(minors: np.ndarray, c: np.ndarray) -> np.ndarray:
     return F
 
 
+#: Smallest positive normal double: below it the classification of :func:`_small_increments` is left
+#: to ``numpy.angle``.
+_TINY = np.finfo(float).tiny
+
+
+def _small_increments(q) -> np.ndarray:
+    """``abs(numpy.angle(q)) <= pi / 4``, with ``numpy.angle`` only where the answer is in doubt.
+
+    ``|Im q| < Re q (1 - 1e-9) - tiny`` puts the angle more than ``4e-10`` below ``pi / 4`` and
+    ``|Im q| > Re q (1 + 1e-9) + tiny`` (or ``Re q < 0``) above it, far beyond the rounding of
+    the division and of ``arctan2``; the subtracted and added smallest normal number keeps
+    subnormal ``Re q`` (and its imprecise products) out of both; NaN, infinite and zero parts fall
+    in between and are decided by ``numpy.angle`` itself.
+    """
+    qr, aq = q.real, np.abs(q.imag)
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok = aq < qr * (1.0 - 1e-9) - _TINY
+        doubt = ~(ok | (aq > qr * (1.0 + 1e-9) + _TINY))
+    if doubt.any():
+        ok[doubt] = np.abs(np.angle(q[doubt])) <= math.pi / 4
+    return ok
+
+
 def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
     """The closed-loop right-half-plane (``Re s > -shift``) pole count of :func:`nyquist_stable`
     (:func:`nyquist_decay`) before rounding: ``(winding, finite, unresolved)``.
@@ -1243,9 +1266,18 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
     The same contour, refinement and count; ``F`` on the initial samples comes from the cached
     principal minors of ``G`` (:func:`_principal_minors`), on refined samples from
     :func:`return_difference`. The initial samples of all pieces are evaluated in one pass
-    (:func:`_stacked_contour`): ``F`` and its principal phase increments are elementwise, so each
-    piece's are the bits a pass over that piece alone gives; the increments across a junction of
-    two pieces are left out, and only a piece with an increment above the threshold is refined.
+    (:func:`_stacked_contour`): ``F`` is elementwise, so each piece's values are the bits a pass
+    over that piece alone gives, and which increments exceed the threshold is decided exactly as
+    there (:func:`_small_increments`); the increments across a junction of two pieces are left out.
+    A piece with an increment above the threshold is refined and summed as before (:func:`_refine`).
+
+    On a piece whose principal increments ``d_k`` are all at most ``pi/4`` their sum telescopes:
+    ``d_k = theta_{k+1} - theta_k + 2 pi c_k``, ``theta = arg F`` (``numpy.angle``) and ``c_k = +1``
+    (``-1``) where ``F`` crosses the negative real axis downwards (upwards) between the two samples,
+    i.e. both real parts are negative and the sign bits of the imaginary parts (the side
+    ``numpy.angle`` puts ``+-0`` on) differ. So the sum is ``theta_last - theta_first + 2 pi C``
+    without an ``arctan2`` per sample: the same number up to rounding, and the count, an integer
+    up to rounding on a contour whose increments are all resolved, rounds the same.
     """
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
     v = _det_from_minors(minors, _controller_rows(g, s, d, recip))
@@ -1256,17 +1288,25 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
         t, v = t[keep], v[keep]
         bounds = np.searchsorted(keep, bounds)
     with np.errstate(divide="ignore", invalid="ignore"):
-        inc = np.angle(v[1:] / v[:-1])
-    ok = np.abs(inc) <= math.pi / 4
+        q = v[1:] / v[:-1]
+    ok = _small_increments(q)
+    lower = np.signbit(v.imag)
+    down = (v.real[1:] < 0.0) & (v.real[:-1] < 0.0)
+    down &= lower[1:] != lower[:-1]
+    cross = down.copy()
+    down &= lower[1:]
+    ends = np.angle(v[np.stack([bounds[:-1], bounds[1:] - 1]).ravel()]).reshape(2, -1)
     pieces = []
-    for to_s, a, b in zip(maps, bounds[:-1].tolist(), bounds[1:].tolist()):
+    for j, (to_s, a, b) in enumerate(zip(maps, bounds[:-1].tolist(), bounds[1:].tolist())):
         if ok[a:b - 1].all():
-            # no NaN increment either (it fails the test): the sum is np.nansum's
-            pieces.append((float(np.sum(inc[a:b - 1])), v[a:b], 0))
+            turns = 2 * np.count_nonzero(down[a:b - 1]) - np.count_nonzero(cross[a:b - 1])
+            pieces.append((float(ends[1, j] - ends[0, j] + 2 * math.pi * turns), v[a:b], 0))
         else:
             def F(tt, to_s=to_s):
                 return return_difference(plant, g, to_s(tt), Tf)
-            change, _, vp, unresolved = _refine(F, t[a:b], v[a:b], inc[a:b - 1])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inc = np.angle(q[a:b - 1])
+            change, _, vp, unresolved = _refine(F, t[a:b], v[a:b], inc)
             pieces.append((change, vp, unresolved))
     Fw = pieces[0][1]
     unresolved = sum(p[2] for p in pieces)
