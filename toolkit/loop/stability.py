@@ -1114,8 +1114,7 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
     samples: ``(gsum, smin, q, size, interior)``, ``gsum[i, b]`` the sum over ``j`` of the largest
     ``|g_ij|`` on block ``b``, ``smin[b]`` the smallest ``|s|`` and ``q[b]`` the largest
     ``|s / (Tf s + 1)|`` there, ``size[b]`` its sample count and ``interior`` whether a sample is
-    neither the first nor the last of its block
-    (a skipped block keeps those two).
+    neither the first nor the last of its block (a skipped block keeps those two).
     """
     key = (plant, float(Tf), shift)
     out = _STACK_CACHE.get(key)
@@ -1127,7 +1126,7 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
         s = np.concatenate([sv for _, sv, _ in minors])
         d = None if all(dv is None for _, _, dv in minors) else float(Tf) * s + 1.0
         gsum, smin, q, size, interior = [], [], [], [], []
-        for (_, _, t0, G0), sv, first in zip(contour, np.split(s, bounds[1:-1]), bounds):
+        for (_, _, t0, G0), sv in zip(contour, np.split(s, bounds[1:-1])):
             start = np.arange(0, t0.size, CONTOUR_BLOCK)
             with np.errstate(invalid="ignore", over="ignore"):
                 absG = np.abs(G0)
@@ -1247,8 +1246,8 @@ def _small_increments(q) -> np.ndarray:
     ``|Im q| < Re q (1 - 1e-9) - tiny`` puts the angle more than ``4e-10`` below ``pi / 4`` and
     ``|Im q| > Re q (1 + 1e-9) + tiny`` (or ``Re q < 0``) above it, far beyond the rounding of
     the division and of ``arctan2``; the subtracted and added smallest normal number keeps
-    subnormal ``Re q`` (and its imprecise products) out of both; NaN, infinite and zero parts fall
-    in between and are decided by ``numpy.angle`` itself.
+    subnormal ``Re q`` (and its imprecise products) out of both; NaN parts, ``Re q = +-0`` and
+    infinite ``Im q`` over infinite ``Re q`` fall in between and are decided by ``numpy.angle`` itself.
     """
     qr, aq = q.real, np.abs(q.imag)
     with np.errstate(invalid="ignore", over="ignore"):
