@@ -175,7 +175,8 @@ def main(argv=None) -> int:
             f"refined in up to {refine['rounds']} rounds of {refine['n_search']} search models "
             f"(+{refine['add']} each, retune budget {refine['budget']})")
         guard = "" if guard_models is None else (
-            f", stable also on {guard_models['n'] or 'all'} {guard_models['sample']} models outside the cost")
+            f", stable also on {guard_models['n'] or 'all'} "
+            f"{'corners' if guard_models['sample'] == 'corners' else 'Latin-hypercube models'} outside the cost")
         print(f"robust study: plants {','.join(plants)}, sizes {'/'.join(f'+-{100 * s:g} %' for s in SIZES)} "
               f"on {','.join(PERTURB)}, {tuning_models} tuning {how} + the nominal plant{guard}, {ref}, "
               f"{validation_models} held-out models, CMA-ES budget {robust_budget}, seed {args.seed}, "
