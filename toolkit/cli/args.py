@@ -521,9 +521,15 @@ def model_set(args, plant):
     kind, what = args.models if args.models is not None else ROBUST_DEFAULTS["models"]
     if kind == "list":
         return ModelSet.from_plants(plant, what)
+    return _box(args, plant, kind, what)
+
+
+def _box(args, plant, sample, n):
+    """``ModelSet.box`` of the flags' size, perturbed kinds and seed (their defaults where not given)."""
+    from .. import ModelSet
     perturb = args.perturb or ROBUST_DEFAULTS["perturb"]
     seed = ROBUST_DEFAULTS["model_seed"] if args.model_seed is None else args.model_seed
-    return ModelSet.box(plant, args.robust, perturb, sample=kind, n=what, seed=seed)
+    return ModelSet.box(plant, args.robust, perturb, sample=sample, n=n, seed=seed)
 
 
 def guard_model_set(args, plant):
@@ -531,13 +537,9 @@ def guard_model_set(args, plant):
 
     Drawn from the same box as :func:`model_set` (``args.robust``, ``args.perturb``) with the same seed.
     """
-    from .. import ModelSet
     if getattr(args, "guard_models", None) is None:
         return None
-    kind, n = args.guard_models
-    perturb = args.perturb or ROBUST_DEFAULTS["perturb"]
-    seed = ROBUST_DEFAULTS["model_seed"] if args.model_seed is None else args.model_seed
-    return ModelSet.box(plant, args.robust, perturb, sample=kind, n=n, seed=seed)
+    return _box(args, plant, *args.guard_models)
 
 
 #: Most retunes ``--refine`` takes.

@@ -112,13 +112,16 @@ class RobustProblem:
                                pairing=models.pairing, derivative_filter=derivative_filter, backend=backend,
                                workers=workers)
         nom = self.nominal
-        self.loops = (nom.loop,) + tuple(
-            SampledLoop(p.paired(models.pairing), nom.step, nom.horizon, nom.loop.derivative_filter)
-            for p in models.plants[1:])
+
+        def loops_of(plants):
+            return tuple(SampledLoop(p.paired(models.pairing), nom.step, nom.horizon, nom.loop.derivative_filter)
+                         for p in plants)
+
+        self.loops = (nom.loop,) + loops_of(models.plants[1:])
         self.guard_models = guard_models
-        self.guard_loops = () if guard_models is None else tuple(
-            SampledLoop(p.paired(models.pairing), nom.step, nom.horizon, nom.loop.derivative_filter)
-            for p in guard_models.plants[1:])
+        self.guard_loops = () if guard_models is None else loops_of(guard_models.plants[1:])
+        # what stable_on_all visits (its hot path): the set's models, then the guard's
+        self._stability_loops = self.loops + self.guard_loops
         try:
             self._set_loop = ParametricLoop(self.loops)
             self.evaluator = "parametric"
@@ -131,7 +134,7 @@ class RobustProblem:
     def _reset(self):
         self._problems = None
         self._set_cost = None
-        self._order = list(range(self.K + len(self.guard_loops)))
+        self._order = list(range(len(self._stability_loops)))
 
     def __getstate__(self):
         d = self.__dict__.copy()
@@ -339,9 +342,8 @@ class RobustProblem:
         run stays reproducible.
         """
         from .stability import is_stable
-        loops = self.loops + self.guard_loops
         for pos, k in enumerate(self._order):
-            if not is_stable(loops[k], gains, decay):
+            if not is_stable(self._stability_loops[k], gains, decay):
                 if pos:
                     self._order.insert(0, self._order.pop(pos))
                 return False
