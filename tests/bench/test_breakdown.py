@@ -55,6 +55,12 @@ def test_bad_arguments_are_one_line_and_exit_2(capsys):
     r = subprocess.run([sys.executable, "-m", "toolkit", "bench", "--breakdown", "--algorithms", "xx"],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "'xx'" in r.stderr
+    for argv, needle in ((["--replay", "no-such-stability.py"], "--replay: no file 'no-such-stability.py'"),
+                         (["--replay", "no-such-stability.py", "--plants", "NOPE"], "'NOPE'")):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1 and needle in err[0]
 
 
 def test_guard_replay_times_both_versions_on_the_recorded_verdicts():

@@ -289,9 +289,11 @@ def main(argv=None) -> int:
                          "and the current one (default plants WB,OLMR,TY)")
     args = ap.parse_args(argv)
     if args.replay:
-        plants = [p.strip() for p in args.plants.split(",")] if args.plants else REPLAY_PLANTS
-        algorithms = [a.strip() for a in args.algorithms.split(",") if a.strip()]
-        rows = guard_replay_rows(load_reference_stability(args.replay), plants, algorithms, budget=args.budget)
+        plants, algorithms = _checked(ap, args)
+        if not Path(args.replay).is_file():
+            ap.error(f"--replay: no file {args.replay!r}")
+        rows = guard_replay_rows(load_reference_stability(args.replay), plants or REPLAY_PLANTS, algorithms,
+                                 budget=args.budget)
         print(json.dumps({"rows": rows}, indent=2) if args.json else format_guard_replay(rows))
         return 0
     rows = run_breakdown(ap, args)
@@ -313,6 +315,17 @@ def run_breakdown(ap: argparse.ArgumentParser, args) -> list[dict]:
     -------
     list of dict
     """
+    plants, algorithms = _checked(ap, args)
+
+    def note(row):
+        if not getattr(args, "json", False):
+            print(f"  {row['plant']} {row['algorithm']}: {row['total']:.1f} s", file=sys.stderr, flush=True)
+
+    return breakdown_rows(plants, algorithms, budget=args.budget, progress=note)
+
+
+def _checked(ap: argparse.ArgumentParser, args) -> tuple:
+    """``(plants or None, algorithms)`` of ``args.plants`` / ``args.algorithms``, ``ap.error`` on a bad one."""
     from ..optimize import OPTIMIZERS
     from ..plants.registry import catalogue_key, plant_names
     plants = None
@@ -328,12 +341,7 @@ def run_breakdown(ap: argparse.ArgumentParser, args) -> list[dict]:
     if bad or not algorithms:
         ap.error(f"--algorithms: unknown {', '.join(map(repr, bad)) or 'none given'}; choose from "
                  f"{', '.join(OPTIMIZERS)}")
-
-    def note(row):
-        if not getattr(args, "json", False):
-            print(f"  {row['plant']} {row['algorithm']}: {row['total']:.1f} s", file=sys.stderr, flush=True)
-
-    return breakdown_rows(plants, algorithms, budget=args.budget, progress=note)
+    return plants, algorithms
 
 
 if __name__ == "__main__":
