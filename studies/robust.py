@@ -108,6 +108,9 @@ def parser() -> argparse.ArgumentParser:
                     help="the report's generated folder; the section goes to <report-dir>/robust/ "
                          "(default report/generated)")
     ap.add_argument("--no-report", action="store_true", help="run the study only")
+    ap.add_argument("--markdown", action="store_true",
+                    help="print the README's Markdown table of the store there is (as --report-only finds it, "
+                         "or --out), computing nothing")
     ap.add_argument("--report-only", action="store_true",
                     help="write the report section from the store there is (results-robust/ if it holds a "
                          "finished study, else results-robust-quick/), computing nothing")
@@ -126,14 +129,34 @@ def _report(out: Path, report_dir: Path) -> int:
     return 0
 
 
+def _store() -> Path:
+    """The store the report reads: results-robust/ if it holds a finished study, else results-robust-quick/."""
+    full, quick = ROOT / "results-robust", ROOT / "results-robust-quick"
+    return full if (full / "robust.json").is_file() else quick
+
+
+def _markdown(out: Path) -> int:
+    import json
+
+    from toolkit.report.robust import markdown_table, summarize
+    from toolkit.study.robust_study import load_robust_records
+    meta = Path(out) / "robust.json"
+    if not meta.is_file():
+        print(f"error: no finished robust study in {out}", file=sys.stderr)
+        return 2
+    print(markdown_table(summarize(load_robust_records(out), json.loads(meta.read_text()))))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = parser()
     args = ap.parse_args(argv)
+    if args.markdown:
+        return _markdown(args.out or _store())
     if args.report_only:
         if args.out is not None:
             return _report(args.out, args.report_dir)
-        full, quick = ROOT / "results-robust", ROOT / "results-robust-quick"
-        return _report(full if (full / "robust.json").is_file() else quick, args.report_dir)
+        return _report(_store(), args.report_dir)
     from toolkit import DEFAULT_BUDGET, default_step, load_plant
     from toolkit.study import Runner, versions, write_study_meta
     from toolkit.study.robust_study import (BAND_MODELS, GUARD_MODELS, PERTURB, REFINE, ROBUST_BUDGET, SIZES,

@@ -6,7 +6,7 @@ import math
 import pytest
 
 from toolkit.report.robust import generate, summarize
-from toolkit.study.robust_study import SCHEMA, unit_file
+from toolkit.study.robust_study import SCHEMA, load_robust_records, unit_file
 from toolkit.study.store import atomic_write_json
 
 SEEDS = {"tuning": 11, "validation": 12}
@@ -124,3 +124,16 @@ def test_nothing_to_report(tmp_path):
     (tmp_path / "empty").mkdir()
     atomic_write_json(tmp_path / "empty" / "robust.json", {"plants": ["WB"]})
     assert generate(tmp_path / "empty", tmp_path / "gen") is None and not (tmp_path / "gen").exists()
+
+
+def test_markdown_table_one_row_per_finished_plant(store):
+    from toolkit.report.robust import markdown_table
+    s = summarize(load_robust_records(store), json.loads((store / "robust.json").read_text()))
+    rows = markdown_table(s).splitlines()
+    assert len(rows) == 2 + len(s["plants"]) and rows[0].startswith("| plant | kept size, guard")
+    wb = next(r for r in rows if r.startswith("| WB |"))
+    # WB: the nominal optimum unstable on one of three held-out models (its worst J over the stable two is
+    # 30), the robust controller stable on all three with worst J 25
+    assert "| 1/3 / 0/3 | 30 / 25 |" in wb and wb.endswith("| yes | yes | yes |")
+    vl = next(r for r in rows if r.startswith("| VL |"))
+    assert "| **no** |" in vl
