@@ -9,8 +9,8 @@ import os
 import numpy as np
 import pytest
 
-from toolkit.study.store import (KeyedFile, as_float, atomic_write_json, decode, encode, read_unit, remove_stale_tmp,
-                                 roundtrip)
+from toolkit.study.store import (KeyedFile, as_float, atomic_write_json, decode, dumps, encode, read_unit,
+                                 remove_stale_tmp, roundtrip)
 
 
 def test_atomic_write_json_roundtrip_and_no_tmp(tmp_path):
@@ -85,3 +85,40 @@ def test_remove_stale_tmp(tmp_path):
         p.write_text("{")
     remove_stale_tmp(tmp_path)
     assert not dead.exists() and not mine.exists() and other.exists()
+
+
+#: Data of every shape the stores hold: nested dicts and lists, arrays with and without
+#: non-finite entries, numpy scalars, escaped strings, empty containers, extreme floats.
+CODEC_CASES = [
+    [], {}, [[]], [{}], {"a": [], "b": {}}, [1, 2.5, True, None, "x\n\u00e9\"q"],
+    [1.0, 1e300, -0.0, 5e-324, 0.1], {"k": [[1.0, 2.0], [3, 4]], "s": "t"}, np.array([1.0, np.nan, -np.inf]),
+    np.arange(3), np.zeros((2, 0)), np.eye(2), (1.0, 2.0), [np.float64(1.5), np.int64(3), np.bool_(True)],
+    {1: 2.0, "n": None}, [10 ** 30, -1], [[1.0, float("inf")], [2.0, 3.0]], np.array([[1, 2], [3, 4]], dtype=np.int32),
+]
+
+
+@pytest.mark.parametrize("nonfinite", ["null", "string"])
+@pytest.mark.parametrize("case", range(len(CODEC_CASES)))
+def test_dumps_is_the_standard_indented_json(case, nonfinite):
+    data = CODEC_CASES[case]
+    assert dumps(data, nonfinite) == json.dumps(encode(data, nonfinite), indent=1, allow_nan=False)
+
+
+def test_dumps_refuses_what_json_refuses():
+    with pytest.raises(TypeError, match="not JSON serializable"):
+        dumps([object()])
+
+
+def test_keyed_file_text_is_the_whole_file_dumped(tmp_path):
+    path = tmp_path / "k.json"
+    f = KeyedFile(path, "s/1", nonfinite="string")
+    assert f.text() == json.dumps({"schema": "s/1", "entries": {}}, indent=1)
+    f.put("a", {"x": np.array([1.0, np.inf]), "y": [1, 2]})
+    f.put("b", {"z": {"w": [0.5, -0.0]}})
+    f.put("a", {"x": np.array([2.0])})  # replaced: its text is made again
+    want = {"schema": "s/1", "entries": {"a": {"x": [2.0]}, "b": {"z": {"w": [0.5, -0.0]}}}}
+    assert path.read_text() == json.dumps(want, indent=1) + "\n"
+    g = KeyedFile(path, "s/1", nonfinite="string")  # entries read back are written back unchanged
+    g.put("c", {"v": "inf"})
+    want["entries"]["c"] = {"v": "inf"}
+    assert path.read_text() == json.dumps(want, indent=1) + "\n"

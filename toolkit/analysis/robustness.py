@@ -13,8 +13,10 @@ frequency-domain functions is square and already paired (loop ``i`` = output
 
 from __future__ import annotations
 
+import collections
 import itertools
 import math
+import threading
 
 import casadi as ca
 import numpy as np
@@ -193,16 +195,23 @@ def perturbed_plant(plant: Plant, factors: dict) -> Plant:
     return perturbed(plant, factors)
 
 
-def sampled_cost(loop: SampledLoop, gains, setpoints=None, weights=(1.0, 1.0)) -> float:
-    """``J`` of ``loop`` at ``gains`` by a CasADi ``fold`` of the one-step map (VM, no compiler).
+#: Built folds of :func:`sampled_cost`, least recently used last: a robustness study evaluates
+#: the same perturbed corners for every controller of a plant, and building a fold costs
+#: tens of milliseconds where evaluating it costs a few.
+_FOLDS: "collections.OrderedDict" = collections.OrderedDict()
+_FOLDS_MAX = 256
+_FOLDS_LOCK = threading.Lock()
 
-    Same arithmetic as :meth:`SampledLoop.cost_function` (the block length
-    does not change ``J``; tests check it against :meth:`Problem.cost`), but
-    the SX graph is one step long, so building it is orders of magnitude
-    cheaper than building a full :class:`~toolkit.Problem`: what makes
-    hundreds of perturbed plants affordable.
-    """
-    l1 = SampledLoop(loop.plant, loop.h, loop.horizon, loop.derivative_filter, block=1)
+
+def _fold(plant, h, horizon, Tf):
+    """``(l1, run, W)``: the block=1 loop, its two-level fold over the horizon and the padded step weights."""
+    key = (plant, h, horizon, Tf)
+    with _FOLDS_LOCK:
+        hit = _FOLDS.get(key)
+        if hit is not None:
+            _FOLDS.move_to_end(key)
+            return hit
+    l1 = SampledLoop(plant, h, horizon, Tf, block=1)
     F = one_step_function(l1)
     N1 = l1.n_blocks
     # Two-level mapaccum (chunks of up to _CHUNK steps): CasADi builds a long one-level
@@ -220,6 +229,23 @@ def sampled_cost(loop: SampledLoop, gains, setpoints=None, weights=(1.0, 1.0)) -
     pad = np.zeros((5, nc * Lc - N1))
     pad[4] = 1.0
     W = np.hstack([l1.weights, pad])
+    with _FOLDS_LOCK:
+        _FOLDS[key] = (l1, run, W)
+        while len(_FOLDS) > _FOLDS_MAX:
+            _FOLDS.popitem(last=False)
+    return l1, run, W
+
+
+def sampled_cost(loop: SampledLoop, gains, setpoints=None, weights=(1.0, 1.0)) -> float:
+    """``J`` of ``loop`` at ``gains`` by a CasADi ``fold`` of the one-step map (VM, no compiler).
+
+    Same arithmetic as :meth:`SampledLoop.cost_function` (the block length
+    does not change ``J``; tests check it against :meth:`Problem.cost`), but
+    the SX graph is one step long, so building it is orders of magnitude
+    cheaper than building a full :class:`~toolkit.Problem`: what makes
+    hundreds of perturbed plants affordable.
+    """
+    l1, run, W = _fold(loop.plant, loop.h, loop.horizon, loop.derivative_filter)
     r0 = np.ones(l1.n) if setpoints is None else np.asarray(setpoints, dtype=float)
     z0 = ca.vertcat(l1.initial_state(ca.DM(r0)), ca.DM.zeros(l1.n_hist))
     zN = np.array(run(z0, np.asarray(gains, dtype=float), r0, W)[:, -1]).ravel()

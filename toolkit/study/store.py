@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NONFINITE", "encode", "decode", "as_float", "roundtrip", "atomic_write_json", "read_unit", "KeyedFile",
+__all__ = ["NONFINITE", "encode", "dumps", "decode", "as_float", "roundtrip", "atomic_write_json", "read_unit", "KeyedFile",
            "remove_stale_tmp"]
 
 #: How :func:`encode` writes a non-finite float: JSON ``null``, or a string that :func:`decode` reads back.
@@ -45,10 +45,16 @@ def encode(v, nonfinite: str = "null"):
     """
     if isinstance(v, dict):
         return {str(k): encode(x, nonfinite) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [encode(x, nonfinite) for x in v]
     if isinstance(v, np.ndarray):
+        # a float or integer array without non-finite entries is its tolist() (Python floats and
+        # ints): one C call where the element-wise recursion costs microseconds per number
+        if v.dtype.kind in "iu" or (v.dtype.kind == "f" and np.isfinite(v).all()):
+            return v.tolist()
         return encode(v.tolist(), nonfinite)
+    if isinstance(v, (list, tuple)):
+        if _finite_numbers(v):
+            return list(v)
+        return [encode(x, nonfinite) for x in v]
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, np.integer):
@@ -61,6 +67,90 @@ def encode(v, nonfinite: str = "null"):
             return None
         return "nan" if math.isnan(v) else "inf" if v > 0 else "-inf"
     return v
+
+
+def _finite_numbers(v) -> bool:
+    """Is ``v`` a non-empty list or tuple of finite Python floats, or of Python ints (no bools): its own encoding?"""
+    if not v:
+        return False
+    types = set(map(type, v))
+    if types == _FLOAT:
+        return all(map(math.isfinite, v))
+    return types == _INT
+
+
+_FLOAT, _INT = {float}, {int}
+_FLOAT_REPR = float.__repr__
+_INT_REPR = int.__repr__
+_STR = json.encoder.encode_basestring_ascii
+
+
+def _dump(v, level: int) -> str:
+    """``v`` (plain JSON data) as ``json.dumps(v, indent=1, allow_nan=False)`` writes it at nesting ``level``.
+
+    The same text, byte for byte, as the standard encoder's (its pure-Python indenting
+    path costs microseconds per number; records hold millions of samples): one item per
+    line, ``level + 1`` spaces before an item, ``level`` before the closing bracket.
+    """
+    if isinstance(v, str):
+        return _STR(v)
+    if v is None:
+        return "null"
+    if v is True:
+        return "true"
+    if v is False:
+        return "false"
+    t = type(v)
+    if t is float:
+        if not math.isfinite(v):
+            raise ValueError(f"Out of range float values are not JSON compliant: {v!r}")
+        return _FLOAT_REPR(v)
+    if t is int:
+        return _INT_REPR(v)
+    inner = "\n" + " " * (level + 1)
+    close = "\n" + " " * level
+    if isinstance(v, dict):
+        if not v:
+            return "{}"
+        items = []
+        for k, x in v.items():
+            if not isinstance(k, str):
+                raise TypeError(f"keys must be str, not {type(k).__name__}")
+            items.append(_STR(k) + ": " + _dump(x, level + 1))
+        return "{" + inner + ("," + inner).join(items) + close + "}"
+    if isinstance(v, (list, tuple)):
+        if not v:
+            return "[]"
+        if set(map(type, v)) == _FLOAT:
+            if not all(map(math.isfinite, v)):
+                raise ValueError("Out of range float values are not JSON compliant")
+            parts = map(_FLOAT_REPR, v)
+        else:
+            parts = (_dump(x, level + 1) for x in v)
+        return "[" + inner + ("," + inner).join(parts) + close + "]"
+    if isinstance(v, float):  # a float subclass, as json writes it
+        return _dump(float(v), level)
+    if isinstance(v, int):
+        return _INT_REPR(int(v))
+    raise TypeError(f"Object of type {type(v).__name__} is not JSON serializable")
+
+
+def dumps(data, nonfinite: str = "null") -> str:
+    """The text :func:`atomic_write_json` writes for ``data`` (without its final newline).
+
+    Parameters
+    ----------
+    data : object
+        Anything :func:`encode` takes.
+    nonfinite : {"null", "string"}
+        How non-finite floats are written (see :func:`encode`).
+
+    Returns
+    -------
+    str
+        ``json.dumps(encode(data, nonfinite), indent=1, allow_nan=False)``, byte for byte.
+    """
+    return _dump(encode(data, nonfinite), 0)
 
 
 def decode(v):
@@ -142,10 +232,13 @@ def atomic_write_json(path, data, *, nonfinite: str = "null") -> None:
     -------
     None
     """
-    path = Path(path)
+    _write_text(Path(path), dumps(data, nonfinite) + "\n")
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (the mechanics of :func:`atomic_write_json`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.{os.getpid()}.tmp"
-    text = json.dumps(encode(data, nonfinite), indent=1, allow_nan=False) + "\n"
     try:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
@@ -247,6 +340,9 @@ class KeyedFile:
         data = read_unit(self.path) or {}
         self.entries = data.get("entries", {}) if data.get(schema_field) == schema else {}
         self.computed = 0
+        # each entry's text as it sits in the file (nesting level 2), made once: the file is
+        # rewritten after every put, and re-encoding the entries before it made a phase quadratic
+        self._texts: dict = {}
 
     @staticmethod
     def key(*parts) -> str:
@@ -265,5 +361,20 @@ class KeyedFile:
     def put(self, key, record) -> None:
         """Store ``record`` under ``key`` and rewrite the file."""
         self.entries[key] = encode(record, self.nonfinite)
+        self._texts.pop(key, None)
         self.computed += 1
-        atomic_write_json(self.path, {self.field: self.schema, "entries": self.entries})
+        _write_text(self.path, self.text() + "\n")
+
+    def text(self) -> str:
+        """The file's JSON text (without the final newline): ``dumps({schema_field: schema, "entries": entries})``."""
+        if not self.entries:
+            entries = "{}"
+        else:
+            items = []
+            for k, rec in self.entries.items():
+                t = self._texts.get(k)
+                if t is None:
+                    t = self._texts[k] = _dump(rec, 2)
+                items.append(_STR(str(k)) + ": " + t)
+            entries = "{\n  " + ",\n  ".join(items) + "\n }"
+        return "{\n " + _STR(self.field) + ": " + _dump(self.schema, 1) + ",\n " + _STR("entries") + ": " + entries + "\n}"
