@@ -10,7 +10,7 @@ from toolkit import Element, Plant
 from toolkit.analysis.classical import blt, ultimate_gain
 from toolkit.loop.graph import SampledLoop
 from toolkit.analysis.robustness import (effective_return_ratio, loop_margins, luyben_lcm, perturbed_plant,
-                                 sampled_cost, worst_case_cost)
+                                 corner_costs, sampled_cost, worst_case_cost)
 from toolkit.loop.stability import return_difference
 
 
@@ -80,6 +80,24 @@ def test_sampled_cost_matches_problem(paper_gains):
     assert pp[0, 0].gain == pytest.approx(12.8 * 1.2) and pp[1, 0].delay == pytest.approx(5.6)
     q = toolkit.Problem(pp, step=p.step, horizon=p.horizon, backend="vm")
     assert sampled_cost(SampledLoop(pp, p.step, p.horizon), g) == pytest.approx(q.cost(g), rel=1e-12)
+
+
+@pytest.mark.parametrize("key", ["WB", "OR"])
+def test_kernel_corners_agree_with_the_fold(paper_gains, key):
+    """The default evaluator (every corner in the set's compiled cost) gives the per-corner VM
+    fold's J to rounding, on the same corners, with the same stability verdicts."""
+    p = toolkit.Problem(key)
+    g = paper_gains[key]["ca"]
+    kern = worst_case_cost(p, g, mode="sample", n=6, seed=3)
+    fold = worst_case_cost(p, g, mode="sample", n=6, seed=3, evaluator="fold")
+    np.testing.assert_array_equal(kern["signs"], fold["signs"])
+    np.testing.assert_array_equal(kern["stable"], fold["stable"])
+    np.testing.assert_allclose(kern["J"], fold["J"], rtol=1e-12)
+    assert np.all(np.isfinite(kern["J"])) and kern["worst_signs"].tolist() == fold["worst_signs"].tolist()
+    loops = [SampledLoop(perturbed_plant(p.plant, {(0, 0, "gain"): f}), p.step, p.horizon) for f in (0.8, 1.2)]
+    J = corner_costs(loops, g, p.setpoints, p.weights)
+    assert corner_costs(loops, g, p.setpoints, p.weights).tolist() == J.tolist()   # the cached set: same bits
+    np.testing.assert_allclose(J, [sampled_cost(lp, g, p.setpoints, p.weights) for lp in loops], rtol=1e-12)
 
 
 def test_worst_case_corners_siso_exhaustive():

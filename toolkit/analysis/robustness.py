@@ -30,7 +30,7 @@ from ..loop.stability import (controller_response, frequency_grid, one_step_func
                          return_difference)
 
 __all__ = ["luyben_lcm", "loop_margins", "effective_return_ratio", "worst_case_cost",
-           "perturbed_plant", "sampled_cost"]
+           "perturbed_plant", "sampled_cost", "corner_costs"]
 
 _CHUNK = 100
 
@@ -200,13 +200,13 @@ def perturbed_plant(plant: Plant, factors: dict) -> Plant:
 #: tens of milliseconds where evaluating it costs a few.
 _FOLDS: "collections.OrderedDict" = collections.OrderedDict()
 _FOLDS_MAX = 256
-_FOLDS_LOCK = threading.Lock()
+_CACHE_LOCK = threading.Lock()
 
 
 def _fold(plant, h, horizon, Tf):
     """``(l1, run, W)``: the block=1 loop, its two-level fold over the horizon and the padded step weights."""
     key = (plant, h, horizon, Tf)
-    with _FOLDS_LOCK:
+    with _CACHE_LOCK:
         hit = _FOLDS.get(key)
         if hit is not None:
             _FOLDS.move_to_end(key)
@@ -229,7 +229,7 @@ def _fold(plant, h, horizon, Tf):
     pad = np.zeros((5, nc * Lc - N1))
     pad[4] = 1.0
     W = np.hstack([l1.weights, pad])
-    with _FOLDS_LOCK:
+    with _CACHE_LOCK:
         _FOLDS[key] = (l1, run, W)
         while len(_FOLDS) > _FOLDS_MAX:
             _FOLDS.popitem(last=False)
@@ -255,8 +255,54 @@ def sampled_cost(loop: SampledLoop, gains, setpoints=None, weights=(1.0, 1.0)) -
     return float(J) if math.isfinite(J) else math.inf
 
 
+#: Built set costs of :func:`corner_costs` by their corners, least recently used last (the
+#: same corners serve every controller of a plant).
+_CORNER_COSTS: "collections.OrderedDict" = collections.OrderedDict()
+_CORNER_COSTS_MAX = 16
+
+
+def corner_costs(loops, gains, setpoints=None, weights=(1.0, 1.0)) -> np.ndarray:
+    """``J`` at ``gains`` on every loop of ``loops`` (perturbed models of one plant), in one call.
+
+    The models' compiled set cost (:class:`~toolkit.loop.parametric.ParametricCost`:
+    the plant numbers are inputs, so one library serves every set of the same
+    structure), built once per process for a given set. It differs from the
+    per-model :func:`sampled_cost` only by rounding (the set's arithmetic reads the
+    coefficients as inputs instead of folding them into constants). Without a C
+    compiler the set cost runs on CasADi's VM.
+
+    Parameters
+    ----------
+    loops : sequence of SampledLoop
+        The models, sampled at one step and horizon.
+    gains : array_like, shape (3n,)
+    setpoints, weights
+        As for :func:`sampled_cost`.
+
+    Returns
+    -------
+    ndarray, shape (len(loops),)
+        ``J`` per model; ``inf`` where it is not finite.
+    """
+    from ..loop.parametric import ParametricCost
+    w = tuple(float(x) for x in weights)
+    r = None if setpoints is None else tuple(float(x) for x in np.ravel(setpoints))
+    key = (tuple(loops), w, r)
+    with _CACHE_LOCK:
+        cost = _CORNER_COSTS.get(key)
+        if cost is not None:
+            _CORNER_COSTS.move_to_end(key)
+    if cost is None:
+        cost = ParametricCost(list(loops), w, r, workers=1)
+        with _CACHE_LOCK:
+            _CORNER_COSTS[key] = cost
+            while len(_CORNER_COSTS) > _CORNER_COSTS_MAX:
+                _CORNER_COSTS.popitem(last=False)
+    return cost.costs(np.asarray(gains, dtype=float))[0]
+
+
 def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: int | None = None,
-                    seed: int = 0, max_corners: int = 4096, evaluator: str = "fold",
+                    seed: int = 0, max_corners: int = 4096, evaluator: str = "kernel",
                     check_stability: bool = True) -> dict:
     """``J`` at fixed ``gains`` when every gain and delay of the plant is off by ``+-rel``.
 
@@ -278,10 +324,14 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
         from ``numpy.random.default_rng(seed)``, without repetition.
     n : int, optional
         Sample size for ``mode="sample"`` (default 64).
-    evaluator : {"fold", "problem"}
-        ``"fold"``: :func:`sampled_cost` (one-step map folded on the CasADi VM,
-        cheap to build); ``"problem"``: a fresh ``Problem(..., backend="vm")``
-        per corner (much more expensive to build; the same number).
+    evaluator : {"kernel", "fold", "problem"}
+        ``"kernel"``: every corner in one call of :func:`corner_costs` (the
+        corners' compiled set cost, one library per plant structure; the
+        fold's J to within rounding, a few 1e-14 relative on the paper's
+        plants); ``"fold"``: :func:`sampled_cost` per corner (one-step map
+        folded on the CasADi VM, cheap to build, no compiler); ``"problem"``: a
+        fresh ``Problem(..., backend="vm")`` per corner (much more expensive
+        to build; the fold's number).
     check_stability : bool
         Also run :func:`~toolkit.loop.stability.nyquist_stable` on every corner
         (one verdict each, comparable in time to the ``"fold"`` cost): an
@@ -343,8 +393,8 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
             signs = random_corners(rng, p, n).astype(int)
     else:
         raise ValueError(f"mode must be 'corners' or 'sample', got {mode!r}")
-    if evaluator not in ("fold", "problem"):
-        raise ValueError(f"evaluator must be 'fold' or 'problem', got {evaluator!r}")
+    if evaluator not in ("kernel", "fold", "problem"):
+        raise ValueError(f"evaluator must be 'kernel', 'fold' or 'problem', got {evaluator!r}")
 
     h = problem.step
     Tf = problem.loop.derivative_filter
@@ -353,6 +403,7 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
     flip = np.zeros(len(signs), dtype=bool)
     sign0 = np.sign(np.linalg.det(plant.paired(problem.pairing).dcgain()))
     fractional = []
+    loops = []
     for k, sg in enumerate(signs):
         factors = {par: 1.0 + rel * s for par, s in zip(params, sg)}
         pp = perturbed_plant(plant, factors)
@@ -363,7 +414,9 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
         if check_stability:
             from ..loop.stability import nyquist_stable
             stable[k] = nyquist_stable(paired, g, Tf)["stable"]
-        if evaluator == "fold":
+        if evaluator == "kernel":
+            loops.append(SampledLoop(paired, h, problem.horizon, Tf))
+        elif evaluator == "fold":
             loop = SampledLoop(paired, h, problem.horizon, Tf, block=1)
             Js[k] = sampled_cost(loop, g, problem.setpoints, problem.weights)
         else:
@@ -372,6 +425,8 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
                         setpoints=problem.setpoints, pairing=problem.pairing, derivative_filter=Tf,
                         backend="vm")
             Js[k] = q.cost(g)
+    if evaluator == "kernel":
+        Js = corner_costs(loops, g, problem.setpoints, problem.weights)
     Jc = np.where(np.isfinite(Js), Js, np.inf)
     kw = int(np.argmax(Jc))
     # An unstable corner's finite-horizon J measures how far the loop diverged by T, not how well
