@@ -94,11 +94,15 @@ def main(argv=None) -> int:
         polish = check_polish_options({**(QUICK_POLISH if args.quick else {}), **polish_options(args)})
     except (ValueError, argparse.ArgumentTypeError) as e:
         ap.error(str(e))
+    from toolkit.study.runner import ONE_BLAS_THREAD, Runner
     with study_executor(args, ap) as (executor, jobs):
-        return _run(args, argv, runs, budget, out, polish, executor, jobs)
+        # one runner for every phase: its pool starts once, and its workers keep their
+        # compiled problems and kernels from one phase to the next
+        with Runner(executor, jobs, env=ONE_BLAS_THREAD) as runner:
+            return _run(args, argv, runs, budget, out, polish, runner, jobs)
 
 
-def _run(args, argv, runs, budget, out, polish, executor, jobs) -> int:
+def _run(args, argv, runs, budget, out, polish, runner, jobs) -> int:
     from toolkit import run_study
     from toolkit.study import versions, write_study_meta
     from toolkit.study.paper_inputs import run_paper_inputs
@@ -109,8 +113,8 @@ def _run(args, argv, runs, budget, out, polish, executor, jobs) -> int:
           f"budget {budget}, seed {args.seed}, stability {stability}, {min(jobs, total)} jobs; results in {out}",
           flush=True)
     rc, wall, state = run_with_progress(total, lambda progress: run_study(
-        out, args.plants, args.algorithms, runs=runs, budget=budget, seed0=args.seed, executor=executor, jobs=jobs,
-        fresh=args.fresh, progress=progress, polish_options=polish, stability=stability))
+        out, args.plants, args.algorithms, runs=runs, budget=budget, seed0=args.seed, fresh=args.fresh,
+        progress=progress, polish_options=polish, stability=stability, runner=runner))
     if rc:
         return rc
     corners = ROB_CORNERS_QUICK if args.quick else ROB_CORNERS
@@ -125,20 +129,20 @@ def _run(args, argv, runs, budget, out, polish, executor, jobs) -> int:
                 + worker_note(p))
 
     rc, _, _ = run_with_progress(None, lambda progress: rob.update(run_robustness(
-        out, corners=corners, executor=executor, jobs=jobs, fresh=args.fresh, progress=progress)),
+        out, corners=corners, fresh=args.fresh, progress=progress, runner=runner)),
         line=robustness_line, what="robustness analyses")
     if rc:
         return rc
 
     rc, _, _ = run_with_progress(None, lambda progress: run_paper_inputs(
-        out, executor=executor, jobs=jobs, fresh=args.fresh, progress=progress), line=phase_line("report inputs"),
+        out, fresh=args.fresh, progress=progress, runner=runner), line=phase_line("report inputs"),
         what="report inputs")
     if rc:
         return rc
 
     from toolkit.study.engineering import run_engineering
     rc, _, _ = run_with_progress(None, lambda progress: run_engineering(
-        out, jobs=jobs, fresh=args.fresh, progress=progress), line=phase_line("engineering"),
+        out, fresh=args.fresh, progress=progress, runner=runner), line=phase_line("engineering"),
         what="engineering figures")
     if rc:
         return rc

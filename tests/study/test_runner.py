@@ -86,6 +86,25 @@ def test_passed_executor_is_used_and_left_open(tmp_path):
     assert [read_unit(tmp_path / f"{x}.json")["y"] for x in (1, 2, 3)] == [1, 4, 9]  # the parent wrote them
 
 
+def pid(spec, threads=1):
+    """A unit: the process it ran in."""
+    return {"x": spec["x"], "pid": os.getpid()}
+
+
+def test_a_passed_runner_keeps_its_pool_from_phase_to_phase(tmp_path):
+    """Phases run on a runner passed to them share its pool (started once), which stays open
+    between them and closes with the runner."""
+    store = MemoryStore()
+    with Runner(jobs=2) as runner:
+        first = run_units([Unit(("a", x), pid, {"x": x}, store, f"a{x}") for x in range(4)], runner=runner)
+        pool = runner._own
+        second = run_units([Unit(("b", x), pid, {"x": x}, store, f"b{x}") for x in range(4)], runner=runner)
+        assert pool is not None and runner._own is pool
+        ran = {r["pid"] for r in first + second}
+        assert os.getpid() not in ran and ran <= set(pool._processes)  # the one pool's workers ran both
+    assert runner._own is None
+
+
 def test_worker_threads():
     cpus = os.cpu_count() or 1
     assert worker_threads() == cpus and worker_threads(1) == cpus

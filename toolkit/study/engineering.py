@@ -229,7 +229,7 @@ def engineering_unit(spec: dict, threads: int = 1) -> dict:
 
 
 def run_engineering(results_dir, *, executor: cf.Executor | None = None, jobs: int = 1, fresh: bool = False,
-                    progress: Callable[[UnitProgress], None] | None = None) -> dict:
+                    progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the phase for the study in ``results_dir``.
 
     Parameters
@@ -244,6 +244,9 @@ def run_engineering(results_dir, *, executor: cf.Executor | None = None, jobs: i
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit; its key is
         ``(store key, plant)`` and its spec has ``kind`` (the case).
+    runner : toolkit.study.runner.Runner, optional
+        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
+        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
 
     Returns
     -------
@@ -257,14 +260,14 @@ def run_engineering(results_dir, *, executor: cf.Executor | None = None, jobs: i
     units = [Unit((c["key"], p), controllers_unit, {"kind": "controllers", "plant": p,
                                                                      "optimum": c["optimum"]}, store, c["key"])
              for p, c in engineering_controllers(records).items()]
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress)
+    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
     n_ctrl, units = len(units), []
     for p, c in engineering_controllers(records, engineering_store(results_dir)).items():
         for case in cases(p, load_plant(p).shape[0]):
             k = engineering_key(p, c["step"], c["horizon"], case, c["controllers"])
             spec = {"kind": case, "plant": p, "step": float(c["step"]), "case": case, "controllers": c["controllers"]}
             units.append(Unit((k, p), engineering_unit, spec, store, k))
-    computed += run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress)
+    computed += run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
     return {"computed": computed, "units": len(units) + n_ctrl, "seconds": time.perf_counter() - t0}
 
 

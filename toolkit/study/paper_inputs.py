@@ -128,7 +128,7 @@ def drawn_controllers(records: list[dict]) -> list[tuple]:
 
 
 def run_paper_inputs(results_dir, *, executor: cf.Executor | None = None, jobs: int = 1, fresh: bool = False,
-                     progress: Callable[[UnitProgress], None] | None = None) -> dict:
+                     progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the phase for the study in ``results_dir``.
 
     Parameters
@@ -144,6 +144,9 @@ def run_paper_inputs(results_dir, *, executor: cf.Executor | None = None, jobs: 
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit; its key is
         ``(store key, plant)`` and its spec has ``kind``.
+    runner : toolkit.study.runner.Runner, optional
+        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
+        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
 
     Returns
     -------
@@ -162,9 +165,9 @@ def run_paper_inputs(results_dir, *, executor: cf.Executor | None = None, jobs: 
             k = inputs_key("fidelity", p, c["step"], c["horizon"], gains)
             spec = {"kind": "fidelity", "plant": p, "step": float(c["step"]), "algorithms": algs, "gains": gains}
             units.append(Unit((k, p), fidelity_unit, spec, store, k))
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress)
+    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
     resp = run_responses(results_dir, drawn_controllers(records), executor=executor, jobs=jobs, fresh=fresh,
-                         progress=progress)
+                         progress=progress, runner=runner)
     return {"computed": computed + resp["computed"], "units": len(units) + resp["controllers"],
             "seconds": time.perf_counter() - t0}
 

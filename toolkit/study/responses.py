@@ -83,7 +83,7 @@ def response_unit(spec: dict, threads: int = 1) -> dict:
 
 
 def run_responses(results_dir, controllers, *, executor: cf.Executor | None = None, jobs: int = 1,
-                  fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None) -> dict:
+                  fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the response phase: simulate and store each controller not stored yet.
 
     Parameters
@@ -100,6 +100,9 @@ def run_responses(results_dir, controllers, *, executor: cf.Executor | None = No
         Recompute what is stored.
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per controller.
+    runner : toolkit.study.runner.Runner, optional
+        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
+        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
 
     Returns
     -------
@@ -115,7 +118,7 @@ def run_responses(results_dir, controllers, *, executor: cf.Executor | None = No
             seen.add(k)
             spec = {"kind": "trajectory", "plant": plant, "step": float(step), "gains": [float(g) for g in gains]}
             units.append(Unit((k, label), response_unit, spec, store, k))
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress)
+    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
     return {"computed": computed, "controllers": len(units), "seconds": time.perf_counter() - t0}
 
 

@@ -478,32 +478,39 @@ class Runner:
 
 def run_units(units: Sequence[Unit], *, executor: cf.Executor | None = None, jobs: int = 1,
               fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None,
-              order: Callable[[Unit], Any] | None = None, env: dict | None = None) -> list[dict]:
-    """One phase on a :class:`Runner` of its own: ``Runner(executor, jobs, env).run(units, ...)``.
+              order: Callable[[Unit], Any] | None = None, env: dict | None = None,
+              runner: Runner | None = None) -> list[dict]:
+    """One phase: ``runner.run(units, ...)``, on a :class:`Runner` of its own unless one is given.
 
     Parameters
     ----------
     units, fresh, progress, order
         As :meth:`Runner.run`.
     executor, jobs, env
-        As :class:`Runner`.
+        As :class:`Runner` (the phase's own runner; ignored with ``runner``).
+    runner : Runner, optional
+        Run on this runner and leave it open: a study of several phases passes one, so
+        that its pool starts once and its workers keep what they loaded between phases.
 
     Returns
     -------
     list of dict
         The records in ``units`` order.
     """
-    with Runner(executor, jobs, env) as runner:
+    if runner is not None:
         return runner.run(units, fresh=fresh, progress=progress, order=order)
+    with Runner(executor, jobs, env) as own:
+        return own.run(units, fresh=fresh, progress=progress, order=order)
 
 
 def run_phase(units: Sequence[Unit], *, executor: cf.Executor | None = None, jobs: int = 1, fresh: bool = False,
-              progress: Callable[[UnitProgress], None] | None = None, env: dict | None = None) -> int:
+              progress: Callable[[UnitProgress], None] | None = None, env: dict | None = None,
+              runner: Runner | None = None) -> int:
     """A stored phase of a study: :func:`run_units`, counting the units computed now.
 
     Parameters
     ----------
-    units, executor, jobs, fresh, progress, env
+    units, executor, jobs, fresh, progress, env, runner
         As :func:`run_units`.
 
     Returns
@@ -519,5 +526,5 @@ def run_phase(units: Sequence[Unit], *, executor: cf.Executor | None = None, job
         if progress is not None:
             progress(u)
 
-    run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, env=env)
+    run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, env=env, runner=runner)
     return computed

@@ -147,7 +147,7 @@ def robustness_unit(spec: dict, threads: int = 1) -> dict:
 
 def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, executor: cf.Executor | None = None,
                    jobs: int = 1, fresh: bool = False,
-                   progress: Callable[[UnitProgress], None] | None = None) -> dict:
+                   progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the phase for the study in ``results_dir``.
 
     Parameters
@@ -166,6 +166,9 @@ def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, executor:
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per controller; the
         unit's key is ``(store key, plant)``.
+    runner : toolkit.study.runner.Runner, optional
+        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
+        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
 
     Returns
     -------
@@ -182,5 +185,6 @@ def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, executor:
                 seen.add(k)
                 spec = {"plant": p, "step": float(c["step"]), "gains": g, "n": int(corners), "seed": int(seed)}
                 units.append(Unit((k, p), robustness_unit, spec, store, k, has_stable_worst))
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, env=ONE_BLAS_THREAD)
+    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, env=ONE_BLAS_THREAD,
+                         runner=runner)
     return {"computed": computed, "controllers": len(units), "seconds": time.perf_counter() - t0}

@@ -553,7 +553,7 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
               budget: int | None = None, seed0: int = 0, executor: cf.Executor | None = None,
               jobs: int = 1, fresh: bool = False, progress: Callable[[Progress], None] | None = None,
               step: float | dict | None = None, polish_options: dict | None = None,
-              sources: dict | None = None, stability: str = "require") -> list[dict]:
+              sources: dict | None = None, stability: str = "require", runner=None) -> list[dict]:
     """Run (or resume) the tuning study and return its records, in plant/algorithm/run order.
 
     Parameters
@@ -600,6 +600,9 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
         (see "Stability" in the module notes); ``"settle"``: to gains whose slowest
         mode has a time constant of at most T; ``"ignore"``: the paper's plain
         cost. Recorded, and part of what a finished unit must match.
+    runner : toolkit.study.runner.Runner, optional
+        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
+        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
 
     Returns
     -------
@@ -669,4 +672,4 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
     weight = {p: unit_weight(loaded[p], steps[p]) for p in plants}
     by_weight = sorted(plants, key=lambda p: (-weight[p], plants.index(p)))
     order = lambda u: (u.key[2], algorithms.index(u.key[1]), by_weight.index(u.key[0]))  # noqa: E731
-    return run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, order=order)
+    return run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, order=order, runner=runner)
