@@ -162,7 +162,7 @@ def _run(args, argv, runs, budget, out, polish, runner, jobs) -> int:
     if not args.no_report:
         from toolkit.report.paper import generate
         t1 = time.perf_counter()
-        summary = generate(out, args.report_dir, meta=meta)
+        summary = generate(out, args.report_dir, meta=meta, executor=runner.workers())
         print(f"report: {len(summary['files'])} files in {args.report_dir} "
               f"({time.perf_counter() - t1:.1f} s)", flush=True)
     return 0

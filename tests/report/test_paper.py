@@ -209,6 +209,21 @@ def test_generate_is_deterministic(generated, tmp_path):
         assert (again / name).read_text() == (gen / name).read_text(), name
 
 
+def test_figures_drawn_on_an_executor_are_the_same_files(generated, tmp_path):
+    """The study's workers may draw the figures (each into a folder of its own, its bytes
+    written here): every generated file, PDFs included, is the same as drawn in this process."""
+    import concurrent.futures as cf
+    import multiprocessing
+    base, gen, summary = generated
+    again = tmp_path / "g"
+    with cf.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as ex:
+        s2 = generate(base / "results", again, meta={"wall_time": 12.5, "jobs": 1, "quick": True}, executor=ex)
+    assert s2["files"] == summary["files"] and any(f.endswith(".pdf") for f in s2["files"])
+    for name in summary["files"]:
+        assert (again / name).read_bytes() == (gen / name).read_bytes(), name
+    assert not [p.name for p in again.iterdir() if p.name.startswith(".")]  # no temporary file left
+
+
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_generated_files_compile(generated, tmp_path):
     _, gen, _ = generated

@@ -19,7 +19,7 @@ import numpy as np
 from .latex import ALG_LABEL, sci
 from .records import as_float
 
-__all__ = ["COLORS", "POOR", "style", "drawing", "save", "finish", "figure_env", "write_text",
+__all__ = ["COLORS", "POOR", "style", "drawing", "save", "finish", "draw_all", "submit_figure", "write_figure", "figure_env", "write_text",
            "response_curves", "plot_loop", "step_curve", "convergence_figure"]
 
 #: One colour per curve, the same in every figure.
@@ -76,6 +76,55 @@ def finish(fig, path: Path, rect=None) -> Path:
     save(fig, path)
     plt.close(fig)
     return path
+
+
+def _drawn_bytes(function, args) -> tuple[str, bytes]:
+    """Draw one figure where an executor runs it: ``(file name, PDF bytes)`` (top level: executors pickle it)."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp, drawing():
+        path = function(*args, Path(tmp))
+        return path.name, path.read_bytes()
+
+
+def submit_figure(executor, function, args):
+    """Start drawing ``function(*args, folder)`` on ``executor``; :func:`write_figure` saves it."""
+    return executor.submit(_drawn_bytes, function, tuple(args))
+
+
+def write_figure(future, out: Path) -> str:
+    """Write the PDF of a :func:`submit_figure` into ``out`` (atomically); its file name."""
+    name, data = future.result()
+    tmp = Path(out) / f".{name}.{os.getpid()}.tmp"
+    tmp.write_bytes(data)
+    os.replace(tmp, Path(out) / name)
+    return name
+
+
+def draw_all(jobs, out: Path, executor=None) -> list[str]:
+    """Draw figures, each ``function(*args, out) -> path`` (it saves its PDF into ``out``), in order.
+
+    Parameters
+    ----------
+    jobs : sequence of (callable, tuple)
+        Module-level figure functions and their arguments but the last, the folder.
+    out : path
+        Where the PDFs go.
+    executor : concurrent.futures.Executor, optional
+        Draw the figures there, in parallel (:func:`submit_figure`): each is drawn into a
+        temporary folder of the worker and its bytes are written into ``out`` here, so a
+        worker needs no access to ``out``; the files are the same as drawn here. Default:
+        one after the other, here.
+
+    Returns
+    -------
+    list of str
+        The file names, in ``jobs`` order.
+    """
+    if executor is None:
+        with drawing():
+            return [function(*args, Path(out)).name for function, args in jobs]
+    futures = [submit_figure(executor, function, args) for function, args in jobs]
+    return [write_figure(fut, out) for fut in futures]
 
 
 def figure_env(graphics, caption: str, label: str, *, half: bool = False, hfill_last: bool = False,

@@ -73,7 +73,8 @@ from ..study import ALGORITHMS, atomic_write_json, load_results, read_unit
 from ..study.tuning_study import COMPARISON_BUDGETS, convergence_comparison, polish_settings
 from .command import section_main
 from .engineering import ENGINEERING_FILES, engineering_macros, render_engineering
-from .figures import COLORS, drawing, figure_env, finish, step_curve, style, write_text
+from .figures import (COLORS, draw_all, drawing, figure_env, finish, step_curve, style, submit_figure, write_figure,
+                      write_text)
 from .latex import (ALG_LABEL, DASH, Macros, dagger, element_tex, fmt, fmt_exact, fmt_g, fmt_sig, fmt_text,
                     j_decimals, macro_name, sig_decimals, table, tex_escape)
 from .records import NEAR, as_float, corner_parameters, rel_pct, run_statistics, slowest_tau
@@ -935,7 +936,7 @@ def _summary_json(s: dict, files: list[str]) -> dict:
 
 
 # ================================================================== render
-def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = True) -> dict:
+def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = True, executor=None) -> dict:
     """Write the paper section's files into ``out`` from :func:`summarize`'s data.
 
     Parameters
@@ -950,6 +951,9 @@ def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = T
         The generated folder (created if needed; its files are overwritten).
     figures : bool
         Also draw the PDF figures.
+    executor : concurrent.futures.Executor, optional
+        Draw the figures there, in parallel (:func:`toolkit.report.figures.draw_all`; the
+        same files).
 
     Returns
     -------
@@ -977,19 +981,24 @@ def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = T
     }
     have_conv = set()
     written = []
+    pending = None
     if figures:
-        with drawing():
-            written.append(_convergence_figure(stats, records, out).name)
-            have_conv.update(stats["order"])
+        if executor is None:
+            written += draw_all([(_convergence_figure, (stats, records))], out)
+        else:  # drawn while the engineering figures are
+            pending = submit_figure(executor, _convergence_figure, (stats, records))
+        have_conv.update(stats["order"])
     files["figures.tex"] = _figures_tex(stats, have_conv) if figures else "% generated: no figures\n"
     if s.get("engineering"):
         with drawing():
             eng_files, eng_figs = render_engineering(s["engineering"], stats["order"], plants, out,
-                                                     rob=rob, figures=figures)
+                                                     rob=rob, figures=figures, executor=executor)
         files.update(eng_files)
         written += eng_figs
     else:
         files.update({f: "% generated: no engineering figures\n" for f in ENGINEERING_FILES})
+    if pending is not None:
+        written.insert(0, write_figure(pending, out))
     for name, text in files.items():
         write_text(out / name, text)
     summary = _summary_json(s, written + list(files))
@@ -999,7 +1008,7 @@ def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = T
 
 # ================================================================== entry point
 def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool = True,
-             robustness: bool = True, engineering: bool = True) -> dict:
+             robustness: bool = True, engineering: bool = True, executor=None) -> dict:
     """Write every generated file of the paper section for the study in ``results_dir`` into
     ``report_dir``: read the stores, :func:`summarize`, :func:`render`.
 
@@ -1023,6 +1032,9 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
         Also write the engineering tables and figures (the controllable part of J, metrics,
         interaction, disturbances, frequency domain) from the study's engineering phase
         (:func:`toolkit.study.engineering.run_engineering`); without, placeholders.
+    executor : concurrent.futures.Executor, optional
+        Draw the figures there, in parallel (e.g. the study's workers,
+        :meth:`toolkit.study.runner.Runner.workers`); the files are the same.
 
     Returns
     -------
@@ -1048,7 +1060,7 @@ def generate(results_dir, report_dir, *, meta: dict | None = None, figures: bool
     s = summarize(records, meta=meta, fidelity=fid, rga=rgas, robustness=rob, timing=timing,
                   corner_params={p: corner_parameters(pl) for p, pl in plants.items()},
                   engineering=read_engineering(results_dir, records) if engineering else None)
-    return render(s, records, plants, report_dir, figures=figures)
+    return render(s, records, plants, report_dir, figures=figures, executor=executor)
 
 
 def main(argv=None) -> int:

@@ -353,6 +353,19 @@ class Runner:
             self._own.shutdown(wait=True, cancel_futures=True)
             self._own = None
 
+    def workers(self) -> cf.Executor | None:
+        """Where this runner's units run, for other work of the same study (the report's figures).
+
+        Returns
+        -------
+        concurrent.futures.Executor or None
+            The passed executor, else the runner's own pool (started now if it has not
+            been), or None for a serial runner (``jobs == 1``).
+        """
+        if self.executor is not None:
+            return self.executor
+        return self._pool(self.jobs) if self.jobs > 1 else None
+
     def _abort(self) -> None:
         """Stop the runner's own pool at once: queued units are dropped, running ones end
         (their workers exit; nothing of theirs is stored)."""
