@@ -409,7 +409,7 @@ class Problem:
         g = self.check_gains(gains)
         with self._lock:
             if self._traj is None:
-                self._traj = self.loop.trajectory_function()
+                self._traj = _trajectory_function(self.loop)
         y, u, itse, isco = self._traj(g, ca.DM(self.setpoints))
         y, u = np.array(y), np.array(u)
         itse, isco = np.array(itse).ravel(), np.array(isco).ravel()
@@ -417,6 +417,25 @@ class Problem:
         t = np.arange(self.loop.N + 1) * self.step
         return Simulation(t=t, y=y, u=u, e=self.setpoints[:, None] - y, r=self.setpoints.copy(),
                           itse=itse, isco=isco, J=J if math.isfinite(J) else math.inf)
+
+
+#: Trajectory functions by loop, least recently used last: problems of one loop that differ in
+#: their set-points (a study's responses to one set-point at a time) build it once per process.
+_TRAJECTORIES: dict = {}
+_TRAJECTORIES_MAX = 16
+_TRAJECTORIES_LOCK = threading.Lock()
+
+
+def _trajectory_function(loop: SampledLoop) -> ca.Function:
+    with _TRAJECTORIES_LOCK:
+        f = _TRAJECTORIES.pop(loop, None)
+    if f is None:
+        f = loop.trajectory_function()
+    with _TRAJECTORIES_LOCK:
+        _TRAJECTORIES[loop] = f  # (re)inserted last: dicts keep insertion order
+        while len(_TRAJECTORIES) > _TRAJECTORIES_MAX:
+            del _TRAJECTORIES[next(iter(_TRAJECTORIES))]
+    return f
 
 
 def _number(v, what: str) -> float:
