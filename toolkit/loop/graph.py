@@ -285,13 +285,18 @@ class SampledLoop:
         # generation emits it (and gcc compiles it) once.
         return self.block_function()
 
-    def cost_function(self, name: str = "cost") -> ca.Function:
-        """MX function ``(gains, r, wJ) -> (J, itse, isco)``; ``wJ = (w1, w2)``."""
+    def cost_function(self, name: str = "cost", block: ca.Function | None = None) -> ca.Function:
+        """MX function ``(gains, r, wJ) -> (J, itse, isco)``; ``wJ = (w1, w2)``.
+
+        ``block`` is the function chained (default :meth:`block_function`'s, as
+        SX); another implementation of it with the same signature and values,
+        such as :class:`toolkit.loop.external.BlockLibrary`'s, gives the same graph.
+        """
         n = self.n
         g = ca.MX.sym("gains", 3 * n)
         r = ca.MX.sym("r", n)
         wJ = ca.MX.sym("wJ", 2)
-        sN = self._chain(self._block, g, r)
+        sN = self._chain(self._block if block is None else block, g, r)
         lay = self.state_layout
         itse = sN[lay["itse"]]
         isco = sN[lay["isco"]]
