@@ -6,10 +6,13 @@ such a point to the nearby KKT point with Ipopt (interior point, bounds only)
 on the *same* closed-loop CasADi graph as the cost the EAs use
 (:meth:`toolkit.loop.graph.SampledLoop.cost_function`), with exact AD
 derivatives: the gradient by reverse mode and, by default, the exact Hessian
-(CasADi's forward-over-reverse on the MX graph). The NLP is evaluated on CasADi's
-virtual machine, which needs no C compiler and no compilation time; the final
-``J`` is then re-evaluated with the compiled :meth:`Problem.cost`, so the
-polished cost is directly comparable with the EA costs.
+(CasADi's forward-over-reverse on the MX graph). The MX graph runs on CasADi's
+virtual machine; its block calls, and their derivatives (nearly all of the
+work), run on the compiled External of :mod:`toolkit.loop.external`, which
+gives the SX VM's values bit for bit, and on the VM itself without a C compiler
+or with ``backend="vm"`` (the same results). The final ``J`` is then
+re-evaluated with the compiled :meth:`Problem.cost`, so the polished cost is
+directly comparable with the EA costs.
 
 Layers
 ------
@@ -476,15 +479,17 @@ def _objective(problem) -> tuple[ca.Function, bool]:
         if _epigraph(problem):
             return F, False
         return ca.Function("polish_mean_J", [g], [ca.sum1(F(g)) / problem.K], ["gains"], ["J"]), False
+    from ..loop.graph import SampledLoop
     block = None
-    if getattr(problem, "backend", "auto") != "vm":
+    if isinstance(problem.loop, SampledLoop) and getattr(problem, "backend", "auto") != "vm":
         from ..loop.external import BlockLibrary
         from ..loop.kernel import UnsupportedGraph
         try:
             block = BlockLibrary(problem.loop._block).function
         except (UnsupportedGraph, RuntimeError):  # no compiler (warned by build_library): the VM
             block = None
-    F = problem.loop.cost_function("polish_cost", block)
+    F = (problem.loop.cost_function("polish_cost") if block is None
+         else problem.loop.cost_function("polish_cost", block))
     J = F(g, ca.DM(problem.setpoints), ca.DM(problem.weights))[0]
     return ca.Function("polish_J", [g], [J], ["gains"], ["J"]), block is not None
 

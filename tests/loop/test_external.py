@@ -1,0 +1,95 @@
+"""The polish's External block against CasADi's SX block and its derivatives, bit for bit."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import toolkit
+from toolkit import Element, Plant
+from toolkit.loop import external
+from toolkit.loop.external import BlockLibrary, program
+from toolkit.loop.graph import SampledLoop
+from toolkit.optimize import ipopt_polish
+
+
+def _plant():
+    E = Element.from_lags
+    return Plant(((E(1.0, [5.0], [], 0.37), E(-0.4, [3.0, 2.0], [], 1.1)),
+                  (E(0.3, [4.0], [2.0], 0.5), Element(0.8, (1.0,), (4.0, 1.6, 1.0), 0.2))),
+                 name="odd2", horizon=15.0)
+
+
+def _same(a, b):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def _inputs(F, rng):
+    return [rng.uniform(-1, 1, F.sparsity_in(i).shape) if F.nnz_in(i) else ca.DM(F.sparsity_in(i))
+            for i in range(F.n_in())]
+
+
+@pytest.mark.parametrize("Tf,block", [(0.0, 40), (0.3, 7)])
+def test_block_and_derivatives_are_the_sx_ones(Tf, block, tmp_path):
+    """block, adj1_block, and their tangents in 1, 2, 4 directions (native) and 3 (CasADi's map of fwd1)."""
+    loop = SampledLoop(_plant(), 0.05, 15.0, derivative_filter=Tf, block=block)
+    b = loop._block
+    E = BlockLibrary(b, cache=tmp_path).function
+    assert E.is_a("External")
+    pairs = [(b, E), (b.reverse(1), E.reverse(1))]
+    for N in (1, 2, 3, 4):
+        pairs += [(b.forward(N), E.forward(N)), (b.reverse(1).forward(N), E.reverse(1).forward(N))]
+    rng = np.random.default_rng(0)
+    for F, G in pairs:
+        assert (F.n_in(), F.n_out()) == (G.n_in(), G.n_out())
+        for _ in range(2):
+            x = _inputs(F, rng)
+            for u, v in zip(F.call(x), G.call(x)):
+                assert _same(u, v), F.name()
+    # the powers of two are the library's own entry points, not CasADi's map of fwd1
+    assert E.forward(4).is_a("External") and E.reverse(1).forward(2).is_a("External")
+
+
+def test_program_runs_group_independent_instructions():
+    loop = SampledLoop(_plant(), 0.05, 15.0, block=20)
+    F = loop._block.reverse(1)
+    code, K, nv, nt = program(F)
+    assert code.dtype == np.int32 and code[-2] == external.END and nt == 0
+    runs, k, ops = 0, 0, 0
+    while code[k] != external.END:
+        runs, ops, k = runs + 1, ops + code[k + 1], k + 2 + 3 * code[k + 1]
+    assert ops == F.n_instructions() and runs < ops / 4 and nv <= F.sz_w() * 4
+
+
+def test_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains):
+    """The solver on the External and on the SX block (backend='vm'): the same Hessian and the same polish."""
+    monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
+    g = np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    fast = toolkit.Problem("WB", horizon=20.0)
+    vm = toolkit.Problem("WB", horizon=20.0, backend="vm")
+    opts = dict(max_iter=200, tol=1e-10, hessian="exact", print_level=0, ipopt_options={})
+    (fe, se), (fv, sv) = (ipopt_polish._problem_solver(p, **opts) for p in (fast, vm))
+    assert ipopt_polish._objective(fast)[1] and not ipopt_polish._objective(vm)[1]
+    s = ipopt_polish.variable_scale(g, *fast.bounds)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        z = g / s * (1 + 1e-3 * rng.standard_normal(g.size))
+        args = [z, np.append(s, 15.0), 1.0, ca.DM(0, 1)]
+        for name, n in (("nlp_f", 2), ("nlp_grad_f", 2), ("nlp_hess_l", 4)):
+            for u, v in zip(se.get_function(name).call(args[:n]), sv.get_function(name).call(args[:n])):
+                assert _same(u, v), name
+    a, b = (toolkit.polish(p, g, require_stable=True) for p in (fast, vm))
+    assert a.fun == b.fun and np.array_equal(a.x, b.x) and (a.nit, a.status) == (b.nit, b.status)
+
+
+def test_no_compiler_polishes_on_the_vm(tmp_path, monkeypatch, paper_gains):
+    monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
+    p = toolkit.Problem("WB", horizon=20.0)
+    g = np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    ref = toolkit.polish(p, g)
+    q = toolkit.Problem("WB", horizon=20.0)
+    monkeypatch.setattr(external, "build_library", lambda *a, **k: (None, "vm"))
+    f, used = ipopt_polish._objective(q)
+    assert not used
+    r = toolkit.polish(q, g)
+    assert r.fun == ref.fun and np.array_equal(r.x, ref.x)
