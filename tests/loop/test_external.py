@@ -54,7 +54,7 @@ def test_program_runs_group_independent_instructions():
     loop = SampledLoop(_plant(), 0.05, 15.0, block=20)
     F = loop._block.reverse(1)
     code, K, nv, nt = program(F)
-    assert code.dtype == np.int32 and code[-2] == external.END and nt == 0
+    assert code.dtype == np.uint16 and code[-2] == external.END and nt == 0
     runs, k, ops = 0, 0, 0
     while code[k] != external.END:
         runs, ops, k = runs + 1, ops + code[k + 1], k + 2 + 3 * code[k + 1]
@@ -93,3 +93,20 @@ def test_no_compiler_polishes_on_the_vm(tmp_path, monkeypatch, paper_gains):
     assert not used
     r = toolkit.polish(q, g)
     assert r.fun == ref.fun and np.array_equal(r.x, ref.x)
+
+
+def test_32_bit_programs_run_the_same(tmp_path):
+    """A program whose fields do not fit 16 bits runs on the 32-bit interpreter: the same values."""
+    loop = SampledLoop(_plant(), 0.05, 15.0, block=40)
+    b = loop._block
+    lib = BlockLibrary(b, cache=tmp_path)
+    handle, programs = external._LOADED[str(lib.path)]
+    x = _inputs(b, np.random.default_rng(2))
+    ref = lib.function.call(x)
+    code, K, nv, nt, sin, sout = programs[0]
+    wide = np.ascontiguousarray(code.astype(np.int32))
+    handle.tk_set(0, wide.ctypes.data, 1, K.ctypes.data, nv, nt, sin.ctypes.data, sout.ctypes.data)
+    try:
+        assert all(_same(u, v) for u, v in zip(ref, lib.function.call(x)))
+    finally:
+        handle.tk_set(0, code.ctypes.data, 0, K.ctypes.data, nv, nt, sin.ctypes.data, sout.ctypes.data)

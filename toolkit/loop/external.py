@@ -51,7 +51,7 @@ __all__ = ["BlockLibrary", "library_source", "program", "LANES", "DIRECTIONS", "
 #: Directions evaluated by one pass of a tangent program (the C vector's width).
 LANES = 4
 #: Bumped when the programs' format or the source changes, so that cached programs are not reused.
-FORMAT = 2
+FORMAT = 3
 
 # Instruction codes (op, out, a, b): scalar S_*, tangent-vector V_* (VS_: vector op scalar, SV_: scalar op vector).
 (S_CONST, S_IN, S_ADD, S_SUB, S_MUL, S_DIV, S_SQ, S_NEG, S_TWICE, S_ASSIGN,
@@ -84,40 +84,57 @@ _C = {
 }
 
 
-def _interpreter() -> str:
-    """C of ``tk_run``: a program of runs ``(op, n, then n x (o, a, b))``, one dispatch per run."""
+def _runner(name: str, index: str) -> list[str]:
+    """C of ``name``: the runs of a program whose fields are of C type ``index``."""
     lines = [
-        "#include <stdint.h>",
-        "typedef long long cint;",
-        f"#define LANES {LANES}",
-        "typedef double V __attribute__((vector_size(LANES * sizeof(double))));",
-        "typedef struct { const int32_t *code; const double *K; cint nv, nt; const cint *sin, *sout; } prog_t;",
-        "static prog_t P[4];",
-        "/* program p: code, constants K, nv scalar and nt vector slots, the lanes' strides of inputs and outputs */",
-        "void tk_set(int p, const int32_t *code, const double *K, cint nv, cint nt, const cint *sin, "
-        "const cint *sout) {",
-        "  P[p].code = code; P[p].K = K; P[p].nv = nv; P[p].nt = nt; P[p].sin = sin; P[p].sout = sout;",
-        "}",
-        "/* the work: nv scalar slots, then nt vectors (aligned) */",
-        "static cint tk_work(int p) { return P[p].nv + (P[p].nt > 0 ? (P[p].nt + 1) * LANES : 0); }",
-        "static int tk_run(int p, const double **arg, double **res, double *w, int nd) {",
-        "  const prog_t *pr = &P[p];",
+        f"static int {name}(const prog_t *pr, const double **arg, double **res, double *w, int nd) {{",
         "  const double *restrict K = pr->K; const cint *sin = pr->sin, *sout = pr->sout;",
         "  double *restrict v = w;",
         "  V *restrict T = (V *) (((uintptr_t) (w + pr->nv) + sizeof(V) - 1) & ~(uintptr_t) (sizeof(V) - 1));",
         "  static const void *const J[] = {" + ", ".join(f"&&L{k}" for k in range(END + 1)) + "};",
         "  for (int c0 = 0; c0 < (nd > 0 ? nd : 1); c0 += LANES) {",
         "    int nl = nd <= 0 ? 1 : (nd - c0 < LANES ? nd - c0 : LANES);",
-        "    const int32_t *c = pr->code;",
+        f"    const {index} *c = (const {index} *) pr->code;",
         "    (void) T; (void) sin; (void) nl; (void) K;",
         "    goto *J[c[0]];",
     ]
     for code, stmt in _C.items():
         body = stmt.replace("[o]", "[q[0]]").replace("[a]", "[q[1]]").replace("[b]", "[q[2]]")
         body = body.replace("x[b + (c0", "x[q[2] + (c0")
-        lines.append(f"    L{code}: {{ const int32_t *q = c + 2, *e = q + 3 * c[1]; "
+        lines.append(f"    L{code}: {{ const {index} *q = c + 2, *e = q + 3 * c[1]; "
                      f"for (; q < e; q += 3) {{ {body} }} c = e; }} goto *J[c[0]];")
     lines += [f"    L{END}: ;", "  }", "  return 0;", "}"]
+    return lines
+
+
+def _interpreter() -> str:
+    """C of ``tk_run``: a program of runs ``(op, n, then n x (o, a, b))``, one dispatch per run.
+
+    The fields are 16-bit where every one fits (half the program's bytes to stream
+    from the cache on every call), else 32-bit.
+    """
+    lines = [
+        "#include <stdint.h>",
+        "typedef long long cint;",
+        f"#define LANES {LANES}",
+        "typedef double V __attribute__((vector_size(LANES * sizeof(double))));",
+        "typedef struct { const void *code; int wide; const double *K; cint nv, nt; const cint *sin, *sout; } prog_t;",
+        "static prog_t P[4];",
+        "/* program p: code (16-bit fields, or 32-bit if wide), constants K, nv scalar and nt vector slots, the",
+        "   lanes' strides of inputs and outputs */",
+        "void tk_set(int p, const void *code, int wide, const double *K, cint nv, cint nt, const cint *sin, "
+        "const cint *sout) {",
+        "  P[p].code = code; P[p].wide = wide; P[p].K = K; P[p].nv = nv; P[p].nt = nt; P[p].sin = sin; "
+        "P[p].sout = sout;",
+        "}",
+        "/* the work: nv scalar slots, then nt vectors (aligned) */",
+        "static cint tk_work(int p) { return P[p].nv + (P[p].nt > 0 ? (P[p].nt + 1) * LANES : 0); }",
+        *_runner("tk_run16", "uint16_t"),
+        *_runner("tk_run32", "int32_t"),
+        "static int tk_run(int p, const double **arg, double **res, double *w, int nd) {",
+        "  return P[p].wide ? tk_run32(&P[p], arg, res, w, nd) : tk_run16(&P[p], arg, res, w, nd);",
+        "}",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -184,9 +201,9 @@ def program(F: ca.Function, seeds=()) -> tuple[np.ndarray, np.ndarray, int, int]
 
     Returns
     -------
-    (ndarray of int32, ndarray of float, int, int)
-        The runs ``op, n, then n x (o, a, b)``, ending with ``END``; the
-        constants; the scalar and vector slots used.
+    (ndarray of uint16 or int32, ndarray of float, int, int)
+        The runs ``op, n, then n x (o, a, b)``, ending with ``END`` (16-bit
+        where every field fits); the constants; the scalar and vector slots used.
 
     Raises
     ------
@@ -249,7 +266,8 @@ def program(F: ca.Function, seeds=()) -> tuple[np.ndarray, np.ndarray, int, int]
     code = np.concatenate(out)
     if code.max() >= 2 ** 31:
         raise UnsupportedGraph("the block's program does not fit 32-bit fields")
-    return np.ascontiguousarray(code.astype(np.int32)), K, max(1, top[0]), top[1]
+    return (np.ascontiguousarray(code.astype(np.uint16 if code.max() < 2 ** 16 else np.int32)), K,
+            max(1, top[0]), top[1])
 
 
 def _sparsity(sp: ca.Sparsity) -> list[int]:
@@ -370,9 +388,10 @@ class BlockLibrary:
                 programs = _programs(fns, bases, block, lib)
                 handle = ctypes.CDLL(str(lib))
                 vp, ll = ctypes.c_void_p, ctypes.c_longlong
-                handle.tk_set.argtypes = [ctypes.c_int, vp, vp, ll, ll, vp, vp]
+                handle.tk_set.argtypes = [ctypes.c_int, vp, ctypes.c_int, vp, ll, ll, vp, vp]
                 for p, (code, K, nv, nt, sin, sout) in enumerate(programs):
-                    handle.tk_set(p, code.ctypes.data, K.ctypes.data, nv, nt, sin.ctypes.data, sout.ctypes.data)
+                    handle.tk_set(p, code.ctypes.data, int(code.dtype == np.int32), K.ctypes.data, nv, nt,
+                                  sin.ctypes.data, sout.ctypes.data)
                 _LOADED[str(lib)] = (handle, programs)
         self.path = lib
         self.function = ca.external(block.name(), str(lib))
@@ -409,6 +428,6 @@ def _programs(fns, bases, block, lib: Path) -> list[tuple]:
             os.replace(tmp, path)
         except OSError:
             pass
-    return [(np.ascontiguousarray(c, dtype=np.int32), np.ascontiguousarray(K, dtype=float), int(nv), int(nt),
+    return [(np.ascontiguousarray(c), np.ascontiguousarray(K, dtype=float), int(nv), int(nt),
              np.ascontiguousarray(si, dtype=np.int64), np.ascontiguousarray(so, dtype=np.int64))
             for c, K, nv, nt, si, so in out]
