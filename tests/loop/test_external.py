@@ -69,7 +69,20 @@ def test_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains):
     vm = toolkit.Problem("WB", horizon=20.0, backend="vm")
     opts = dict(max_iter=200, tol=1e-10, hessian="exact", print_level=0, ipopt_options={})
     (fe, se), (fv, sv) = (ipopt_polish._problem_solver(p, **opts) for p in (fast, vm))
-    assert ipopt_polish._objective(fast)[1] and not ipopt_polish._objective(vm)[1]
+    assert ipopt_polish._external_block(fast) is not None and ipopt_polish._external_block(vm) is None
+    called = set()
+
+    def walk(F):
+        for k in range(F.n_instructions()):
+            if F.instruction_id(k) == ca.OP_CALL:
+                h = F.instruction_MX(k).which_function()
+                called.add((h.name(), h.class_name()))
+                if h.is_a("MXFunction"):
+                    walk(h)
+    walk(se.get_function("nlp_hess_l"))
+    # the six directions as one sweep, reaching the blocks as calls of four and two directions of the library
+    assert {("fwd4_adj1_block", "External"), ("fwd2_adj1_block", "External")} <= called
+    assert not any(c == "Map" or n.startswith("fwd6") and c != "MXFunction" for n, c in called)
     s = ipopt_polish.variable_scale(g, *fast.bounds)
     rng = np.random.default_rng(1)
     for _ in range(3):
@@ -89,8 +102,7 @@ def test_no_compiler_polishes_on_the_vm(tmp_path, monkeypatch, paper_gains):
     ref = toolkit.polish(p, g)
     q = toolkit.Problem("WB", horizon=20.0)
     monkeypatch.setattr(external, "build_library", lambda *a, **k: (None, "vm"))
-    f, used = ipopt_polish._objective(q)
-    assert not used
+    assert ipopt_polish._external_block(q) is None
     r = toolkit.polish(q, g)
     assert r.fun == ref.fun and np.array_equal(r.x, ref.x)
 

@@ -13,22 +13,36 @@ exports them under CasADi's names, so that CasADi's AD of the chain finds
 ``adj1_block`` and ``fwd<N>_...`` in the same library, and whose entry points
 run each SX function's instructions as data on one small interpreter:
 
-* ``block`` and ``adj1_block``: their instructions one by one, in scalars;
+* ``block`` and ``adj1_block``: their instructions on scalars;
 * ``fwd<N>_G`` (``G`` = ``block``, ``adj1_block``): the instructions of the
   one-direction tangent ``G.forward(1)``, the ones that do not depend on the
-  seeds in scalars and the others on a vector of :data:`LANES` directions at
+  seeds on scalars and the others on a vector of :data:`LANES` directions at
   once (directions beyond ``LANES`` rerun the program on the next lanes).
+
+A program is the function's dataflow graph regrouped into *runs*: the
+instructions whose operands are all computed are independent of one another,
+and those of one operation become one run, which the interpreter dispatches
+once (a dispatch per instruction, as on CasADi's VM, costs about as much as the
+arithmetic it dispatches); the work slots are reassigned accordingly, and the
+fields are 16-bit where they fit.
 
 Every instruction is the SX VM's IEEE operation on the same operands
 (``-ffp-contract=off``: no fused multiply-add). A direction of ``G.forward(N)``
 is the same expression graph as ``G.forward(1)`` with that direction's seeds
 (its operations do not depend on the other directions), and a value depends on
 its graph, not on the order of evaluation, so every output is the VM's, bit for
-bit (checked by ``tests/loop/test_external.py``). The interpreter and its tables
-are a short C source per loop (compiled once per machine by
-:func:`toolkit.loop.compile.build_library`, in well under a second); the
-programs are handed to the loaded library at run time and cached on disk next
-to it.
+bit (checked by ``tests/loop/test_external.py``).
+
+CasADi's External serves a tangent of ``N`` directions with its library's
+``fwd<N>_...`` only for ``N`` a power of two (else a serial map of ``fwd1``),
+so the External is created with ``max_num_dir`` :data:`MAX_DIRECTIONS`: the
+Hessian's six directions reach each block call as one call of four and one of
+two.
+
+The interpreter and the signatures' tables are a short C source per block
+(compiled once per machine by :func:`toolkit.loop.compile.build_library`);
+the programs are handed to the loaded library at run time, and cached on disk
+next to it (keyed by the serialized block).
 """
 
 from __future__ import annotations
@@ -318,7 +332,7 @@ def _entry(name: str, p: int, nd: int, ins, outs, tables: list) -> list[str]:
 
 
 #: Tangent directions exported: CasADi's External serves only powers of two natively (another count is a
-#: serial map of one-direction calls); :data:`MAX_DIRECTIONS` is the most a Hessian is built to ask for.
+#: serial map of one-direction calls); :data:`MAX_DIRECTIONS` is the most one call is given (its max_num_dir).
 DIRECTIONS = (1, 2, 4)
 MAX_DIRECTIONS = 4
 
@@ -394,7 +408,9 @@ class BlockLibrary:
                                   sin.ctypes.data, sout.ctypes.data)
                 _LOADED[str(lib)] = (handle, programs)
         self.path = lib
-        self.function = ca.external(block.name(), str(lib))
+        # CasADi splits a tangent call of more directions than max_num_dir into calls of at most that many
+        # (4 + 2 for the Hessian's six): powers of two, which the library serves as one call each
+        self.function = ca.external(block.name(), str(lib), {"max_num_dir": MAX_DIRECTIONS})
 
 
 def _programs(fns, bases, block, lib: Path) -> list[tuple]:

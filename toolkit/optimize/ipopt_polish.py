@@ -465,56 +465,38 @@ def _epigraph(problem) -> bool:
     return _robust(problem) and problem.aggregate == "max"
 
 
-def _objective(problem) -> tuple[ca.Function, bool]:
+def _external_block(problem) -> ca.Function | None:
+    """The compiled External of ``problem``'s block (:mod:`toolkit.loop.external`: the SX block's values
+    and derivatives, bit for bit), or None: not a Problem's loop, ``backend="vm"``, or no C compiler."""
+    from ..loop.graph import SampledLoop
+    if not isinstance(problem.loop, SampledLoop) or getattr(problem, "backend", "auto") == "vm":
+        return None
+    from ..loop.external import BlockLibrary
+    from ..loop.kernel import UnsupportedGraph
+    try:
+        return BlockLibrary(problem.loop._block).function
+    except (UnsupportedGraph, RuntimeError):  # no compiler (warned by build_library): the VM
+        return None
+
+
+def _objective(problem) -> ca.Function:
     """``problem``'s closed-loop cost as ``f(gains) -> J`` (the MX graph): for a RobustProblem of the
     worst case every model's J (the epigraph's constraints), of the mean their mean (on CasADi's VM).
 
-    For a Problem the chain's block is the compiled External of :mod:`toolkit.loop.external` (the same
-    values and derivatives, bit for bit) where a C compiler is available and ``problem.backend`` is not
-    ``"vm"``, else the SX block on the VM; the flag says which (True: the External).
+    For a Problem the chain's block is :func:`_external_block`'s where there is one, else the SX block on
+    the VM: the same values and derivatives either way.
     """
     g = ca.MX.sym("gains", problem.n_gains)
     if _robust(problem):
         F = problem.model_cost_function()
         if _epigraph(problem):
-            return F, False
-        return ca.Function("polish_mean_J", [g], [ca.sum1(F(g)) / problem.K], ["gains"], ["J"]), False
-    from ..loop.graph import SampledLoop
-    block = None
-    if isinstance(problem.loop, SampledLoop) and getattr(problem, "backend", "auto") != "vm":
-        from ..loop.external import BlockLibrary
-        from ..loop.kernel import UnsupportedGraph
-        try:
-            block = BlockLibrary(problem.loop._block).function
-        except (UnsupportedGraph, RuntimeError):  # no compiler (warned by build_library): the VM
-            block = None
+            return F
+        return ca.Function("polish_mean_J", [g], [ca.sum1(F(g)) / problem.K], ["gains"], ["J"])
+    block = _external_block(problem)
     F = (problem.loop.cost_function("polish_cost") if block is None
          else problem.loop.cost_function("polish_cost", block))
     J = F(g, ca.DM(problem.setpoints), ca.DM(problem.weights))[0]
-    return ca.Function("polish_J", [g], [J], ["gains"], ["J"]), block is not None
-
-
-_DIR_LOCK = threading.Lock()
-
-
-def _build_external(build, f, opts) -> ca.Function:
-    """``build(f, **opts)`` with CasADi's Jacobians taking at most :data:`MAX_DIRECTIONS` directions a sweep.
-
-    CasADi's External runs only a power-of-two count of tangent directions as one call (another count is
-    a serial map of one-direction calls, each recomputing the block's nominal part); the exact Hessian's
-    Jacobian sweeps take ``GlobalOptions.max_num_dir`` directions each (default 64: all ``3n`` at once),
-    so with 4 the six gains of a 2x2 plant are swept as 4 + 2. Each direction's values do not depend on
-    the batch it is in, so the Hessian is the same bits. The option is process-wide: set only while the
-    solver (and with it its Hessian's graph) is built.
-    """
-    from ..loop.external import MAX_DIRECTIONS
-    with _DIR_LOCK:
-        before = ca.GlobalOptions.getMaxNumDir()
-        ca.GlobalOptions.setMaxNumDir(MAX_DIRECTIONS)
-        try:
-            return build(f, **opts)
-        finally:
-            ca.GlobalOptions.setMaxNumDir(before)
+    return ca.Function("polish_J", [g], [J], ["gains"], ["J"])
 
 
 def _problem_solver(problem, **opts) -> tuple[ca.Function, ca.Function]:
@@ -532,9 +514,8 @@ def _problem_solver(problem, **opts) -> tuple[ca.Function, ca.Function]:
             cache = {}
         hit = cache.get(key)
     if hit is None:
-        f, external = _objective(problem)
-        build = build_epigraph_solver if _epigraph(problem) else build_solver
-        hit = (f, _build_external(build, f, opts) if external else build(f, **opts))
+        f = _objective(problem)
+        hit = (f, (build_epigraph_solver if _epigraph(problem) else build_solver)(f, **opts))
         with _CACHE_LOCK:
             cache[key] = hit
     return hit
