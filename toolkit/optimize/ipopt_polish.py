@@ -465,11 +465,16 @@ def _epigraph(problem) -> bool:
     return _robust(problem) and problem.aggregate == "max"
 
 
+#: False: every polish on the SX block and CasADi's VM (what :func:`_measure_external` compares with).
+_EXTERNAL = True
+
+
 def _external_block(problem) -> ca.Function | None:
     """The compiled External of ``problem``'s block (:mod:`toolkit.loop.external`: the SX block's values
     and derivatives, bit for bit), or None: not a Problem's loop, ``backend="vm"``, or no C compiler."""
     from ..loop.graph import SampledLoop
-    if not isinstance(problem.loop, SampledLoop) or getattr(problem, "backend", "auto") == "vm":
+    if (not _EXTERNAL or not isinstance(problem.loop, SampledLoop)
+            or getattr(problem, "backend", "auto") == "vm"):
         return None
     from ..loop.external import BlockLibrary
     from ..loop.kernel import UnsupportedGraph
@@ -838,6 +843,46 @@ def _measure(key: str = "WB", gains=(0.273853, 0.001801, 0.25349, -0.25855, -0.0
               f"t={r.wall_time:7.3f}s  J0={r.fun0:.12g} J={r.fun:.12g}")
 
 
+def _measure_external(keys=("WB", "VL", "WW", "OR")):
+    """Per plant: CPU seconds per polish (``time.process_time``, best of 2, solver built beforehand) with
+    the block on CasADi's VM and on the External (:mod:`toolkit.loop.external`), their ratio, and whether
+    the results (x, J, iterations, status) are identical; the starts are the paper's gains of every algorithm
+    (:data:`toolkit.plants.paper.GAINS`), polished as the study does (``require_stable=True``)."""
+    global _EXTERNAL
+    from ..loop.problem import Problem
+    from ..plants.paper import GAINS
+    for key in keys:
+        starts = [np.asarray(g, dtype=float) for g in GAINS[key].values()]
+        cpu, results = {}, {}
+        for external in (False, True):
+            _EXTERNAL = external
+            try:
+                p = Problem(key)
+                p.cost(starts[0])  # compile/load the cost outside the timing
+                t = time.process_time()
+                polish(p, starts[0], require_stable=True)  # builds the solver
+                build = time.process_time() - t
+                total, out = 0.0, []
+                for x in starts:
+                    best = math.inf
+                    for _ in range(2):
+                        t = time.process_time()
+                        r = polish(p, x, require_stable=True)
+                        best = min(best, time.process_time() - t)
+                    total += best
+                    out.append((r.x.tobytes(), r.fun, r.nit, r.status))
+            finally:
+                _EXTERNAL = True
+            cpu[external], results[external] = (build, total / len(starts)), out
+        (bv, v), (be, e) = cpu[False], cpu[True]
+        print(f"{key}: {len(starts)} starts; CPU per polish VM {v:.3f} s, External {e:.3f} s, ratio {v / e:.2f}; "
+              f"first polish (builds the solver) {bv:.2f} s / {be:.2f} s; identical: {results[False] == results[True]}",
+              flush=True)
+
+
 if __name__ == "__main__":
     import sys
-    _measure(*(sys.argv[1:2] or ["WB"]))
+    if sys.argv[1:2] == ["--external"]:
+        _measure_external(*([sys.argv[2:]] if sys.argv[2:] else []))
+    else:
+        _measure(*(sys.argv[1:2] or ["WB"]))
