@@ -6,10 +6,13 @@ such a point to the nearby KKT point with Ipopt (interior point, bounds only)
 on the *same* closed-loop CasADi graph as the cost the EAs use
 (:meth:`toolkit.loop.graph.SampledLoop.cost_function`), with exact AD
 derivatives: the gradient by reverse mode and, by default, the exact Hessian
-(CasADi's forward-over-reverse on the MX graph). The NLP is evaluated on CasADi's
-virtual machine, which needs no C compiler and no compilation time; the final
-``J`` is then re-evaluated with the compiled :meth:`Problem.cost`, so the
-polished cost is directly comparable with the EA costs.
+(CasADi's forward-over-reverse on the MX graph). The MX graph runs on CasADi's
+virtual machine; its block calls, and their derivatives (nearly all of the
+work), run on the compiled External of :mod:`toolkit.loop.external`, which
+gives the SX VM's values bit for bit, and on the VM itself without a C compiler
+or with ``backend="vm"`` (the same results). The final ``J`` is then
+re-evaluated with the compiled :meth:`Problem.cost`, so the polished cost is
+directly comparable with the EA costs.
 
 Layers
 ------
@@ -462,16 +465,41 @@ def _epigraph(problem) -> bool:
     return _robust(problem) and problem.aggregate == "max"
 
 
+#: False: every polish on the SX block and CasADi's VM (what :func:`_measure_external` compares with).
+_EXTERNAL = True
+
+
+def _external_block(problem) -> ca.Function | None:
+    """The compiled External of ``problem``'s block (:mod:`toolkit.loop.external`: the SX block's values
+    and derivatives, bit for bit), or None: not a Problem's loop, ``backend="vm"``, or no C compiler."""
+    from ..loop.graph import SampledLoop
+    if (not _EXTERNAL or not isinstance(problem.loop, SampledLoop)
+            or getattr(problem, "backend", "auto") == "vm"):
+        return None
+    from ..loop.external import BlockLibrary
+    from ..loop.kernel import UnsupportedGraph
+    try:
+        return BlockLibrary(problem.loop._block).function
+    except (UnsupportedGraph, RuntimeError):  # no compiler (warned by build_library): the VM
+        return None
+
+
 def _objective(problem) -> ca.Function:
-    """``problem``'s closed-loop cost as ``f(gains) -> J`` (the MX graph, VM-evaluated): for a
-    RobustProblem of the worst case every model's J (the epigraph's constraints), of the mean their mean."""
+    """``problem``'s closed-loop cost as ``f(gains) -> J`` (the MX graph): for a RobustProblem of the
+    worst case every model's J (the epigraph's constraints), of the mean their mean (on CasADi's VM).
+
+    For a Problem the chain's block is :func:`_external_block`'s where there is one, else the SX block on
+    the VM: the same values and derivatives either way.
+    """
     g = ca.MX.sym("gains", problem.n_gains)
     if _robust(problem):
         F = problem.model_cost_function()
         if _epigraph(problem):
             return F
         return ca.Function("polish_mean_J", [g], [ca.sum1(F(g)) / problem.K], ["gains"], ["J"])
-    F = problem.loop.cost_function("polish_cost")
+    block = _external_block(problem)
+    F = (problem.loop.cost_function("polish_cost") if block is None
+         else problem.loop.cost_function("polish_cost", block))
     J = F(g, ca.DM(problem.setpoints), ca.DM(problem.weights))[0]
     return ca.Function("polish_J", [g], [J], ["gains"], ["J"])
 
@@ -815,6 +843,46 @@ def _measure(key: str = "WB", gains=(0.273853, 0.001801, 0.25349, -0.25855, -0.0
               f"t={r.wall_time:7.3f}s  J0={r.fun0:.12g} J={r.fun:.12g}")
 
 
+def _measure_external(keys=("WB", "VL", "WW", "OR")):
+    """Per plant: CPU seconds per polish (``time.process_time``, best of 2, solver built beforehand) with
+    the block on CasADi's VM and on the External (:mod:`toolkit.loop.external`), their ratio, and whether
+    the results (x, J, iterations, status) are identical; the starts are the paper's gains of every algorithm
+    (:data:`toolkit.plants.paper.GAINS`), polished as the study does (``require_stable=True``)."""
+    global _EXTERNAL
+    from ..loop.problem import Problem
+    from ..plants.paper import GAINS
+    for key in keys:
+        starts = [np.asarray(g, dtype=float) for g in GAINS[key].values()]
+        cpu, results = {}, {}
+        for external in (False, True):
+            _EXTERNAL = external
+            try:
+                p = Problem(key)
+                p.cost(starts[0])  # compile/load the cost outside the timing
+                t = time.process_time()
+                polish(p, starts[0], require_stable=True)  # builds the solver
+                build = time.process_time() - t
+                total, out = 0.0, []
+                for x in starts:
+                    best = math.inf
+                    for _ in range(2):
+                        t = time.process_time()
+                        r = polish(p, x, require_stable=True)
+                        best = min(best, time.process_time() - t)
+                    total += best
+                    out.append((r.x.tobytes(), r.fun, r.nit, r.status))
+            finally:
+                _EXTERNAL = True
+            cpu[external], results[external] = (build, total / len(starts)), out
+        (bv, v), (be, e) = cpu[False], cpu[True]
+        print(f"{key}: {len(starts)} starts; CPU per polish VM {v:.3f} s, External {e:.3f} s, ratio {v / e:.2f}; "
+              f"first polish (builds the solver) {bv:.2f} s / {be:.2f} s; identical: {results[False] == results[True]}",
+              flush=True)
+
+
 if __name__ == "__main__":
     import sys
-    _measure(*(sys.argv[1:2] or ["WB"]))
+    if sys.argv[1:2] == ["--external"]:
+        _measure_external(*([sys.argv[2:]] if sys.argv[2:] else []))
+    else:
+        _measure(*(sys.argv[1:2] or ["WB"]))
