@@ -358,6 +358,33 @@ def test_real_axis_screen_finds_the_real_pole_and_nothing_else(problems, paper_g
         assert nyquist_stable(plant, flip)["encirclements"] != 0
 
 
+@pytest.mark.parametrize("Tf", [0.0, 0.1])
+def test_real_axis_ends_are_the_screen_bits(Tf):
+    """The plain-float ends of the screen are its numpy values on those samples, bit for bit (signed
+    zeros, infinities and NaN included, 1 x 1 to 4 x 4), and a sign change between them is one the
+    full screen finds."""
+    from toolkit.loop import stability as _stability
+    from toolkit.plants.registry import load_plant
+    rng = np.random.default_rng(2)
+    plants = [load_plant(k) for k in ("WB", "OLMR", "A1")] + [_siso()]
+    found = 0
+    for plant in plants:
+        n = plant.shape[0]
+        Gs, sig, inv, inv_d = _stability._real_axis_samples(plant, Tf)
+        for k in range(300):
+            g = rng.standard_normal(3 * n) * 10.0 ** rng.uniform(-4, 4, 3 * n)
+            if k % 5 == 0:
+                g[rng.integers(3 * n)] = rng.choice([0.0, -0.0, 1e300, -1e300, 1e155])
+            F, scale = _stability._real_axis_values(Gs, sig, inv, inv_d, g)
+            ref = np.array([[F[0], scale[0]], [F[-1], scale[-1]]])
+            got = np.array(_stability._real_axis_end_values(plant, g, Tf))
+            assert np.array_equal(got.view(np.int64), ref.view(np.int64)), (plant.name, g)
+            if _stability.real_axis_ends_differ(plant, g, Tf):
+                found += 1
+                assert _stability.real_axis_root(plant, g, Tf)
+    assert found > 100
+
+
 def test_verdict_log_counts_the_deciding_step(problems, paper_gains):
     from toolkit.loop.stability import is_stable, verdict_log
     p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)

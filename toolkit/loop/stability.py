@@ -17,9 +17,10 @@ these gains?":
 whether they agree.
 
 :func:`is_stable` is the guard's verdict: the Nyquist one, reached in the cheapest
-order (the neutral operator without the roots of its polynomial, cached on the derivative
-gains; a real right-half-plane pole from a sign change on the real axis; then the count
-on the contour, skipping samples where ``|F - 1|`` is provably small). Which step decided
+order (a real right-half-plane pole from opposite signs of ``F`` at the two ends of the
+real-axis screen; the neutral operator without the roots of its polynomial, cached on the
+derivative gains; a sign change anywhere on the real axis; then the count on the contour,
+skipping samples where ``|F - 1|`` is provably small). Which step decided
 each verdict, and its time, is counted by :func:`verdict_log`.
 
 Conventions: ``gains = (Kp1, Ki1, Kd1, Kp2, ...)``, loop ``i`` drives input
@@ -48,7 +49,8 @@ __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_sta
            "controller_response", "frequency_grid", "time_scales", "dynamic_time_scale", "default_w_max",
            "one_step_function",
            "DENSE_LIMIT", "STABILITY_TOL", "is_stable", "nyquist_decay", "neutral_stable", "neutral_verdict",
-           "zeros_inside_circle", "real_axis_root", "verdict_log", "VerdictLog", "WINDING_PASSES",
+           "zeros_inside_circle", "real_axis_root", "real_axis_ends_differ", "verdict_log", "VerdictLog",
+           "WINDING_PASSES",
            "REAL_AXIS_POINTS"]
 
 #: Closed-loop matrices up to this size go to ``numpy.linalg.eigvals``; larger ones to
@@ -1013,11 +1015,13 @@ def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
     radius against ``exp(-decay h)``)?
 
     The verdict of :func:`nyquist_stable` (:func:`nyquist_decay`), exact delays, reached
-    in the cheapest order, each step exact: the neutral operator (:func:`neutral_stable`,
-    cached on the high-frequency controller gains) must be stable; a sign change of the
-    real function ``F(sigma) = det(I + G C)(sigma)`` on the positive real axis is a real
-    closed-loop pole in the right half plane (:func:`real_axis_root`); then the Nyquist
-    count. It falls back to the sampled spectral radius (:func:`sampled_spectral_radius`,
+    in the cheapest order, each step exact: a sign change of the real function
+    ``F(sigma) = det(I + G C)(sigma)`` on the positive real axis is a real closed-loop pole in
+    the right half plane, looked for first between the two ends of the screen's samples
+    (:func:`real_axis_ends_differ`, a few dozen float operations); the neutral operator
+    (:func:`neutral_stable`, cached on the high-frequency controller gains) must be stable;
+    then the sign change on all the screen's samples (:func:`real_axis_root`); then the
+    Nyquist count. It falls back to the sampled spectral radius (:func:`sampled_spectral_radius`,
     much slower) when the Nyquist phase could not be resolved on some frequency interval.
     The two agree on the paper's gain sets and on the Kp-scaling stability boundary to
     about 1e-4 (``tests/loop/test_stability.py``). Non-finite gains are unstable. Which
@@ -1045,6 +1049,10 @@ def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
     if not np.all(np.isfinite(g)):
         return False, "nonfinite"
     plant, Tf = loop.plant, float(loop.derivative_filter)
+    # the two ends of the real-axis screen first: a few dozen float operations that decide most
+    # grossly unstable gains, before the neutral test and the full screen
+    if real_axis_ends_differ(plant, g, Tf):
+        return False, "screen"
     if not neutral_stable(plant, g, Tf, decay):
         return False, "neutral"
     if real_axis_root(plant, g, Tf):
@@ -1325,6 +1333,37 @@ _REAL_AXIS_CACHE: dict = {}
 REAL_AXIS_POINTS = 200
 
 
+def _real_axis_samples(plant: Plant, derivative_filter: float) -> tuple:
+    """``(G(sigma).real, sigma, 1 / sigma, 1 / (Tf sigma + 1))`` on the :data:`REAL_AXIS_POINTS`
+    samples of :func:`real_axis_root` (gain-independent, cached per plant and ``Tf``)."""
+    key = (plant, float(derivative_filter))
+    hit = _REAL_AXIS_CACHE.get(key)
+    if hit is None:
+        w = frequency_grid(plant)
+        sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
+        # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
+        hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
+               1.0 / (float(derivative_filter) * sig + 1.0))
+        if len(_REAL_AXIS_CACHE) > 16:
+            _REAL_AXIS_CACHE.clear()
+        _REAL_AXIS_CACHE[key] = hit
+    return hit
+
+
+def _real_axis_values(Gs, sig, inv, inv_d, gains) -> tuple:
+    """``(F, scale)`` of :func:`real_axis_root` on the samples ``(Gs, sig, inv, inv_d)``
+    (:func:`_real_axis_samples`, or some of them: elementwise, so the same bits on each sample)."""
+    # C(sigma) in real arithmetic, the operations of controller_response on s = sigma + 0j: the
+    # same bits (numpy divides by a real complex number as x * (1 / sigma)), several times faster
+    k = np.asarray(gains, dtype=float).reshape(-1, 3)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        c = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
+        M = Gs * c[:, None, :]
+        F = _det_identity_plus(M)
+        scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
+    return F, scale
+
+
 def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
     """Whether ``F(sigma) = det(I + G(sigma) C(sigma))`` certainly changes sign on ``sigma > 0``.
 
@@ -1350,28 +1389,96 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
     rounding of the determinant. The samples are :data:`REAL_AXIS_POINTS` log-spaced points
     over the Nyquist contour's ``eps .. R``; ``G`` there is cached per plant.
     """
-    key = (plant, float(derivative_filter))
-    hit = _REAL_AXIS_CACHE.get(key)
-    if hit is None:
-        w = frequency_grid(plant)
-        sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
-        # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
-        hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
-               1.0 / (float(derivative_filter) * sig + 1.0))
-        if len(_REAL_AXIS_CACHE) > 16:
-            _REAL_AXIS_CACHE.clear()
-        _REAL_AXIS_CACHE[key] = hit
-    Gs, sig, inv, inv_d = hit
-    # C(sigma) in real arithmetic, the operations of controller_response on s = sigma + 0j: the
-    # same bits (numpy divides by a real complex number as x * (1 / sigma)), several times faster
-    k = np.asarray(gains, dtype=float).reshape(-1, 3)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        c = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
-        M = Gs * c[:, None, :]
-        F = _det_identity_plus(M)
-        scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
+    F, scale = _real_axis_values(*_real_axis_samples(plant, derivative_filter), gains)
     sign = np.sign(F[np.abs(F) > 1e-10 * scale])
     return bool(np.any(sign[1:] != sign[:-1]))
+
+
+_REAL_ENDS_CACHE: dict = {}
+
+
+def _real_axis_ends(plant: Plant, derivative_filter: float) -> tuple:
+    """The first and last samples of :func:`real_axis_root`, for :func:`real_axis_ends_differ`:
+    ``(True, ((G rows, sigma, 1 / sigma, 1 / (Tf sigma + 1)), ...))`` in plain floats up to 3 x 3,
+    ``(False, (Gs, sig, inv, inv_d))`` on those two samples above (cached per plant and ``Tf``)."""
+    key = (plant, float(derivative_filter))
+    hit = _REAL_ENDS_CACHE.get(key)
+    if hit is None:
+        Gs, sig, inv, inv_d = _real_axis_samples(plant, derivative_filter)
+        if plant.shape[0] <= 3:
+            hit = (True, tuple((Gs[k].tolist(), float(sig[k]), float(inv[k]), float(inv_d[k])) for k in (0, -1)))
+        else:
+            ends = np.array([0, sig.size - 1])
+            hit = (False, (Gs[ends], sig[ends], inv[ends], inv_d[ends]))
+        if len(_REAL_ENDS_CACHE) > 16:
+            _REAL_ENDS_CACHE.clear()
+        _REAL_ENDS_CACHE[key] = hit
+    return hit
+
+
+def _real_axis_end_values(plant: Plant, gains, derivative_filter: float) -> list:
+    """``[(F, scale), (F, scale)]`` of :func:`_real_axis_values` on the first and last samples of
+    :func:`real_axis_root`, bit for bit: up to 3 x 3 the same operations in plain floats (``M = G c``
+    column by column, ``a = M + I``, the closed-form determinant, each row's sum of ``|M_ij|`` and
+    the product of ``1 + sum`` from the left, as numpy reduces a short axis), numpy on the two
+    samples above."""
+    floats, ends = _real_axis_ends(plant, derivative_filter)
+    if not floats:
+        F, scale = _real_axis_values(*ends, gains)
+        return [(float(F[0]), float(scale[0])), (float(F[1]), float(scale[1]))]
+    k = np.asarray(gains, dtype=float).tolist()
+    n = len(k) // 3
+    out = []
+    for G, sig, inv, inv_d in ends:
+        c = [(k[3 * j] + k[3 * j + 1] * inv) + (k[3 * j + 2] * sig) * inv_d for j in range(n)]
+        M = [[G[i][j] * c[j] for j in range(n)] for i in range(n)]
+        if n == 1:
+            F = 1.0 + M[0][0]
+        else:
+            a = [[M[i][j] + (1.0 if i == j else 0.0) for j in range(n)] for i in range(n)]
+            if n == 2:
+                F = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+            else:
+                F = (a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+                     - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+                     + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]))
+        scale = None
+        for row in M:
+            total = abs(row[0])
+            for x in row[1:]:
+                total += abs(x)
+            scale = 1.0 + total if scale is None else scale * (1.0 + total)
+        out.append((F, scale))
+    return out
+
+
+def real_axis_ends_differ(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
+    """:func:`real_axis_root` on its first and last samples only: True implies that it is True.
+
+    Parameters
+    ----------
+    plant : Plant
+        Square, paired plant.
+    gains : array_like, shape (3n,)
+    derivative_filter : float
+        ``Tf`` (0: ideal derivative).
+
+    Returns
+    -------
+    bool
+        True when ``F`` counts (``|F| > 1e-10 scale``) at both ends of the screen's samples
+        with opposite signs: a real closed-loop pole in the right half plane. False says nothing.
+
+    Notes
+    -----
+    Two counted samples of opposite signs make some two consecutive counted samples differ, so
+    :func:`real_axis_root` says True too; the values are its bits on those samples
+    (:func:`_real_axis_end_values`). Integral action of the wrong sign makes ``F(0+)`` and ``F(R)``
+    differ in sign, so this decides most grossly unstable gains for a few dozen float operations,
+    a fraction of the neutral test or of the full screen.
+    """
+    (F0, s0), (F1, s1) = _real_axis_end_values(plant, gains, derivative_filter)
+    return bool(abs(F0) > 1e-10 * s0 and abs(F1) > 1e-10 * s1 and (F0 > 0.0) != (F1 > 0.0))
 
 
 class VerdictLog:
