@@ -308,6 +308,49 @@ def test_zeros_inside_circle_against_the_roots():
         zeros_inside_circle(np.zeros(3))
 
 
+def test_perron_bounds_agree_with_eigvals():
+    """Where the power-step bounds decide, the Perron root is on that side of 1 (numpy.linalg.eigvals),
+    on dense, sparse (zero rows and columns, reducible) and near-critical nonnegative matrices."""
+    from toolkit.loop.stability import _perron_side
+    rng = np.random.default_rng(4)
+    decided = 0
+    for k in range(3000):
+        n = int(rng.integers(1, 5))
+        B = np.abs(rng.standard_normal((n, n))) * 10.0 ** rng.uniform(-2, 1, (n, n))
+        B[rng.random((n, n)) < 0.3] = 0.0
+        rho = float(max(abs(np.linalg.eigvals(B)))) if B.any() else 0.0
+        if k % 3 == 0 and rho > 0:
+            B *= (1.0 + rng.normal(0, 1e-4)) / rho        # near the boundary
+            rho = float(max(abs(np.linalg.eigvals(B))))
+        side = _perron_side(B)
+        if side is not None:
+            decided += 1
+            assert side is (rho < 1.0), (B, rho)
+    assert decided > 2000
+    assert _perron_side(np.zeros((3, 3))) is True and _perron_side(np.array([[np.inf]])) is None
+
+
+def test_real_segment_sign_change_is_a_zero_inside():
+    """A sign change of the neutral polynomial on the real segment is a zero inside the circle."""
+    from toolkit.loop.stability import _real_zero_inside, zeros_inside_circle
+    rng = np.random.default_rng(6)
+    found = 0
+    for trial in range(300):
+        deg = int(rng.integers(1, 200))
+        c = np.zeros(deg + 1)
+        k = rng.choice(deg + 1, size=min(deg + 1, 5), replace=False)
+        c[k] = rng.normal(size=k.size) * 10.0 ** rng.uniform(-1, 1, k.size)
+        c[0], c[deg] = 1.0, rng.normal()
+        r = float(rng.choice([1.0, 1.01, 0.99]))
+        if _real_zero_inside(c, r):
+            found += 1
+            assert np.min(np.abs(np.roots(c[::-1]))) < r
+            assert zeros_inside_circle(c, r) != 0
+    assert found > 50
+    assert not _real_zero_inside(np.array([1.0, 0.5]), 1.0)       # its zero -2 is outside
+    assert _real_zero_inside(np.array([1.0, 2.0]), 1.0)            # -1/2 inside
+
+
 @pytest.mark.parametrize("key", ("WB", "OR", "OLMR", "A1"))
 def test_neutral_verdict_is_the_roots_verdict(key):
     """Random gains (the neutral operator depends on Kd only): the root-free verdict equals the

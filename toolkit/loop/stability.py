@@ -410,33 +410,47 @@ def _refine(f, t, v, d, dmax=math.pi / 4, max_pass=40):
     return float(np.nansum(d)), t, v, unresolved
 
 
+_HF_CACHE: dict = {}
+
+
+def _high_frequency_structure(plant: Plant) -> tuple:
+    """Per row ``i`` of ``plant``: ``(j, relative degree, gain, num[0], den[0], delay)`` of its nonzero
+    elements, as plain numbers (cached per plant) for :func:`_high_frequency_terms`."""
+    out = _HF_CACHE.get(plant)
+    if out is None:
+        n = plant.shape[0]
+        out = tuple(tuple((j, len(el.den) - len(el.num), el.gain, el.num[0], el.den[0], el.delay)
+                          for j in range(n) for el in (plant[i, j],) if not el.is_zero) for i in range(n))
+        if len(_HF_CACHE) > 64:
+            _HF_CACHE.clear()
+        _HF_CACHE[plant] = out
+    return out
+
+
 def _high_frequency_terms(plant: Plant, gains, derivative_filter: float):
     """``a_ij, theta_ij``: ``c_i(s) g_ij(s) -> a_ij exp(-theta_ij s)`` as ``|s| -> inf``.
 
     Returns ``(A, Theta, improper)``; ``improper`` when some ``c_i g_ij`` grows
-    like ``s`` (ideal derivative on a biproper element).
+    like ``s`` (ideal derivative on a biproper element). ``a_ij = c_inf gain num_0 / den_0``, in that
+    order, from the elements' numbers cached per plant (:func:`_high_frequency_structure`).
     """
     n = plant.shape[0]
-    g = np.asarray(gains, dtype=float).reshape(-1, 3)
-    A = np.zeros((n, n))
-    Th = np.zeros((n, n))
+    g = np.asarray(gains, dtype=float).tolist()
+    A = [[0.0] * n for _ in range(n)]
+    Th = [[0.0] * n for _ in range(n)]
     improper = False
-    for i in range(n):
-        Kp, _, Kd = g[i]
+    for i, row in enumerate(_high_frequency_structure(plant)):
+        Kp, Kd = g[3 * i], g[3 * i + 2]
         ideal = derivative_filter == 0.0 and Kd != 0.0
         c_inf = Kd if ideal else (Kp + (Kd / derivative_filter if derivative_filter else 0.0))
-        for j in range(n):
-            el = plant[i, j]
-            if el.is_zero:
-                continue
-            reldeg = len(el.den) - len(el.num)
+        for j, reldeg, gain, num0, den0, delay in row:
             p = (1 if ideal else 0) - reldeg
             if p > 0:
                 improper = True
             elif p == 0:
-                A[i, j] = c_inf * el.gain * el.num[0] / el.den[0]
-                Th[i, j] = el.delay
-    return A, Th, improper
+                A[i][j] = c_inf * gain * num0 / den0
+                Th[i][j] = delay
+    return np.array(A), np.array(Th), improper
 
 
 def _common_base(delays, max_den=1000):
@@ -591,6 +605,104 @@ def zeros_inside_circle(c, radius: float = 1.0) -> int | None:
     return count if abs(winding - count) < 0.25 else None
 
 
+#: Power steps of :func:`_perron_side` before it leaves the question to ``numpy.linalg.eigvals``.
+PERRON_STEPS = 12
+#: :func:`_perron_side` answers only when its bounds put the Perron root this far (relative) from 1.
+_PERRON_MARGIN = 1e-6
+
+
+def _perron_side(B) -> bool | None:
+    """Is the Perron root of the nonnegative matrix ``B`` below 1? None when not clearly decided.
+
+    Collatz-Wielandt: for every positive ``x``, ``min_i (B x)_i / x_i <= rho(B) <= max_i (B x)_i / x_i``.
+    Zero rows and columns are dropped first (the Perron root is the rest's). From ``x = 1``, up to
+    :data:`PERRON_STEPS` power steps ``x <- B x / max(B x)`` in plain floats (``B`` is n x n, n the
+    loops) until the upper bound is below ``1 - 1e-6`` (True) or the lower one above ``1 + 1e-6``
+    (False); None when neither happens (a reducible ``B`` can keep the lower bound down) or a value
+    is not finite: then ``numpy.linalg.eigvals`` decides, as it did for every matrix. The margin is
+    far above the rounding of the bounds and of ``eigvals`` on a small nonnegative matrix, so where
+    this answers, ``max |eigvals(B)| < 1`` gives the same answer.
+    """
+    rows = B.tolist()
+    # a zero row or column leaves rho to the rest (block triangular): drop it, so the bounds are
+    # those of the part that carries the Perron root
+    idx = list(range(len(rows)))
+    while True:
+        keep = [i for i in idx if any(rows[i][j] for j in idx) and any(rows[j][i] for j in idx)]
+        if len(keep) == len(idx):
+            break
+        idx = keep
+    if not idx:
+        return True
+    rows = [[rows[i][j] for j in idx] for i in idx]
+    x = [1.0] * len(rows)
+    for _ in range(PERRON_STEPS):
+        y = [sum(b * xj for b, xj in zip(row, x)) for row in rows]
+        ratios = [yi / xi for yi, xi in zip(y, x)]
+        hi, lo = max(ratios), min(ratios)
+        if not (math.isfinite(hi) and math.isfinite(lo)):
+            return None
+        if hi < 1.0 - _PERRON_MARGIN:
+            return True
+        if lo > 1.0 + _PERRON_MARGIN:
+            return False
+        top = max(y)
+        x = [max(yi / top, 1e-150) for yi in y]       # positive, also where y_i underflows
+    return None
+
+
+#: Points of the real segment ``(-r, r)`` where :func:`_real_zero_inside` evaluates the neutral polynomial.
+REAL_SEGMENT_POINTS = 64
+#: Above this degree :func:`_real_zero_inside` is skipped (its matrix of powers would be large).
+REAL_SEGMENT_MAX_DEGREE = 1024
+_SEGMENT_CACHE: dict = {}
+
+
+def _real_zero_inside(c, radius: float) -> bool:
+    """Whether the real polynomial ``sum_k c[k] z**k`` certainly changes sign on ``(-radius, radius)``.
+
+    Parameters
+    ----------
+    c : ndarray of float
+        Ascending coefficients (degree at most :data:`REAL_SEGMENT_MAX_DEGREE`; above it False).
+    radius : float
+        ``r > 0``.
+
+    Returns
+    -------
+    bool
+        True: a real zero with ``|z| < r`` lies between two samples of opposite signs, so
+        :func:`zeros_inside_circle` would count at least one. False says nothing.
+
+    Notes
+    -----
+    :data:`REAL_SEGMENT_POINTS` Chebyshev points ``r cos(pi (k + 1/2) / m)``, all inside the segment;
+    the values are one product with the cached powers ``z_k**j`` (``numpy.power``, within an ulp). A
+    value counts only when it exceeds ``8 (degree + 2) eps sum_j |c_j z**j|``, above the rounding
+    of the powers and of the sum in any order. A neutral operator with a loop whose own ``|a_ii| > 1``
+    has such a zero (``1 + a_ii z**p`` dominates near ``z = -1 / a_ii``): this decides it without the
+    winding count of :func:`zeros_inside_circle`.
+    """
+    d = c.size - 1
+    if d > REAL_SEGMENT_MAX_DEGREE:
+        return False
+    key = (d, float(radius))
+    V = _SEGMENT_CACHE.get(key)
+    if V is None:
+        m = REAL_SEGMENT_POINTS
+        z = float(radius) * np.cos(math.pi * (np.arange(m) + 0.5) / m)
+        with np.errstate(under="ignore", over="ignore"):
+            V = np.power(z[:, None], np.arange(d + 1, dtype=float)[None, :])
+        if len(_SEGMENT_CACHE) > 16:
+            _SEGMENT_CACHE.clear()
+        _SEGMENT_CACHE[key] = V
+    with np.errstate(over="ignore", invalid="ignore"):
+        vals = V @ c
+        bound = (np.abs(V) @ np.abs(c)) * (8 * (d + 2) * np.finfo(float).eps)
+    positive = vals[np.abs(vals) > bound] > 0.0
+    return bool(np.any(positive[1:] != positive[:-1]))
+
+
 _NEUTRAL_CACHE: dict = {}
 
 
@@ -603,7 +715,10 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
     h0, P, deg = _neutral_exponents(A, Th)
     if h0 is None or deg > max_degree:
         # incommensurate delays (or too high a degree): Hale's strong stability
-        return bool(max(abs(np.linalg.eigvals(np.abs(A)))) < 1.0), "strong", {"h0": h0}
+        side = _perron_side(np.abs(A))
+        if side is None:
+            side = bool(max(abs(np.linalg.eigvals(np.abs(A)))) < 1.0)
+        return side, "strong", {"h0": h0}
     info = {"h0": h0, "degree": deg}
     r = math.exp(decay * h0)
     # strong stability at radius r: |A(z)| <= B entrywise on |z| <= r, so rho(B) < 1 keeps
@@ -612,7 +727,10 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
     # holds, P(1) = det(I + A) != 0, so P is not the zero polynomial: the order of the two
     # tests does not change a verdict.)
     B = np.abs(A) * r ** np.where(A != 0.0, P, 0)
-    if float(max(abs(np.linalg.eigvals(B)))) < 1.0:
+    side = _perron_side(B)
+    if side is None:
+        side = float(max(abs(np.linalg.eigvals(B)))) < 1.0
+    if side:
         return True, "strong", info
     c = _neutral_coefficients(A, P, deg)
     top = np.flatnonzero(c)
@@ -622,6 +740,8 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
     d = int(top[-1])
     if abs(c[0]) <= abs(c[d]) * r ** d:
         return False, "product", info
+    if _real_zero_inside(c[: d + 1], r):
+        return False, "real", info
     count = zeros_inside_circle(c[: d + 1], r)
     if count is not None:
         return count == 0, "winding", info
@@ -636,8 +756,9 @@ def neutral_stable(plant: Plant, gains, derivative_filter: float = 0.0, decay: f
     The verdict of :func:`neutral_check` (``decay = 0``) and of the neutral part of
     :func:`nyquist_decay` (``decay > 0``: ``abscissa < -decay``), without the roots of
     the high-degree polynomial ``P(z)``: Hale's strong stability at ``|z| = exp(decay h0)``
-    proves it, the product of the roots' moduli (``|c_0 / c_top|``) refutes it, and otherwise
-    :func:`zeros_inside_circle` counts the zeros of ``P`` inside that circle (the roots are
+    proves it (bounded by power steps, :func:`_perron_side`, or ``numpy.linalg.eigvals``), the
+    product of the roots' moduli (``|c_0 / c_top|``) or a sign change of ``P`` on the real segment
+    inside the circle refutes it, and otherwise :func:`zeros_inside_circle` counts the zeros of ``P`` inside that circle (the roots are
     computed only when the count cannot be certified). The operator depends on the gains only
     through each loop's high-frequency controller gain (``Kd`` with an ideal derivative,
     ``Kp + Kd / Tf`` with a filter), so verdicts are cached on those.
@@ -679,7 +800,8 @@ def neutral_verdict(plant: Plant, gains, derivative_filter: float = 0.0, decay: 
     -------
     tuple
         ``(bool, str)``, ``how`` one of ``"retarded"`` (no neutral terms), ``"improper"``,
-        ``"ill-posed"``, ``"strong"``, ``"product"``, ``"winding"``, ``"roots"``.
+        ``"ill-posed"``, ``"strong"``, ``"product"``, ``"real"`` (a sign change of ``P`` on the real
+        segment inside the circle, :func:`_real_zero_inside`), ``"winding"``, ``"roots"``.
     """
     A, Th, improper = _high_frequency_terms(plant, gains, derivative_filter)
     key = (plant, float(derivative_filter), A.tobytes(), bool(improper), float(decay), int(max_degree))
