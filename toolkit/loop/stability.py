@@ -1306,19 +1306,26 @@ def _needed_samples(blocks, g) -> np.ndarray | None:
 
 
 def _reciprocal_parts(s) -> tuple:
-    """``(a1, b1, a2, b2, scl)`` with ``x / s == (x a1 + b1) scl + 1j (b2 - x a2) scl`` bit for bit for
-    every real ``x`` (``s != 0``): numpy's complex division of ``x + 0j`` by ``s`` (Smith's rule,
+    """``(a1, b1, a2, b2, scl, axis)`` with ``x / s == (x a1 + b1) scl + 1j (b2 - x a2) scl`` bit for bit
+    for every real ``x`` (``s != 0``): numpy's complex division of ``x + 0j`` by ``s`` (Smith's rule,
     ``rat = Im s / Re s``, ``scl = 1 / (Re s + Im s rat)`` when ``|Re s| >= |Im s|``, the mirror image
     otherwise) with the gain-independent operations done once. ``x 1 = x`` and ``x + 0 * rat``,
-    ``0 - x rat``, ... are the operations numpy does, in its order."""
+    ``0 - x rat``, ... are the operations numpy does, in its order.
+
+    ``axis = (m, w, scl_min)``: the first ``m`` samples lie on the positive imaginary axis
+    (``s = +0 + j w``, ``w > 0`` finite), where ``rat = +0``, ``a1 = +0``, ``b1 = 0``, ``a2 = 1``,
+    ``b2 = +0`` and ``scl = 1 / w`` (``scl_min`` its least value), for :func:`_controller_rows`."""
     sr, si = s.real, s.imag
     first = np.abs(sr) >= np.abs(si)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         rat = np.where(first, si / sr, sr / si)
         scl = 1.0 / np.where(first, sr + si * rat, si + sr * rat)
         zero = 0.0 * rat                            # +-0, or NaN where rat is not finite
+    on = (sr == 0.0) & ~np.signbit(sr) & (si > 0.0) & np.isfinite(si)
+    m = int(on.size if on.all() else np.argmin(on))
+    axis = (m, np.ascontiguousarray(si[:m]), float(scl[:m].min()) if m else 1.0)
     return (np.where(first, 1.0, rat), np.where(first, zero, 0.0), np.where(first, rat, 1.0),
-            np.where(first, 0.0, zero), scl)
+            np.where(first, 0.0, zero), scl, axis)
 
 
 def _controller_rows(g, s, d, recip) -> np.ndarray:
@@ -1326,26 +1333,53 @@ def _controller_rows(g, s, d, recip) -> np.ndarray:
     ``Tf = 0`` on samples where dividing by it is exact, :func:`_principal_minors`) and ``recip`` the
     :func:`_reciprocal_parts` of ``s``: the same operations in the same order, so the same bits, on
     contiguous rows, with ``Ki / s`` in real arithmetic (a complex division costs several real
-    operations per sample)."""
+    operations per sample).
+
+    On the leading samples on the imaginary axis (``recip``'s ``axis``, most of a Nyquist contour)
+    those operations reduce, bit for bit, to ``Re c = Kp + 0`` and ``Im c = (-Ki) / w + 0`` (then
+    ``+ Kd w`` with ``d`` None): ``Ki a1 + b1 = +-0 + 0 = +0``, ``+0 scl + Kp = Kp + 0``,
+    ``(+0 - Ki) scl = (-Ki) scl`` (``+0`` for ``Ki = +-0``, which the ``+ 0`` makes of ``-0``); the
+    complex product ``(Kd + 0j)(+0 + j w)`` is ``(+-0, Kd w)`` and adds ``+-0`` to a real part that
+    is never ``-0``; with ``Kd = +-0`` the term ``Kd s / (0 s + 1)`` is ``(+0, +0)`` and changes
+    nothing. The ``+ 0`` of the imaginary part is left out where ``(-Ki) scl`` cannot be zero."""
     k = np.asarray(g, dtype=float).reshape(-1, 3)
-    a1, b1, a2, b2, scl = recip
+    a1, b1, a2, b2, scl = recip[:5]
+    m, w, scl_min = recip[5] if len(recip) > 5 else (0, None, 1.0)
     out = np.empty((k.shape[0], s.size), dtype=complex)
     tmp = np.empty(s.size)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for i, (Kp, Ki, Kd) in enumerate(k):
-            # Kp + Ki / s: numpy adds Kp + 0j, so the imaginary part is 0 + Im(Ki / s)
-            np.multiply(Ki, a1, out=tmp)
-            tmp += b1
-            tmp *= scl
-            np.add(tmp, Kp, out=out[i].real)
-            np.multiply(Ki, a2, out=tmp)
-            np.subtract(b2, tmp, out=tmp)
-            tmp *= scl
-            np.add(tmp, 0.0, out=out[i].imag)
+        for i, (Kp, Ki, Kd) in enumerate(k.tolist()):
+            row = out[i]
+            if m:
+                row.real[:m] = Kp + 0.0
+                if Ki == 0.0:
+                    row.imag[:m] = 0.0
+                else:
+                    np.multiply(-Ki, scl[:m], out=row.imag[:m])
+                    if not abs(Ki) * scl_min > 1e-290:     # a product may underflow to -0
+                        row.imag[:m] += 0.0
+            if m < s.size:
+                # Kp + Ki / s: numpy adds Kp + 0j, so the imaginary part is 0 + Im(Ki / s)
+                t = tmp[m:]
+                np.multiply(Ki, a1[m:], out=t)
+                t += b1[m:]
+                t *= scl[m:]
+                np.add(t, Kp, out=row.real[m:])
+                np.multiply(Ki, a2[m:], out=t)
+                np.subtract(b2[m:], t, out=t)
+                t *= scl[m:]
+                np.add(t, 0.0, out=row.imag[m:])
             if d is None and Kd != 0.0 and math.isfinite(Kd):
-                out[i] += Kd * s
+                if m:
+                    np.multiply(w, Kd, out=tmp[:m])
+                    row.imag[:m] += tmp[:m]
+                if m < s.size:
+                    row[m:] += Kd * s[m:]
+            elif d is None:
+                if m < s.size:
+                    row[m:] += Kd * s[m:] / (0.0 * s[m:] + 1.0)
             else:
-                out[i] += Kd * s / (d if d is not None else 0.0 * s + 1.0)
+                row += Kd * s / d
     return out
 
 
@@ -1388,6 +1422,35 @@ def _small_increments(q) -> np.ndarray:
     return ok
 
 
+#: :func:`_small_steps` classifies without dividing when every ``|F|`` on the contour is within these.
+_STEP_RANGE = (1e-100, 1e100)
+
+
+def _small_steps(v) -> np.ndarray:
+    """``_small_increments(v[1:] / v[:-1])``, mostly without the complex division.
+
+    ``w = v[1:] conj(v[:-1])`` has the argument of the ratio and, with every ``|v|`` in
+    :data:`_STEP_RANGE`, normal parts whose rounding (a few ulps of ``|w|``) moves its angle by
+    about ``1e-15``; the ratio computed by division is as close, and neither over- nor underflows.
+    So outside the ``1e-9`` band of :func:`_small_increments`, ``w``'s side of ``pi / 4`` is the
+    ratio's; in the band (and wherever ``|v|`` leaves the range) the ratio is divided and classified
+    by :func:`_small_increments` itself. A complex division costs several multiplications.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        a = np.abs(v)
+        if not (a.min() >= _STEP_RANGE[0] and a.max() <= _STEP_RANGE[1]):
+            with np.errstate(divide="ignore"):
+                return _small_increments(v[1:] / v[:-1])
+        w = v[1:] * np.conj(v[:-1])
+        wr, aw = w.real, np.abs(w.imag)
+        ok = aw < wr * (1.0 - 1e-9)
+        doubt = ~(ok | (aw > wr * (1.0 + 1e-9)))
+    if doubt.any():
+        k = np.flatnonzero(doubt)
+        ok[k] = _small_increments(v[1:][k] / v[:-1][k])
+    return ok
+
+
 def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
     """The closed-loop right-half-plane (``Re s > -shift``) pole count of :func:`nyquist_stable`
     (:func:`nyquist_decay`) before rounding: ``(winding, finite, unresolved)``.
@@ -1410,21 +1473,19 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
     """
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
     v = _det_from_minors(minors, _controller_rows(g, s, d, recip))
-    keep = _needed_samples(blocks, g)
-    if keep is not None:
-        # F on every sample, then the needed ones: cheaper than gathering the minors, ``s`` and ``d``
-        # first (and elementwise, so the same bits)
-        t, v = t[keep], v[keep]
-        bounds = np.searchsorted(keep, bounds)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = v[1:] / v[:-1]
-    ok = _small_increments(q)
+    # The telescoped pieces are counted on every sample: the samples a skipped block leaves out
+    # (_needed_samples) lie in the disk |F - 1| <= sin(pi/8), so their increments are small and they
+    # cross no negative real axis, and the block's first and last samples, which are kept, are the
+    # pieces' ends: which pieces telescope and their phase changes are the same bits as on the needed
+    # samples alone, without gathering them. A refined piece gathers its needed samples.
+    ok = _small_steps(v)
     lower = np.signbit(v.imag)
     down = (v.real[1:] < 0.0) & (v.real[:-1] < 0.0)
     down &= lower[1:] != lower[:-1]
     cross = down.copy()
     down &= lower[1:]
     ends = np.angle(v[np.stack([bounds[:-1], bounds[1:] - 1]).ravel()]).reshape(2, -1)
+    keep = None
     pieces = []
     for j, (to_s, a, b) in enumerate(zip(maps, bounds[:-1].tolist(), bounds[1:].tolist())):
         if ok[a:b - 1].all():
@@ -1433,9 +1494,15 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
         else:
             def F(tt, to_s=to_s):
                 return return_difference(plant, g, to_s(tt), Tf)
+            if keep is None:
+                keep = _needed_samples(blocks, g)
+                if keep is None:
+                    keep = np.arange(v.size)
+            idx = keep[np.searchsorted(keep, a):np.searchsorted(keep, b)]
+            tp, vp = t[idx], v[idx]
             with np.errstate(divide="ignore", invalid="ignore"):
-                inc = np.angle(q[a:b - 1])
-            change, _, vp, unresolved = _refine(F, t[a:b], v[a:b], inc)
+                inc = np.angle(vp[1:] / vp[:-1])
+            change, _, vp, unresolved = _refine(F, tp, vp, inc)
             pieces.append((change, vp, unresolved))
     Fw = pieces[0][1]
     unresolved = sum(p[2] for p in pieces)
