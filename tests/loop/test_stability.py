@@ -510,7 +510,7 @@ def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
                 assert np.array_equal(_bits(_stability._det_from_minors(minors, c)), _bits(F_ref))
             # the screen's real C(sigma) against the complex formula
             _stability.real_axis_root(plant, g, Tf)
-            Gs, sig, inv, inv_d = _stability._REAL_AXIS_CACHE[(plant, Tf)]
+            Gs, sig, inv, inv_d = _stability._real_axis_samples(plant, Tf)
             k = g.reshape(-1, 3)
             c_real = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
             assert np.array_equal(c_real, controller_response(g, sig.astype(complex), Tf).real)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import itertools
 import math
 import time
 from fractions import Fraction
@@ -58,6 +59,24 @@ __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_sta
 DENSE_LIMIT = 4000
 #: The sampled loop counts as stable when its spectral radius is ``< 1 - STABILITY_TOL``.
 STABILITY_TOL = 1e-10
+
+
+_BY_ID: dict = {}
+_TOKENS = itertools.count()
+
+
+def _memo(plant) -> dict:
+    """A dict kept per plant *object* (looked up by identity) for the gain-independent values the
+    verdict reads on every call: a :class:`~toolkit.Plant` is a frozen dataclass whose hash walks
+    all its elements, several times per verdict through the caches keyed on it. Its ``"token"`` is
+    unique to the object for the life of the process (it stands for the plant in cache keys)."""
+    hit = _BY_ID.get(id(plant))
+    if hit is None or hit[0] is not plant:
+        if len(_BY_ID) > 64:
+            _BY_ID.clear()
+        hit = (plant, {"token": next(_TOKENS)})
+        _BY_ID[id(plant)] = hit
+    return hit[1]
 
 
 # ====================================================================== sampled loop
@@ -416,6 +435,10 @@ _HF_CACHE: dict = {}
 def _high_frequency_structure(plant: Plant) -> tuple:
     """Per row ``i`` of ``plant``: ``(j, relative degree, gain, num[0], den[0], delay)`` of its nonzero
     elements, as plain numbers (cached per plant) for :func:`_high_frequency_terms`."""
+    memo = _memo(plant)
+    out = memo.get("hf")
+    if out is not None:
+        return out
     out = _HF_CACHE.get(plant)
     if out is None:
         n = plant.shape[0]
@@ -424,6 +447,7 @@ def _high_frequency_structure(plant: Plant) -> tuple:
         if len(_HF_CACHE) > 64:
             _HF_CACHE.clear()
         _HF_CACHE[plant] = out
+    memo["hf"] = out
     return out
 
 
@@ -804,7 +828,8 @@ def neutral_verdict(plant: Plant, gains, derivative_filter: float = 0.0, decay: 
         segment inside the circle, :func:`_real_zero_inside`), ``"winding"``, ``"roots"``.
     """
     A, Th, improper = _high_frequency_terms(plant, gains, derivative_filter)
-    key = (plant, float(derivative_filter), A.tobytes(), bool(improper), float(decay), int(max_degree))
+    key = (_memo(plant)["token"], float(derivative_filter), A.tobytes(), bool(improper), float(decay),
+           int(max_degree))
     hit = _NEUTRAL_CACHE.get(key)
     if hit is None:
         stable, how, _ = _neutral_verdict(plant, A, Th, improper, max_degree, float(decay))
@@ -1246,6 +1271,10 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
     ``|s / (Tf s + 1)|`` there, ``size[b]`` its sample count and ``interior`` whether a sample is
     neither the first nor the last of its block (a skipped block keeps those two).
     """
+    memo, mkey = _memo(plant), ("stack", float(Tf), shift)
+    out = memo.get(mkey)
+    if out is not None:
+        return out
     key = (plant, float(Tf), shift)
     out = _STACK_CACHE.get(key)
     if out is None:
@@ -1276,6 +1305,7 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
         if len(_STACK_CACHE) > 16:
             _STACK_CACHE.clear()
         _STACK_CACHE[key] = out
+    memo[mkey] = out
     return out
 
 
@@ -1525,6 +1555,10 @@ REAL_AXIS_POINTS = 200
 def _real_axis_samples(plant: Plant, derivative_filter: float) -> tuple:
     """``(G(sigma).real, sigma, 1 / sigma, 1 / (Tf sigma + 1))`` on the :data:`REAL_AXIS_POINTS`
     samples of :func:`real_axis_root` (gain-independent, cached per plant and ``Tf``)."""
+    memo, mkey = _memo(plant), ("real axis", float(derivative_filter))
+    hit = memo.get(mkey)
+    if hit is not None:
+        return hit
     key = (plant, float(derivative_filter))
     hit = _REAL_AXIS_CACHE.get(key)
     if hit is None:
@@ -1536,6 +1570,7 @@ def _real_axis_samples(plant: Plant, derivative_filter: float) -> tuple:
         if len(_REAL_AXIS_CACHE) > 16:
             _REAL_AXIS_CACHE.clear()
         _REAL_AXIS_CACHE[key] = hit
+    memo[mkey] = hit
     return hit
 
 
@@ -1583,15 +1618,13 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
     return bool(np.any(sign[1:] != sign[:-1]))
 
 
-_REAL_ENDS_CACHE: dict = {}
-
-
 def _real_axis_ends(plant: Plant, derivative_filter: float) -> tuple:
     """The first and last samples of :func:`real_axis_root`, for :func:`real_axis_ends_differ`:
     ``(True, ((G rows, sigma, 1 / sigma, 1 / (Tf sigma + 1)), ...))`` in plain floats up to 3 x 3,
-    ``(False, (Gs, sig, inv, inv_d))`` on those two samples above (cached per plant and ``Tf``)."""
-    key = (plant, float(derivative_filter))
-    hit = _REAL_ENDS_CACHE.get(key)
+    ``(False, (Gs, sig, inv, inv_d))`` on those two samples above (kept per plant object and ``Tf``,
+    :func:`_memo`)."""
+    memo, mkey = _memo(plant), ("real ends", float(derivative_filter))
+    hit = memo.get(mkey)
     if hit is None:
         Gs, sig, inv, inv_d = _real_axis_samples(plant, derivative_filter)
         if plant.shape[0] <= 3:
@@ -1599,9 +1632,7 @@ def _real_axis_ends(plant: Plant, derivative_filter: float) -> tuple:
         else:
             ends = np.array([0, sig.size - 1])
             hit = (False, (Gs[ends], sig[ends], inv[ends], inv_d[ends]))
-        if len(_REAL_ENDS_CACHE) > 16:
-            _REAL_ENDS_CACHE.clear()
-        _REAL_ENDS_CACHE[key] = hit
+        memo[mkey] = hit
     return hit
 
 
