@@ -400,6 +400,14 @@ def _arg_change(f, t, dmax=math.pi / 4, max_pass=40, v=None):
     return _refine(f, t, v, d, dmax, max_pass)
 
 
+def _spliced(x, old, new, y):
+    """``x`` at positions ``old`` and ``y`` at positions ``new`` of a new array of both sizes."""
+    out = np.empty(x.size + y.size, dtype=np.result_type(x, y))
+    out[old] = x
+    out[new] = y
+    return out
+
+
 def _refine(f, t, v, d, dmax=math.pi / 4, max_pass=40):
     """:func:`_arg_change` from the samples ``t``, their values ``v`` and principal increments
     ``d = angle(v[1:] / v[:-1])``.
@@ -421,10 +429,13 @@ def _refine(f, t, v, d, dmax=math.pi / 4, max_pass=40):
         vm = f(tm)
         with np.errstate(divide="ignore", invalid="ignore"):
             left, right = np.angle(vm / v[k]), np.angle(v[k + 1] / vm)
-        t = np.insert(t, k + 1, tm)
-        v = np.insert(v, k + 1, vm)
-        d = np.insert(d, k + 1, right)
-        d[k + np.arange(k.size)] = left     # where the bisected interval's increment moved to
+        # the midpoints after the samples k, in one set of positions for t, v and d (what
+        # np.insert(x, k + 1, ...) does to each, without its mask of the whole array three times)
+        new = k + np.arange(1, k.size + 1)              # the midpoints' positions
+        old = np.arange(t.size)
+        old += np.searchsorted(k, old)                  # sample i moves by the midpoints before it
+        t, v, d = (_spliced(x, old[:x.size], new, y) for x, y in ((t, tm), (v, vm), (d, right)))
+        d[new - 1] = left                   # where the bisected interval's increment moved to
     unresolved = int(np.sum(~(np.abs(d) <= dmax)))
     return float(np.nansum(d)), t, v, unresolved
 
@@ -523,14 +534,25 @@ def _neutral_exponents(A, Th):
     return hit
 
 
+_POWERS_CACHE: dict = {}
+
+
 def _neutral_coefficients(A, P, deg):
     """Ascending coefficients of ``P(z) = det(I + A(z))`` of degree ``deg`` (exponents ``P``), by FFT
     of its values on the unit circle; coefficients below ``1e-13`` of the largest are set to 0."""
     nz = A != 0.0
     n = A.shape[0]
     N = deg + 1
-    z = np.exp(2j * math.pi * np.arange(N) / N)
-    M = np.where(nz[None], A[None] * z[:, None, None] ** P[None], 0.0)
+    key = (P.tobytes(), P.shape, N)
+    zP = _POWERS_CACHE.get(key)
+    if zP is None:
+        # z_k ** P_ij on the N-th roots of unity: gain-independent (the exponents are), cached
+        z = np.exp(2j * math.pi * np.arange(N) / N)
+        zP = z[:, None, None] ** P[None]
+        if len(_POWERS_CACHE) > 64:
+            _POWERS_CACHE.clear()
+        _POWERS_CACHE[key] = zP
+    M = np.where(nz[None], A[None] * zP, 0.0)
     vals = np.linalg.det(np.eye(n) + M)
     c = np.fft.fft(vals).real / N                   # ascending powers of z
     scale = np.max(np.abs(c))
@@ -1614,8 +1636,9 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
     over the Nyquist contour's ``eps .. R``; ``G`` there is cached per plant.
     """
     F, scale = _real_axis_values(*_real_axis_samples(plant, derivative_filter), gains)
-    sign = np.sign(F[np.abs(F) > 1e-10 * scale])
-    return bool(np.any(sign[1:] != sign[:-1]))
+    # two consecutive counted samples of opposite signs exist iff counted samples of both signs do
+    threshold = 1e-10 * scale
+    return bool(np.any(F > threshold) and np.any(F < -threshold))
 
 
 def _real_axis_ends(plant: Plant, derivative_filter: float) -> tuple:
