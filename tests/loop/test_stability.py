@@ -1,5 +1,7 @@
 """Closed-loop stability: sampled spectral radius against the continuous Nyquist count."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -328,6 +330,30 @@ def test_perron_bounds_agree_with_eigvals():
             assert side is (rho < 1.0), (B, rho)
     assert decided > 2000
     assert _perron_side(np.zeros((3, 3))) is True and _perron_side(np.array([[np.inf]])) is None
+
+
+@pytest.mark.parametrize("key", ("WB", "OLMR", "TY"))
+def test_real_sign_change_of_the_determinant_is_a_counted_zero(key):
+    """A sign change of det(I + A z**P) on the real segment, before the coefficients: the winding count
+    of the coefficients' polynomial finds a zero inside too (plain stability and a decay rate)."""
+    from toolkit.loop import stability as _stability
+    from toolkit.plants.registry import load_plant
+    pl = load_plant(key)
+    rng = np.random.default_rng(8)
+    found = 0
+    for _ in range(40):
+        g = rng.uniform(-1, 1, 3 * pl.shape[0]) * rng.choice([0.3, 2.0, 10.0, 40.0])
+        A, Th, improper = _stability._high_frequency_terms(pl, g, 0.0)
+        h0, P, deg = _stability._neutral_exponents(A, Th)
+        if improper or not A.any() or h0 is None:
+            continue
+        for r in (1.0, math.exp(0.01 * h0)):
+            if _stability._real_det_zero_inside(A, P, r, deg):
+                found += 1
+                c = _stability._neutral_coefficients(A, P, deg)
+                c = c[: np.flatnonzero(c)[-1] + 1]
+                assert _stability.zeros_inside_circle(c, r) != 0, (g, r)
+    assert found > 10
 
 
 def test_real_segment_sign_change_is_a_zero_inside():

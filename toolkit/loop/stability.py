@@ -749,6 +749,60 @@ def _real_zero_inside(c, radius: float) -> bool:
     return bool(np.any(positive[1:] != positive[:-1]))
 
 
+_DET_SEGMENT_CACHE: dict = {}
+
+
+def _real_det_zero_inside(A, P, radius: float, degree: int) -> bool:
+    """:func:`_real_zero_inside` on ``P(z) = det(I + A(z))`` itself, before its coefficients are computed.
+
+    Parameters
+    ----------
+    A, P : ndarray, shape (n, n)
+        The high-frequency gains ``a_ij`` and the exponents ``theta_ij / h0`` (:func:`_neutral_exponents`).
+    radius : float
+        ``r = exp(decay h0) >= 1``.
+    degree : int
+        The degree ``d`` of ``P``.
+
+    Returns
+    -------
+    bool
+        True: ``P`` has opposite signs, both far beyond rounding, at two of the
+        :data:`REAL_SEGMENT_POINTS` Chebyshev points of ``(-r, r)``: a real zero inside the circle, of
+        ``P`` and of the polynomial of its computed coefficients (:func:`_neutral_coefficients`), whose
+        zeros :func:`zeros_inside_circle` counts. False says nothing.
+
+    Notes
+    -----
+    ``det(I + A z**P)`` at the points (powers cached on the exponents and ``r``) costs a few small
+    array operations where the coefficients take a determinant per root of unity and an FFT. A value
+    counts when it exceeds ``1e-10 (d + 2) r**d S``, ``S = prod_i (1 + sum_j |a_ij| r**p_ij)``: above
+    the rounding of the determinant (a few ulps of ``S``) and above the distance between ``P`` and
+    the coefficients' polynomial on the disk (each coefficient within about ``1e-13 S`` after the
+    FFT and the trimming below ``1e-13`` of the largest, ``|c_k| <= S``), so both have that sign there.
+    """
+    key = (P.tobytes(), P.shape, float(radius))
+    Z = _DET_SEGMENT_CACHE.get(key)
+    if Z is None:
+        m = REAL_SEGMENT_POINTS
+        z = float(radius) * np.cos(math.pi * (np.arange(m) + 0.5) / m)
+        with np.errstate(under="ignore", over="ignore"):
+            Z = (z[:, None, None] ** P[None].astype(float),
+                 float(radius) ** P.astype(float))
+        if len(_DET_SEGMENT_CACHE) > 64:
+            _DET_SEGMENT_CACHE.clear()
+        _DET_SEGMENT_CACHE[key] = Z
+    powers, rP = Z
+    absA = np.abs(A)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        vals = _det_identity_plus(A[None] * powers)
+        S = float(np.prod(1.0 + np.sum(absA * rP, axis=1)))
+        threshold = 1e-10 * (degree + 2) * float(radius) ** degree * S
+    if not math.isfinite(threshold):
+        return False
+    return bool(np.any(vals > threshold) and np.any(vals < -threshold))
+
+
 _NEUTRAL_CACHE: dict = {}
 
 
@@ -778,6 +832,8 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
         side = float(max(abs(np.linalg.eigvals(B)))) < 1.0
     if side:
         return True, "strong", info
+    if _real_det_zero_inside(A, P, r, deg):
+        return False, "real", info
     c = _neutral_coefficients(A, P, deg)
     top = np.flatnonzero(c)
     if top.size == 0:                               # D == 0 identically: ill-posed
