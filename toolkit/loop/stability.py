@@ -861,9 +861,10 @@ def neutral_stable(plant: Plant, gains, derivative_filter: float = 0.0, decay: f
     proves it (bounded by power steps, :func:`_perron_side`, or ``numpy.linalg.eigvals``), the
     product of the roots' moduli (``|c_0 / c_top|``) or a sign change of ``P`` on the real segment
     inside the circle refutes it, and otherwise :func:`zeros_inside_circle` counts the zeros of
-    ``P`` inside that circle (the roots are computed only when the count cannot be certified). The operator depends on the gains only
-    through each loop's high-frequency controller gain (``Kd`` with an ideal derivative,
-    ``Kp + Kd / Tf`` with a filter), so verdicts are cached on those.
+    ``P`` inside that circle (the roots are computed only when the count cannot be certified).
+    The operator depends on the gains only through each loop's high-frequency controller gain
+    (``Kd`` with an ideal derivative, ``Kp + Kd / Tf`` with a filter), so verdicts are cached on
+    those.
 
     Parameters
     ----------
