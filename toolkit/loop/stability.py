@@ -1531,12 +1531,28 @@ def _small_increments(q) -> np.ndarray:
     return ok
 
 
+_ENDS_CACHE: dict = {}
+
+
+def _piece_ends(bounds) -> np.ndarray:
+    """Indices of the pieces' first samples, then of their last ones (cached on ``bounds``)."""
+    key = bounds.tobytes()
+    out = _ENDS_CACHE.get(key)
+    if out is None:
+        out = np.concatenate([bounds[:-1], bounds[1:] - 1])
+        if len(_ENDS_CACHE) > 64:
+            _ENDS_CACHE.clear()
+        _ENDS_CACHE[key] = out
+    return out
+
+
 #: :func:`_small_steps` classifies without dividing when every ``|F|`` on the contour is within these.
 _STEP_RANGE = (1e-100, 1e100)
 
 
-def _small_steps(v) -> np.ndarray:
-    """``_small_increments(v[1:] / v[:-1])``, mostly without the complex division.
+def _small_steps(v) -> tuple:
+    """``(_small_increments(v[1:] / v[:-1]), in_range)``, mostly without the complex division;
+    ``in_range``: every ``|v|`` lies in :data:`_STEP_RANGE` (so every ``v`` is finite).
 
     ``w = v[1:] conj(v[:-1])`` has the argument of the ratio and, with every ``|v|`` in
     :data:`_STEP_RANGE`, normal parts whose rounding (a few ulps of ``|w|``) moves its angle by
@@ -1549,15 +1565,15 @@ def _small_steps(v) -> np.ndarray:
         a = np.abs(v)
         if not (a.min() >= _STEP_RANGE[0] and a.max() <= _STEP_RANGE[1]):
             with np.errstate(divide="ignore"):
-                return _small_increments(v[1:] / v[:-1])
+                return _small_increments(v[1:] / v[:-1]), False
         w = v[1:] * np.conj(v[:-1])
         wr, aw = w.real, np.abs(w.imag)
         ok = aw < wr * (1.0 - 1e-9)
-        doubt = ~(ok | (aw > wr * (1.0 + 1e-9)))
-    if doubt.any():
-        k = np.flatnonzero(doubt)
+        large = aw > wr * (1.0 + 1e-9)
+    if np.count_nonzero(ok) + np.count_nonzero(large) < ok.size:     # some in the band
+        k = np.flatnonzero(~(ok | large))
         ok[k] = _small_increments(v[1:][k] / v[:-1][k])
-    return ok
+    return ok, True
 
 
 def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
@@ -1587,18 +1603,33 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
     # cross no negative real axis, and the block's first and last samples, which are kept, are the
     # pieces' ends: which pieces telescope and their phase changes are the same bits as on the needed
     # samples alone, without gathering them. A refined piece gathers its needed samples.
-    ok = _small_steps(v)
-    lower = np.signbit(v.imag)
-    down = (v.real[1:] < 0.0) & (v.real[:-1] < 0.0)
-    down &= lower[1:] != lower[:-1]
-    cross = down.copy()
-    down &= lower[1:]
-    ends = np.angle(v[np.stack([bounds[:-1], bounds[1:] - 1]).ravel()]).reshape(2, -1)
+    ok, in_range = _small_steps(v)
+    # crossings of the negative real axis (both real parts negative, the sign bits of the imaginary
+    # parts differ; downwards when the second one is set): looked for among the pairs of negative
+    # real parts only
+    neg = v.real < 0.0
+    pairs = np.flatnonzero(neg[1:] & neg[:-1])
+    if pairs.size:
+        lower = np.signbit(v.imag[pairs + 1])
+        crossing = lower != np.signbit(v.imag[pairs])
+        pairs, lower = pairs[crossing], lower[crossing]
+    ends = np.angle(v[_piece_ends(bounds)]).reshape(2, -1)
+    # which pieces telescope: their increments all small (a junction's increment left out)
+    ok[bounds[1:-1] - 1] = True
+    telescoped = np.logical_and.reduceat(ok, bounds[:-1]).tolist()
+    if pairs.size:
+        # crossings per piece: pairs (and the downward ones) before each piece's start and last increment
+        edges = np.searchsorted(pairs, np.concatenate([bounds[:-1], bounds[1:] - 1])).tolist()
+        downs = np.concatenate([[0], np.cumsum(lower)]).tolist()
     keep = None
     pieces = []
+    m = len(maps)
     for j, (to_s, a, b) in enumerate(zip(maps, bounds[:-1].tolist(), bounds[1:].tolist())):
-        if ok[a:b - 1].all():
-            turns = 2 * np.count_nonzero(down[a:b - 1]) - np.count_nonzero(cross[a:b - 1])
+        if telescoped[j]:
+            turns = 0
+            if pairs.size:
+                lo, hi = edges[j], edges[m + j]
+                turns = 2 * (downs[hi] - downs[lo]) - (hi - lo)
             pieces.append((float(ends[1, j] - ends[0, j] + 2 * math.pi * turns), v[a:b], 0))
         else:
             def F(tt, to_s=to_s):
@@ -1613,16 +1644,17 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
                 inc = np.angle(vp[1:] / vp[:-1])
             change, _, vp, unresolved = _refine(F, tp, vp, inc)
             pieces.append((change, vp, unresolved))
-    Fw = pieces[0][1]
+    # F finite on the first piece's samples: every |F| within _STEP_RANGE says so for a telescoped one
+    finite = True if (in_range and telescoped[0]) else bool(np.all(np.isfinite(pieces[0][1])))
     unresolved = sum(p[2] for p in pieces)
     if shift:
         phi, dtop, dright = (p[0] for p in pieces)
         P = int(np.count_nonzero(g.reshape(-1, 3)[:, 1]))
         winding = P - (2 * phi + 2 * dtop + 2 * dright) / (2 * math.pi)
-        return float(winding), bool(np.all(np.isfinite(Fw))), unresolved
+        return float(winding), finite, unresolved
     phi, d0, dtop, dright = (p[0] for p in pieces)
     winding = -(2 * phi + d0 + 2 * dtop + 2 * dright) / (2 * math.pi)
-    return float(winding), bool(np.all(np.isfinite(Fw))), unresolved
+    return float(winding), finite, unresolved
 
 
 _REAL_AXIS_CACHE: dict = {}
