@@ -400,44 +400,72 @@ def _arg_change(f, t, dmax=math.pi / 4, max_pass=40, v=None):
     return _refine(f, t, v, d, dmax, max_pass)
 
 
-def _spliced(x, old, new, y):
-    """``x`` at positions ``old`` and ``y`` at positions ``new`` of a new array of both sizes."""
-    out = np.empty(x.size + y.size, dtype=np.result_type(x, y))
-    out[old] = x
-    out[new] = y
-    return out
-
-
 def _refine(f, t, v, d, dmax=math.pi / 4, max_pass=40):
     """:func:`_arg_change` from the samples ``t``, their values ``v`` and principal increments
     ``d = angle(v[1:] / v[:-1])``.
 
     A bisected interval's two new increments are computed from its ends and its midpoint alone,
     and every other increment is kept: each is an elementwise function of its two samples, so
-    ``d`` stays, bit for bit, what ``angle(v[1:] / v[:-1])`` on the refined samples would be,
-    without a pass over the whole piece per bisection.
+    ``d`` stays, bit for bit, what ``angle(v[1:] / v[:-1])`` on the refined samples would be.
+
+    Each pass bisects every interval whose increment exceeds ``dmax`` and is longer than ``1e-13``
+    of its end (``f`` once on all midpoints), up to ``max_pass`` passes; the intervals a pass makes
+    depend only on the one they split, so the passes run over the pieces of the intervals that were
+    bad at the start, not over all samples, and the midpoints are spliced in once at the end, in
+    the order of the bisections (a midpoint's place in its interval is an exact binary fraction).
     """
+    def splittable(ta, tb, dd):
+        return ~(np.abs(dd) <= dmax) & (np.abs(tb - ta) > 1e-13 * np.maximum(np.abs(tb), 1.0))
+
+    k = np.flatnonzero(~(np.abs(d) <= dmax))
+    k = k[np.abs(t[k + 1] - t[k]) > 1e-13 * np.maximum(np.abs(t[k + 1]), 1.0)]
+    if k.size == 0 or max_pass < 1:
+        return float(np.nansum(d)), t, v, int(np.sum(~(np.abs(d) <= dmax)))
+    # the pieces still to split: the interval they lie in, their place in it (start), width, ends
+    owner, start, width = k, np.zeros(k.size), np.ones(k.size)
+    ta, tb, va, vb = t[k], t[k + 1], v[k], v[k + 1]
+    points, done = [], []          # (owner, place, t, v) of midpoints, (owner, place, d) of final pieces
     for _ in range(max_pass):
-        bad = ~(np.abs(d) <= dmax)
-        if not bad.any():
-            break
-        k = np.flatnonzero(bad)
-        k = k[np.abs(t[k + 1] - t[k]) > 1e-13 * np.maximum(np.abs(t[k + 1]), 1.0)]
-        if k.size == 0:
-            break
-        tm = 0.5 * (t[k] + t[k + 1])
+        tm = 0.5 * (ta + tb)
         vm = f(tm)
         with np.errstate(divide="ignore", invalid="ignore"):
-            left, right = np.angle(vm / v[k]), np.angle(v[k + 1] / vm)
-        # the midpoints after the samples k, in one set of positions for t, v and d (what
-        # np.insert(x, k + 1, ...) does to each, without its mask of the whole array three times)
-        new = k + np.arange(1, k.size + 1)              # the midpoints' positions
-        old = np.arange(t.size)
-        old += np.searchsorted(k, old)                  # sample i moves by the midpoints before it
-        t, v, d = (_spliced(x, old[:x.size], new, y) for x, y in ((t, tm), (v, vm), (d, right)))
-        d[new - 1] = left                   # where the bisected interval's increment moved to
-    unresolved = int(np.sum(~(np.abs(d) <= dmax)))
-    return float(np.nansum(d)), t, v, unresolved
+            left, right = np.angle(vm / va), np.angle(vb / vm)
+        half = 0.5 * width
+        mid = start + half
+        points.append((owner, mid, tm, vm))
+        owner = np.concatenate([owner, owner])
+        start = np.concatenate([start, mid])
+        width = np.concatenate([half, half])
+        ta, tb = np.concatenate([ta, tm]), np.concatenate([tm, tb])
+        va, vb = np.concatenate([va, vm]), np.concatenate([vm, vb])
+        dd = np.concatenate([left, right])
+        go = splittable(ta, tb, dd)
+        done.append((owner[~go], start[~go], dd[~go]))
+        owner, start, width, ta, tb, va, vb = (x[go] for x in (owner, start, width, ta, tb, va, vb))
+        if owner.size == 0:
+            break
+    else:
+        done.append((owner, start, dd[go]))
+    # splice: the midpoints after their interval's first sample and the final pieces' increments in
+    # place of their interval's, both in the order of their places
+    po, pp, pt, pv = (np.concatenate(x) for x in zip(*points))
+    do, dp, dv = (np.concatenate(x) for x in zip(*done))
+    order, dorder = np.lexsort((pp, po)), np.lexsort((dp, do))
+    po, pt, pv, do, dv = po[order], pt[order], pv[order], do[dorder], dv[dorder]
+    counts = np.bincount(po, minlength=t.size)
+    shift = np.concatenate([[0], np.cumsum(counts)])            # midpoints before each sample
+    old = np.arange(t.size) + shift[:-1]
+    rank = np.arange(po.size) - np.searchsorted(po, po)         # place among its interval's midpoints
+    new = old[po] + 1 + rank
+    t2 = np.empty(t.size + po.size, dtype=np.result_type(t, pt))
+    v2 = np.empty(t2.size, dtype=np.result_type(v, pv))
+    t2[old], t2[new] = t, pt
+    v2[old], v2[new] = v, pv
+    d2 = np.empty(t2.size - 1, dtype=np.result_type(d, dv))
+    d2[old[:-1]] = d
+    d2[old[do] + np.arange(do.size) - np.searchsorted(do, do)] = dv
+    unresolved = int(np.sum(~(np.abs(d2) <= dmax)))
+    return float(np.nansum(d2)), t2, v2, unresolved
 
 
 _HF_CACHE: dict = {}
