@@ -457,16 +457,18 @@ def test_real_axis_ends_are_the_screen_bits(Tf):
 def test_verdict_log_counts_the_deciding_step(problems, paper_gains):
     from toolkit.loop.stability import is_stable, verdict_log
     p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    flip = g * np.repeat([-1.0, 1.0], 3)               # F(0+) and F(R) of opposite signs
     with verdict_log() as outer:
         with verdict_log() as inner:
             assert is_stable(p, g)                      # the Nyquist count
-            assert not is_stable(p, -g)                 # a real right-half-plane pole
+            assert not is_stable(p, flip)               # a real right-half-plane pole
+            assert not is_stable(p, -g)                 # one the screen's ends miss: the count
         assert not is_stable(p, [np.nan] * 6)
-    assert inner.counts["nyquist"] == 1 and inner.counts["screen"] == 1 and inner.total == 2
-    assert outer.total == 3 and outer.counts["nonfinite"] == 1 and outer.unstable == 2
+    assert inner.counts["nyquist"] == 2 and inner.counts["screen"] == 1 and inner.total == 3
+    assert outer.total == 4 and outer.counts["nonfinite"] == 1 and outer.unstable == 3
     st = outer.stats()
-    assert st["verdicts"] == 3 and st["seconds"] >= sum(v["seconds"] for v in inner.stats()["by_step"].values())
-    assert is_stable(p, g) and outer.total == 3        # outside the block: not counted
+    assert st["verdicts"] == 4 and st["seconds"] >= sum(v["seconds"] for v in inner.stats()["by_step"].values())
+    assert is_stable(p, g) and outer.total == 4        # outside the block: not counted
 
 
 def test_verdict_log_records_the_calls_when_asked(problems, paper_gains):
@@ -474,11 +476,12 @@ def test_verdict_log_records_the_calls_when_asked(problems, paper_gains):
     p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
     with verdict_log(record=True) as rec, verdict_log() as plain:
         is_stable(p, g)
-        is_stable(p, -g, 0.01)
+        flip = g * np.repeat([-1.0, 1.0], 3)
+        is_stable(p, flip, 0.01)
     assert plain.calls is None and len(rec.calls) == 2
     (loop, g1, d1, s1, how1), (_, g2, d2, s2, how2) = rec.calls
     assert loop is p.loop and np.array_equal(g1, g) and d1 == 0.0 and s1 and how1 == "nyquist"
-    assert np.array_equal(g2, -g) and d2 == 0.01 and not s2 and how2 == "screen"
+    assert np.array_equal(g2, flip) and d2 == 0.01 and not s2 and how2 == "screen"
 
 
 def test_skipped_samples_leave_the_count_unchanged(problems, paper_gains):

@@ -19,8 +19,8 @@ whether they agree.
 :func:`is_stable` is the guard's verdict: the Nyquist one, reached in the cheapest
 order (a real right-half-plane pole from opposite signs of ``F`` at the two ends of the
 real-axis screen; the neutral operator without the roots of its polynomial, cached on the
-derivative gains; a sign change anywhere on the real axis; then the count on the contour,
-skipping samples where ``|F - 1|`` is provably small). Which step decided
+derivative gains; then the count on the contour, skipping samples where ``|F - 1|`` is
+provably small; a sign change anywhere on the real axis where the count is unresolved). Which step decided
 each verdict, and its time, is counted by :func:`verdict_log`.
 
 Conventions: ``gains = (Kp1, Ki1, Kd1, Kp2, ...)``, loop ``i`` drives input
@@ -1274,9 +1274,10 @@ def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
     the right half plane, looked for first between the two ends of the screen's samples
     (:func:`real_axis_ends_differ`, a few dozen float operations); the neutral operator
     (:func:`neutral_stable`, cached on the high-frequency controller gains) must be stable;
-    then the sign change on all the screen's samples (:func:`real_axis_root`); then the
-    Nyquist count. It falls back to the sampled spectral radius (:func:`sampled_spectral_radius`,
-    much slower) when the Nyquist phase could not be resolved on some frequency interval.
+    then the Nyquist count; where its phase is unresolved, the sign change on all the screen's
+    samples (:func:`real_axis_root`: a real zero, which a resolved count counts too). It falls
+    back to the sampled spectral radius (:func:`sampled_spectral_radius`, much slower) when the
+    Nyquist phase could not be resolved on some frequency interval.
     The two agree on the paper's gain sets and on the Kp-scaling stability boundary to
     about 1e-4 (``tests/loop/test_stability.py``). Non-finite gains are unstable. Which
     step decided, and its time, go to every active :func:`verdict_log`.
@@ -1309,13 +1310,21 @@ def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
         return False, "screen"
     if not neutral_stable(plant, g, Tf, decay):
         return False, "neutral"
-    if real_axis_root(plant, g, Tf):
-        return False, "screen"
     if decay:
-        _nyquist_decay_plant_check(plant, decay, Tf)
+        try:
+            _nyquist_decay_plant_check(plant, decay, Tf)
+        except ValueError:
+            if real_axis_root(plant, g, Tf):            # as when the screen came first
+                return False, "screen"
+            raise
+    # The sign change on all the screen's samples decides about 1 in 100 of the gains that get this
+    # far and costs a sixth of a count: it comes after a resolved count (which counts the real
+    # zero it would find, so says unstable too) and before the fallback.
     winding, finite, unresolved = _winding(plant, g, Tf, decay)
     if unresolved == 0 and math.isfinite(winding):
         return bool(int(round(winding)) == 0 and finite), "nyquist"
+    if real_axis_root(plant, g, Tf):
+        return False, "screen"
     if decay:
         return bool(sampled_spectral_radius(loop, g) < math.exp(-decay * loop.h)), "fallback"
     return bool(sampled_spectral_radius(loop, g) < 1.0 - STABILITY_TOL), "fallback"
