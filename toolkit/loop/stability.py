@@ -72,7 +72,7 @@ def _memo(plant) -> dict:
     unique to the object for the life of the process (it stands for the plant in cache keys)."""
     hit = _BY_ID.get(id(plant))
     if hit is None or hit[0] is not plant:
-        if len(_BY_ID) > 64:
+        if len(_BY_ID) > 16:                      # as many plants as the contour caches keep
             _BY_ID.clear()
         hit = (plant, {"token": next(_TOKENS)})
         _BY_ID[id(plant)] = hit
