@@ -1,5 +1,7 @@
 """Closed-loop stability: sampled spectral radius against the continuous Nyquist count."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -308,6 +310,73 @@ def test_zeros_inside_circle_against_the_roots():
         zeros_inside_circle(np.zeros(3))
 
 
+def test_perron_bounds_agree_with_eigvals():
+    """Where the power-step bounds decide, the Perron root is on that side of 1 (numpy.linalg.eigvals),
+    on dense, sparse (zero rows and columns, reducible) and near-critical nonnegative matrices."""
+    from toolkit.loop.stability import _perron_side
+    rng = np.random.default_rng(4)
+    decided = 0
+    for k in range(3000):
+        n = int(rng.integers(1, 5))
+        B = np.abs(rng.standard_normal((n, n))) * 10.0 ** rng.uniform(-2, 1, (n, n))
+        B[rng.random((n, n)) < 0.3] = 0.0
+        rho = float(max(abs(np.linalg.eigvals(B)))) if B.any() else 0.0
+        if k % 3 == 0 and rho > 0:
+            B *= (1.0 + rng.normal(0, 1e-4)) / rho        # near the boundary
+            rho = float(max(abs(np.linalg.eigvals(B))))
+        side = _perron_side(B)
+        if side is not None:
+            decided += 1
+            assert side is (rho < 1.0), (B, rho)
+    assert decided > 2000
+    assert _perron_side(np.zeros((3, 3))) is True and _perron_side(np.array([[np.inf]])) is None
+
+
+@pytest.mark.parametrize("key", ("WB", "OLMR", "TY"))
+def test_real_sign_change_of_the_determinant_is_a_counted_zero(key):
+    """A sign change of det(I + A z**P) on the real segment, before the coefficients: the winding count
+    of the coefficients' polynomial finds a zero inside too (plain stability and a decay rate)."""
+    from toolkit.loop import stability as _stability
+    from toolkit.plants.registry import load_plant
+    pl = load_plant(key)
+    rng = np.random.default_rng(8)
+    found = 0
+    for _ in range(40):
+        g = rng.uniform(-1, 1, 3 * pl.shape[0]) * rng.choice([0.3, 2.0, 10.0, 40.0])
+        A, Th, improper = _stability._high_frequency_terms(pl, g, 0.0)
+        h0, P, deg = _stability._neutral_exponents(A, Th)
+        if improper or not A.any() or h0 is None:
+            continue
+        for r in (1.0, math.exp(0.01 * h0)):
+            if _stability._real_det_zero_inside(A, P, r, deg):
+                found += 1
+                c = _stability._neutral_coefficients(A, P, deg)
+                c = c[: np.flatnonzero(c)[-1] + 1]
+                assert _stability.zeros_inside_circle(c, r) != 0, (g, r)
+    assert found > 10
+
+
+def test_real_segment_sign_change_is_a_zero_inside():
+    """A sign change of the neutral polynomial on the real segment is a zero inside the circle."""
+    from toolkit.loop.stability import _real_zero_inside, zeros_inside_circle
+    rng = np.random.default_rng(6)
+    found = 0
+    for trial in range(300):
+        deg = int(rng.integers(1, 200))
+        c = np.zeros(deg + 1)
+        k = rng.choice(deg + 1, size=min(deg + 1, 5), replace=False)
+        c[k] = rng.normal(size=k.size) * 10.0 ** rng.uniform(-1, 1, k.size)
+        c[0], c[deg] = 1.0, rng.normal()
+        r = float(rng.choice([1.0, 1.01, 0.99]))
+        if _real_zero_inside(c, r):
+            found += 1
+            assert np.min(np.abs(np.roots(c[::-1]))) < r
+            assert zeros_inside_circle(c, r) != 0
+    assert found > 50
+    assert not _real_zero_inside(np.array([1.0, 0.5]), 1.0)       # its zero -2 is outside
+    assert _real_zero_inside(np.array([1.0, 2.0]), 1.0)            # -1/2 inside
+
+
 @pytest.mark.parametrize("key", ("WB", "OR", "OLMR", "A1"))
 def test_neutral_verdict_is_the_roots_verdict(key):
     """Random gains (the neutral operator depends on Kd only): the root-free verdict equals the
@@ -358,19 +427,48 @@ def test_real_axis_screen_finds_the_real_pole_and_nothing_else(problems, paper_g
         assert nyquist_stable(plant, flip)["encirclements"] != 0
 
 
+@pytest.mark.parametrize("Tf", [0.0, 0.1])
+def test_real_axis_ends_are_the_screen_bits(Tf):
+    """The plain-float ends of the screen are its numpy values on those samples, bit for bit (signed
+    zeros, infinities and NaN included, 1 x 1 to 4 x 4), and a sign change between them is one the
+    full screen finds."""
+    from toolkit.loop import stability as _stability
+    from toolkit.plants.registry import load_plant
+    rng = np.random.default_rng(2)
+    plants = [load_plant(k) for k in ("WB", "OLMR", "A1")] + [_siso()]
+    found = 0
+    for plant in plants:
+        n = plant.shape[0]
+        Gs, sig, inv, inv_d = _stability._real_axis_samples(plant, Tf)
+        for k in range(300):
+            g = rng.standard_normal(3 * n) * 10.0 ** rng.uniform(-4, 4, 3 * n)
+            if k % 5 == 0:
+                g[rng.integers(3 * n)] = rng.choice([0.0, -0.0, 1e300, -1e300, 1e155])
+            F, scale = _stability._real_axis_values(Gs, sig, inv, inv_d, g)
+            ref = np.array([[F[0], scale[0]], [F[-1], scale[-1]]])
+            got = np.array(_stability._real_axis_end_values(plant, g, Tf))
+            assert np.array_equal(got.view(np.int64), ref.view(np.int64)), (plant.name, g)
+            if _stability.real_axis_ends_differ(plant, g, Tf):
+                found += 1
+                assert _stability.real_axis_root(plant, g, Tf)
+    assert found > 100
+
+
 def test_verdict_log_counts_the_deciding_step(problems, paper_gains):
     from toolkit.loop.stability import is_stable, verdict_log
     p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    flip = g * np.repeat([-1.0, 1.0], 3)               # F(0+) and F(R) of opposite signs
     with verdict_log() as outer:
         with verdict_log() as inner:
             assert is_stable(p, g)                      # the Nyquist count
-            assert not is_stable(p, -g)                 # a real right-half-plane pole
+            assert not is_stable(p, flip)               # a real right-half-plane pole
+            assert not is_stable(p, -g)                 # one the screen's ends miss: the count
         assert not is_stable(p, [np.nan] * 6)
-    assert inner.counts["nyquist"] == 1 and inner.counts["screen"] == 1 and inner.total == 2
-    assert outer.total == 3 and outer.counts["nonfinite"] == 1 and outer.unstable == 2
+    assert inner.counts["nyquist"] == 2 and inner.counts["screen"] == 1 and inner.total == 3
+    assert outer.total == 4 and outer.counts["nonfinite"] == 1 and outer.unstable == 3
     st = outer.stats()
-    assert st["verdicts"] == 3 and st["seconds"] >= sum(v["seconds"] for v in inner.stats()["by_step"].values())
-    assert is_stable(p, g) and outer.total == 3        # outside the block: not counted
+    assert st["verdicts"] == 4 and st["seconds"] >= sum(v["seconds"] for v in inner.stats()["by_step"].values())
+    assert is_stable(p, g) and outer.total == 4        # outside the block: not counted
 
 
 def test_verdict_log_records_the_calls_when_asked(problems, paper_gains):
@@ -378,11 +476,12 @@ def test_verdict_log_records_the_calls_when_asked(problems, paper_gains):
     p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
     with verdict_log(record=True) as rec, verdict_log() as plain:
         is_stable(p, g)
-        is_stable(p, -g, 0.01)
+        flip = g * np.repeat([-1.0, 1.0], 3)
+        is_stable(p, flip, 0.01)
     assert plain.calls is None and len(rec.calls) == 2
     (loop, g1, d1, s1, how1), (_, g2, d2, s2, how2) = rec.calls
     assert loop is p.loop and np.array_equal(g1, g) and d1 == 0.0 and s1 and how1 == "nyquist"
-    assert np.array_equal(g2, -g) and d2 == 0.01 and not s2 and how2 == "screen"
+    assert np.array_equal(g2, flip) and d2 == 0.01 and not s2 and how2 == "screen"
 
 
 def test_skipped_samples_leave_the_count_unchanged(problems, paper_gains):
@@ -440,7 +539,7 @@ def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
                 assert np.array_equal(_bits(_stability._det_from_minors(minors, c)), _bits(F_ref))
             # the screen's real C(sigma) against the complex formula
             _stability.real_axis_root(plant, g, Tf)
-            Gs, sig, inv, inv_d = _stability._REAL_AXIS_CACHE[(plant, Tf)]
+            Gs, sig, inv, inv_d = _stability._real_axis_samples(plant, Tf)
             k = g.reshape(-1, 3)
             c_real = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
             assert np.array_equal(c_real, controller_response(g, sig.astype(complex), Tf).real)

@@ -17,9 +17,10 @@ these gains?":
 whether they agree.
 
 :func:`is_stable` is the guard's verdict: the Nyquist one, reached in the cheapest
-order (the neutral operator without the roots of its polynomial, cached on the derivative
-gains; a real right-half-plane pole from a sign change on the real axis; then the count
-on the contour, skipping samples where ``|F - 1|`` is provably small). Which step decided
+order (a real right-half-plane pole from opposite signs of ``F`` at the two ends of the
+real-axis screen; the neutral operator without the roots of its polynomial, cached on the
+derivative gains; then the count on the contour, skipping samples where ``|F - 1|`` is
+provably small; a sign change anywhere on the real axis where the count is unresolved). Which step decided
 each verdict, and its time, is counted by :func:`verdict_log`.
 
 Conventions: ``gains = (Kp1, Ki1, Kd1, Kp2, ...)``, loop ``i`` drives input
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import itertools
 import math
 import time
 from fractions import Fraction
@@ -48,7 +50,8 @@ __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_sta
            "controller_response", "frequency_grid", "time_scales", "dynamic_time_scale", "default_w_max",
            "one_step_function",
            "DENSE_LIMIT", "STABILITY_TOL", "is_stable", "nyquist_decay", "neutral_stable", "neutral_verdict",
-           "zeros_inside_circle", "real_axis_root", "verdict_log", "VerdictLog", "WINDING_PASSES",
+           "zeros_inside_circle", "real_axis_root", "real_axis_ends_differ", "verdict_log", "VerdictLog",
+           "WINDING_PASSES",
            "REAL_AXIS_POINTS"]
 
 #: Closed-loop matrices up to this size go to ``numpy.linalg.eigvals``; larger ones to
@@ -56,6 +59,24 @@ __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_sta
 DENSE_LIMIT = 4000
 #: The sampled loop counts as stable when its spectral radius is ``< 1 - STABILITY_TOL``.
 STABILITY_TOL = 1e-10
+
+
+_BY_ID: dict = {}
+_TOKENS = itertools.count()
+
+
+def _memo(plant) -> dict:
+    """A dict kept per plant *object* (looked up by identity) for the gain-independent values the
+    verdict reads on every call: a :class:`~toolkit.Plant` is a frozen dataclass whose hash walks
+    all its elements, several times per verdict through the caches keyed on it. Its ``"token"`` is
+    unique to the object for the life of the process (it stands for the plant in cache keys)."""
+    hit = _BY_ID.get(id(plant))
+    if hit is None or hit[0] is not plant:
+        if len(_BY_ID) > 16:                      # as many plants as the contour caches keep
+            _BY_ID.clear()
+        hit = (plant, {"token": next(_TOKENS)})
+        _BY_ID[id(plant)] = hit
+    return hit[1]
 
 
 # ====================================================================== sampled loop
@@ -385,56 +406,114 @@ def _refine(f, t, v, d, dmax=math.pi / 4, max_pass=40):
 
     A bisected interval's two new increments are computed from its ends and its midpoint alone,
     and every other increment is kept: each is an elementwise function of its two samples, so
-    ``d`` stays, bit for bit, what ``angle(v[1:] / v[:-1])`` on the refined samples would be,
-    without a pass over the whole piece per bisection.
+    ``d`` stays, bit for bit, what ``angle(v[1:] / v[:-1])`` on the refined samples would be.
+
+    Each pass bisects every interval whose increment exceeds ``dmax`` and is longer than ``1e-13``
+    of its end (``f`` once on all midpoints), up to ``max_pass`` passes; the intervals a pass makes
+    depend only on the one they split, so the passes run over the pieces of the intervals that were
+    bad at the start, not over all samples, and the midpoints are spliced in once at the end, in
+    the order of the bisections (a midpoint's place in its interval is an exact binary fraction).
     """
+    def splittable(ta, tb, dd):
+        return ~(np.abs(dd) <= dmax) & (np.abs(tb - ta) > 1e-13 * np.maximum(np.abs(tb), 1.0))
+
+    k = np.flatnonzero(~(np.abs(d) <= dmax))
+    k = k[np.abs(t[k + 1] - t[k]) > 1e-13 * np.maximum(np.abs(t[k + 1]), 1.0)]
+    if k.size == 0 or max_pass < 1:
+        return float(np.nansum(d)), t, v, int(np.sum(~(np.abs(d) <= dmax)))
+    # the pieces still to split: the interval they lie in, their place in it (start), width, ends
+    owner, start, width = k, np.zeros(k.size), np.ones(k.size)
+    ta, tb, va, vb = t[k], t[k + 1], v[k], v[k + 1]
+    points, done = [], []          # (owner, place, t, v) of midpoints, (owner, place, d) of final pieces
     for _ in range(max_pass):
-        bad = ~(np.abs(d) <= dmax)
-        if not bad.any():
-            break
-        k = np.flatnonzero(bad)
-        k = k[np.abs(t[k + 1] - t[k]) > 1e-13 * np.maximum(np.abs(t[k + 1]), 1.0)]
-        if k.size == 0:
-            break
-        tm = 0.5 * (t[k] + t[k + 1])
+        tm = 0.5 * (ta + tb)
         vm = f(tm)
         with np.errstate(divide="ignore", invalid="ignore"):
-            left, right = np.angle(vm / v[k]), np.angle(v[k + 1] / vm)
-        t = np.insert(t, k + 1, tm)
-        v = np.insert(v, k + 1, vm)
-        d = np.insert(d, k + 1, right)
-        d[k + np.arange(k.size)] = left     # where the bisected interval's increment moved to
-    unresolved = int(np.sum(~(np.abs(d) <= dmax)))
-    return float(np.nansum(d)), t, v, unresolved
+            left, right = np.angle(vm / va), np.angle(vb / vm)
+        half = 0.5 * width
+        mid = start + half
+        points.append((owner, mid, tm, vm))
+        owner = np.concatenate([owner, owner])
+        start = np.concatenate([start, mid])
+        width = np.concatenate([half, half])
+        ta, tb = np.concatenate([ta, tm]), np.concatenate([tm, tb])
+        va, vb = np.concatenate([va, vm]), np.concatenate([vm, vb])
+        dd = np.concatenate([left, right])
+        go = splittable(ta, tb, dd)
+        done.append((owner[~go], start[~go], dd[~go]))
+        owner, start, width, ta, tb, va, vb = (x[go] for x in (owner, start, width, ta, tb, va, vb))
+        if owner.size == 0:
+            break
+    else:
+        done.append((owner, start, dd[go]))
+    # splice: the midpoints after their interval's first sample and the final pieces' increments in
+    # place of their interval's, both in the order of their places
+    po, pp, pt, pv = (np.concatenate(x) for x in zip(*points))
+    do, dp, dv = (np.concatenate(x) for x in zip(*done))
+    order, dorder = np.lexsort((pp, po)), np.lexsort((dp, do))
+    po, pt, pv, do, dv = po[order], pt[order], pv[order], do[dorder], dv[dorder]
+    counts = np.bincount(po, minlength=t.size)
+    shift = np.concatenate([[0], np.cumsum(counts)])            # midpoints before each sample
+    old = np.arange(t.size) + shift[:-1]
+    rank = np.arange(po.size) - np.searchsorted(po, po)         # place among its interval's midpoints
+    new = old[po] + 1 + rank
+    t2 = np.empty(t.size + po.size, dtype=np.result_type(t, pt))
+    v2 = np.empty(t2.size, dtype=np.result_type(v, pv))
+    t2[old], t2[new] = t, pt
+    v2[old], v2[new] = v, pv
+    d2 = np.empty(t2.size - 1, dtype=np.result_type(d, dv))
+    d2[old[:-1]] = d
+    d2[old[do] + np.arange(do.size) - np.searchsorted(do, do)] = dv
+    unresolved = int(np.sum(~(np.abs(d2) <= dmax)))
+    return float(np.nansum(d2)), t2, v2, unresolved
+
+
+_HF_CACHE: dict = {}
+
+
+def _high_frequency_structure(plant: Plant) -> tuple:
+    """Per row ``i`` of ``plant``: ``(j, relative degree, gain, num[0], den[0], delay)`` of its nonzero
+    elements, as plain numbers (cached per plant) for :func:`_high_frequency_terms`."""
+    memo = _memo(plant)
+    out = memo.get("hf")
+    if out is not None:
+        return out
+    out = _HF_CACHE.get(plant)
+    if out is None:
+        n = plant.shape[0]
+        out = tuple(tuple((j, len(el.den) - len(el.num), el.gain, el.num[0], el.den[0], el.delay)
+                          for j in range(n) for el in (plant[i, j],) if not el.is_zero) for i in range(n))
+        if len(_HF_CACHE) > 64:
+            _HF_CACHE.clear()
+        _HF_CACHE[plant] = out
+    memo["hf"] = out
+    return out
 
 
 def _high_frequency_terms(plant: Plant, gains, derivative_filter: float):
     """``a_ij, theta_ij``: ``c_i(s) g_ij(s) -> a_ij exp(-theta_ij s)`` as ``|s| -> inf``.
 
     Returns ``(A, Theta, improper)``; ``improper`` when some ``c_i g_ij`` grows
-    like ``s`` (ideal derivative on a biproper element).
+    like ``s`` (ideal derivative on a biproper element). ``a_ij = c_inf gain num_0 / den_0``, in that
+    order, from the elements' numbers cached per plant (:func:`_high_frequency_structure`).
     """
     n = plant.shape[0]
-    g = np.asarray(gains, dtype=float).reshape(-1, 3)
-    A = np.zeros((n, n))
-    Th = np.zeros((n, n))
+    g = np.asarray(gains, dtype=float).tolist()
+    A = [[0.0] * n for _ in range(n)]
+    Th = [[0.0] * n for _ in range(n)]
     improper = False
-    for i in range(n):
-        Kp, _, Kd = g[i]
+    for i, row in enumerate(_high_frequency_structure(plant)):
+        Kp, Kd = g[3 * i], g[3 * i + 2]
         ideal = derivative_filter == 0.0 and Kd != 0.0
         c_inf = Kd if ideal else (Kp + (Kd / derivative_filter if derivative_filter else 0.0))
-        for j in range(n):
-            el = plant[i, j]
-            if el.is_zero:
-                continue
-            reldeg = len(el.den) - len(el.num)
+        for j, reldeg, gain, num0, den0, delay in row:
             p = (1 if ideal else 0) - reldeg
             if p > 0:
                 improper = True
             elif p == 0:
-                A[i, j] = c_inf * el.gain * el.num[0] / el.den[0]
-                Th[i, j] = el.delay
-    return A, Th, improper
+                A[i][j] = c_inf * gain * num0 / den0
+                Th[i][j] = delay
+    return np.array(A), np.array(Th), improper
 
 
 def _common_base(delays, max_den=1000):
@@ -483,14 +562,25 @@ def _neutral_exponents(A, Th):
     return hit
 
 
+_POWERS_CACHE: dict = {}
+
+
 def _neutral_coefficients(A, P, deg):
     """Ascending coefficients of ``P(z) = det(I + A(z))`` of degree ``deg`` (exponents ``P``), by FFT
     of its values on the unit circle; coefficients below ``1e-13`` of the largest are set to 0."""
     nz = A != 0.0
     n = A.shape[0]
     N = deg + 1
-    z = np.exp(2j * math.pi * np.arange(N) / N)
-    M = np.where(nz[None], A[None] * z[:, None, None] ** P[None], 0.0)
+    key = (P.tobytes(), P.shape, N)
+    zP = _POWERS_CACHE.get(key)
+    if zP is None:
+        # z_k ** P_ij on the N-th roots of unity: gain-independent (the exponents are), cached
+        z = np.exp(2j * math.pi * np.arange(N) / N)
+        zP = z[:, None, None] ** P[None]
+        if len(_POWERS_CACHE) > 64:
+            _POWERS_CACHE.clear()
+        _POWERS_CACHE[key] = zP
+    M = np.where(nz[None], A[None] * zP, 0.0)
     vals = np.linalg.det(np.eye(n) + M)
     c = np.fft.fft(vals).real / N                   # ascending powers of z
     scale = np.max(np.abs(c))
@@ -589,6 +679,158 @@ def zeros_inside_circle(c, radius: float = 1.0) -> int | None:
     return count if abs(winding - count) < 0.25 else None
 
 
+#: Power steps of :func:`_perron_side` before it leaves the question to ``numpy.linalg.eigvals``.
+PERRON_STEPS = 12
+#: :func:`_perron_side` answers only when its bounds put the Perron root this far (relative) from 1.
+_PERRON_MARGIN = 1e-6
+
+
+def _perron_side(B) -> bool | None:
+    """Is the Perron root of the nonnegative matrix ``B`` below 1? None when not clearly decided.
+
+    Collatz-Wielandt: for every positive ``x``, ``min_i (B x)_i / x_i <= rho(B) <= max_i (B x)_i / x_i``.
+    Zero rows and columns are dropped first (the Perron root is the rest's). From ``x = 1``, up to
+    :data:`PERRON_STEPS` power steps ``x <- B x / max(B x)`` in plain floats (``B`` is n x n, n the
+    loops) until the upper bound is below ``1 - 1e-6`` (True) or the lower one above ``1 + 1e-6``
+    (False); None when neither happens (a reducible ``B`` can keep the lower bound down) or a value
+    is not finite: then ``numpy.linalg.eigvals`` decides, as it did for every matrix. The margin is
+    far above the rounding of the bounds and of ``eigvals`` on a small nonnegative matrix, so where
+    this answers, ``max |eigvals(B)| < 1`` gives the same answer.
+    """
+    rows = B.tolist()
+    # a zero row or column leaves rho to the rest (block triangular): drop it, so the bounds are
+    # those of the part that carries the Perron root
+    idx = list(range(len(rows)))
+    while True:
+        keep = [i for i in idx if any(rows[i][j] for j in idx) and any(rows[j][i] for j in idx)]
+        if len(keep) == len(idx):
+            break
+        idx = keep
+    if not idx:
+        return True
+    rows = [[rows[i][j] for j in idx] for i in idx]
+    x = [1.0] * len(rows)
+    for _ in range(PERRON_STEPS):
+        y = [sum(b * xj for b, xj in zip(row, x)) for row in rows]
+        ratios = [yi / xi for yi, xi in zip(y, x)]
+        hi, lo = max(ratios), min(ratios)
+        if not (math.isfinite(hi) and math.isfinite(lo)):
+            return None
+        if hi < 1.0 - _PERRON_MARGIN:
+            return True
+        if lo > 1.0 + _PERRON_MARGIN:
+            return False
+        top = max(y)
+        x = [max(yi / top, 1e-150) for yi in y]       # positive, also where y_i underflows
+    return None
+
+
+#: Points of the real segment ``(-r, r)`` where :func:`_real_zero_inside` evaluates the neutral polynomial.
+REAL_SEGMENT_POINTS = 64
+#: Above this degree :func:`_real_zero_inside` is skipped (its matrix of powers would be large).
+REAL_SEGMENT_MAX_DEGREE = 1024
+_SEGMENT_CACHE: dict = {}
+
+
+def _real_zero_inside(c, radius: float) -> bool:
+    """Whether the real polynomial ``sum_k c[k] z**k`` certainly changes sign on ``(-radius, radius)``.
+
+    Parameters
+    ----------
+    c : ndarray of float
+        Ascending coefficients (degree at most :data:`REAL_SEGMENT_MAX_DEGREE`; above it False).
+    radius : float
+        ``r > 0``.
+
+    Returns
+    -------
+    bool
+        True: a real zero with ``|z| < r`` lies between two samples of opposite signs, so
+        :func:`zeros_inside_circle` would count at least one. False says nothing.
+
+    Notes
+    -----
+    :data:`REAL_SEGMENT_POINTS` Chebyshev points ``r cos(pi (k + 1/2) / m)``, all inside the segment;
+    the values are one product with the cached powers ``z_k**j`` (``numpy.power``, within an ulp). A
+    value counts only when it exceeds ``8 (degree + 2) eps sum_j |c_j z**j|``, above the rounding
+    of the powers and of the sum in any order. A neutral operator with a loop whose own ``|a_ii| > 1``
+    has such a zero (``1 + a_ii z**p`` dominates near ``z = -1 / a_ii``): this decides it without the
+    winding count of :func:`zeros_inside_circle`.
+    """
+    d = c.size - 1
+    if d > REAL_SEGMENT_MAX_DEGREE:
+        return False
+    key = (d, float(radius))
+    V = _SEGMENT_CACHE.get(key)
+    if V is None:
+        m = REAL_SEGMENT_POINTS
+        z = float(radius) * np.cos(math.pi * (np.arange(m) + 0.5) / m)
+        with np.errstate(under="ignore", over="ignore"):
+            V = np.power(z[:, None], np.arange(d + 1, dtype=float)[None, :])
+        if len(_SEGMENT_CACHE) > 16:
+            _SEGMENT_CACHE.clear()
+        _SEGMENT_CACHE[key] = V
+    with np.errstate(over="ignore", invalid="ignore"):
+        vals = V @ c
+        bound = (np.abs(V) @ np.abs(c)) * (8 * (d + 2) * np.finfo(float).eps)
+    positive = vals[np.abs(vals) > bound] > 0.0
+    return bool(np.any(positive[1:] != positive[:-1]))
+
+
+_DET_SEGMENT_CACHE: dict = {}
+
+
+def _real_det_zero_inside(A, P, radius: float, degree: int) -> bool:
+    """:func:`_real_zero_inside` on ``P(z) = det(I + A(z))`` itself, before its coefficients are computed.
+
+    Parameters
+    ----------
+    A, P : ndarray, shape (n, n)
+        The high-frequency gains ``a_ij`` and the exponents ``theta_ij / h0`` (:func:`_neutral_exponents`).
+    radius : float
+        ``r = exp(decay h0) >= 1``.
+    degree : int
+        The degree ``d`` of ``P``.
+
+    Returns
+    -------
+    bool
+        True: ``P`` has opposite signs, both far beyond rounding, at two of the
+        :data:`REAL_SEGMENT_POINTS` Chebyshev points of ``(-r, r)``: a real zero inside the circle, of
+        ``P`` and of the polynomial of its computed coefficients (:func:`_neutral_coefficients`), whose
+        zeros :func:`zeros_inside_circle` counts. False says nothing.
+
+    Notes
+    -----
+    ``det(I + A z**P)`` at the points (powers cached on the exponents and ``r``) costs a few small
+    array operations where the coefficients take a determinant per root of unity and an FFT. A value
+    counts when it exceeds ``1e-10 (d + 2) r**d S``, ``S = prod_i (1 + sum_j |a_ij| r**p_ij)``: above
+    the rounding of the determinant (a few ulps of ``S``) and above the distance between ``P`` and
+    the coefficients' polynomial on the disk (each coefficient within about ``1e-13 S`` after the
+    FFT and the trimming below ``1e-13`` of the largest, ``|c_k| <= S``), so both have that sign there.
+    """
+    key = (P.tobytes(), P.shape, float(radius))
+    Z = _DET_SEGMENT_CACHE.get(key)
+    if Z is None:
+        m = REAL_SEGMENT_POINTS
+        z = float(radius) * np.cos(math.pi * (np.arange(m) + 0.5) / m)
+        with np.errstate(under="ignore", over="ignore"):
+            Z = (z[:, None, None] ** P[None].astype(float),
+                 float(radius) ** P.astype(float))
+        if len(_DET_SEGMENT_CACHE) > 64:
+            _DET_SEGMENT_CACHE.clear()
+        _DET_SEGMENT_CACHE[key] = Z
+    powers, rP = Z
+    absA = np.abs(A)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        vals = _det_identity_plus(A[None] * powers)
+        S = float(np.prod(1.0 + np.sum(absA * rP, axis=1)))
+        threshold = 1e-10 * (degree + 2) * float(radius) ** degree * S
+    if not math.isfinite(threshold):
+        return False
+    return bool(np.any(vals > threshold) and np.any(vals < -threshold))
+
+
 _NEUTRAL_CACHE: dict = {}
 
 
@@ -601,7 +843,10 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
     h0, P, deg = _neutral_exponents(A, Th)
     if h0 is None or deg > max_degree:
         # incommensurate delays (or too high a degree): Hale's strong stability
-        return bool(max(abs(np.linalg.eigvals(np.abs(A)))) < 1.0), "strong", {"h0": h0}
+        side = _perron_side(np.abs(A))
+        if side is None:
+            side = bool(max(abs(np.linalg.eigvals(np.abs(A)))) < 1.0)
+        return side, "strong", {"h0": h0}
     info = {"h0": h0, "degree": deg}
     r = math.exp(decay * h0)
     # strong stability at radius r: |A(z)| <= B entrywise on |z| <= r, so rho(B) < 1 keeps
@@ -610,8 +855,13 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
     # holds, P(1) = det(I + A) != 0, so P is not the zero polynomial: the order of the two
     # tests does not change a verdict.)
     B = np.abs(A) * r ** np.where(A != 0.0, P, 0)
-    if float(max(abs(np.linalg.eigvals(B)))) < 1.0:
+    side = _perron_side(B)
+    if side is None:
+        side = float(max(abs(np.linalg.eigvals(B)))) < 1.0
+    if side:
         return True, "strong", info
+    if _real_det_zero_inside(A, P, r, deg):
+        return False, "real", info
     c = _neutral_coefficients(A, P, deg)
     top = np.flatnonzero(c)
     if top.size == 0:                               # D == 0 identically: ill-posed
@@ -620,6 +870,8 @@ def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
     d = int(top[-1])
     if abs(c[0]) <= abs(c[d]) * r ** d:
         return False, "product", info
+    if _real_zero_inside(c[: d + 1], r):
+        return False, "real", info
     count = zeros_inside_circle(c[: d + 1], r)
     if count is not None:
         return count == 0, "winding", info
@@ -634,11 +886,13 @@ def neutral_stable(plant: Plant, gains, derivative_filter: float = 0.0, decay: f
     The verdict of :func:`neutral_check` (``decay = 0``) and of the neutral part of
     :func:`nyquist_decay` (``decay > 0``: ``abscissa < -decay``), without the roots of
     the high-degree polynomial ``P(z)``: Hale's strong stability at ``|z| = exp(decay h0)``
-    proves it, the product of the roots' moduli (``|c_0 / c_top|``) refutes it, and otherwise
-    :func:`zeros_inside_circle` counts the zeros of ``P`` inside that circle (the roots are
-    computed only when the count cannot be certified). The operator depends on the gains only
-    through each loop's high-frequency controller gain (``Kd`` with an ideal derivative,
-    ``Kp + Kd / Tf`` with a filter), so verdicts are cached on those.
+    proves it (bounded by power steps, :func:`_perron_side`, or ``numpy.linalg.eigvals``), the
+    product of the roots' moduli (``|c_0 / c_top|``) or a sign change of ``P`` on the real segment
+    inside the circle refutes it, and otherwise :func:`zeros_inside_circle` counts the zeros of
+    ``P`` inside that circle (the roots are computed only when the count cannot be certified).
+    The operator depends on the gains only through each loop's high-frequency controller gain
+    (``Kd`` with an ideal derivative, ``Kp + Kd / Tf`` with a filter), so verdicts are cached on
+    those.
 
     Parameters
     ----------
@@ -677,10 +931,12 @@ def neutral_verdict(plant: Plant, gains, derivative_filter: float = 0.0, decay: 
     -------
     tuple
         ``(bool, str)``, ``how`` one of ``"retarded"`` (no neutral terms), ``"improper"``,
-        ``"ill-posed"``, ``"strong"``, ``"product"``, ``"winding"``, ``"roots"``.
+        ``"ill-posed"``, ``"strong"``, ``"product"``, ``"real"`` (a sign change of ``P`` on the real
+        segment inside the circle, :func:`_real_zero_inside`), ``"winding"``, ``"roots"``.
     """
     A, Th, improper = _high_frequency_terms(plant, gains, derivative_filter)
-    key = (plant, float(derivative_filter), A.tobytes(), bool(improper), float(decay), int(max_degree))
+    key = (_memo(plant)["token"], float(derivative_filter), A.tobytes(), bool(improper), float(decay),
+           int(max_degree))
     hit = _NEUTRAL_CACHE.get(key)
     if hit is None:
         stable, how, _ = _neutral_verdict(plant, A, Th, improper, max_degree, float(decay))
@@ -1013,12 +1269,15 @@ def is_stable(problem_or_loop, gains, decay: float = 0.0) -> bool:
     radius against ``exp(-decay h)``)?
 
     The verdict of :func:`nyquist_stable` (:func:`nyquist_decay`), exact delays, reached
-    in the cheapest order, each step exact: the neutral operator (:func:`neutral_stable`,
-    cached on the high-frequency controller gains) must be stable; a sign change of the
-    real function ``F(sigma) = det(I + G C)(sigma)`` on the positive real axis is a real
-    closed-loop pole in the right half plane (:func:`real_axis_root`); then the Nyquist
-    count. It falls back to the sampled spectral radius (:func:`sampled_spectral_radius`,
-    much slower) when the Nyquist phase could not be resolved on some frequency interval.
+    in the cheapest order, each step exact: a sign change of the real function
+    ``F(sigma) = det(I + G C)(sigma)`` on the positive real axis is a real closed-loop pole in
+    the right half plane, looked for first between the two ends of the screen's samples
+    (:func:`real_axis_ends_differ`, a few dozen float operations); the neutral operator
+    (:func:`neutral_stable`, cached on the high-frequency controller gains) must be stable;
+    then the Nyquist count; where its phase is unresolved, the sign change on all the screen's
+    samples (:func:`real_axis_root`: a real zero, which a resolved count counts too). It falls
+    back to the sampled spectral radius (:func:`sampled_spectral_radius`, much slower) when the
+    Nyquist phase could not be resolved on some frequency interval.
     The two agree on the paper's gain sets and on the Kp-scaling stability boundary to
     about 1e-4 (``tests/loop/test_stability.py``). Non-finite gains are unstable. Which
     step decided, and its time, go to every active :func:`verdict_log`.
@@ -1045,15 +1304,27 @@ def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
     if not np.all(np.isfinite(g)):
         return False, "nonfinite"
     plant, Tf = loop.plant, float(loop.derivative_filter)
+    # the two ends of the real-axis screen first: a few dozen float operations that decide most
+    # grossly unstable gains, before the neutral test and the full screen
+    if real_axis_ends_differ(plant, g, Tf):
+        return False, "screen"
     if not neutral_stable(plant, g, Tf, decay):
         return False, "neutral"
-    if real_axis_root(plant, g, Tf):
-        return False, "screen"
     if decay:
-        _nyquist_decay_plant_check(plant, decay, Tf)
+        try:
+            _nyquist_decay_plant_check(plant, decay, Tf)
+        except ValueError:
+            if real_axis_root(plant, g, Tf):            # as when the screen came first
+                return False, "screen"
+            raise
+    # The sign change on all the screen's samples decides about 1 in 100 of the gains that get this
+    # far and costs a sixth of a count: it comes after a resolved count (which counts the real
+    # zero it would find, so says unstable too) and before the fallback.
     winding, finite, unresolved = _winding(plant, g, Tf, decay)
     if unresolved == 0 and math.isfinite(winding):
         return bool(int(round(winding)) == 0 and finite), "nyquist"
+    if real_axis_root(plant, g, Tf):
+        return False, "screen"
     if decay:
         return bool(sampled_spectral_radius(loop, g) < math.exp(-decay * loop.h)), "fallback"
     return bool(sampled_spectral_radius(loop, g) < 1.0 - STABILITY_TOL), "fallback"
@@ -1116,6 +1387,10 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
     ``|s / (Tf s + 1)|`` there, ``size[b]`` its sample count and ``interior`` whether a sample is
     neither the first nor the last of its block (a skipped block keeps those two).
     """
+    memo, mkey = _memo(plant), ("stack", float(Tf), shift)
+    out = memo.get(mkey)
+    if out is not None:
+        return out
     key = (plant, float(Tf), shift)
     out = _STACK_CACHE.get(key)
     if out is None:
@@ -1146,6 +1421,7 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
         if len(_STACK_CACHE) > 16:
             _STACK_CACHE.clear()
         _STACK_CACHE[key] = out
+    memo[mkey] = out
     return out
 
 
@@ -1176,19 +1452,26 @@ def _needed_samples(blocks, g) -> np.ndarray | None:
 
 
 def _reciprocal_parts(s) -> tuple:
-    """``(a1, b1, a2, b2, scl)`` with ``x / s == (x a1 + b1) scl + 1j (b2 - x a2) scl`` bit for bit for
-    every real ``x`` (``s != 0``): numpy's complex division of ``x + 0j`` by ``s`` (Smith's rule,
+    """``(a1, b1, a2, b2, scl, axis)`` with ``x / s == (x a1 + b1) scl + 1j (b2 - x a2) scl`` bit for bit
+    for every real ``x`` (``s != 0``): numpy's complex division of ``x + 0j`` by ``s`` (Smith's rule,
     ``rat = Im s / Re s``, ``scl = 1 / (Re s + Im s rat)`` when ``|Re s| >= |Im s|``, the mirror image
     otherwise) with the gain-independent operations done once. ``x 1 = x`` and ``x + 0 * rat``,
-    ``0 - x rat``, ... are the operations numpy does, in its order."""
+    ``0 - x rat``, ... are the operations numpy does, in its order.
+
+    ``axis = (m, w, scl_min)``: the first ``m`` samples lie on the positive imaginary axis
+    (``s = +0 + j w``, ``w > 0`` finite), where ``rat = +0``, ``a1 = +0``, ``b1 = 0``, ``a2 = 1``,
+    ``b2 = +0`` and ``scl = 1 / w`` (``scl_min`` its least value), for :func:`_controller_rows`."""
     sr, si = s.real, s.imag
     first = np.abs(sr) >= np.abs(si)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         rat = np.where(first, si / sr, sr / si)
         scl = 1.0 / np.where(first, sr + si * rat, si + sr * rat)
         zero = 0.0 * rat                            # +-0, or NaN where rat is not finite
+    on = (sr == 0.0) & ~np.signbit(sr) & (si > 0.0) & np.isfinite(si)
+    m = int(on.size if on.all() else np.argmin(on))
+    axis = (m, np.ascontiguousarray(si[:m]), float(scl[:m].min()) if m else 1.0)
     return (np.where(first, 1.0, rat), np.where(first, zero, 0.0), np.where(first, rat, 1.0),
-            np.where(first, 0.0, zero), scl)
+            np.where(first, 0.0, zero), scl, axis)
 
 
 def _controller_rows(g, s, d, recip) -> np.ndarray:
@@ -1196,26 +1479,53 @@ def _controller_rows(g, s, d, recip) -> np.ndarray:
     ``Tf = 0`` on samples where dividing by it is exact, :func:`_principal_minors`) and ``recip`` the
     :func:`_reciprocal_parts` of ``s``: the same operations in the same order, so the same bits, on
     contiguous rows, with ``Ki / s`` in real arithmetic (a complex division costs several real
-    operations per sample)."""
+    operations per sample).
+
+    On the leading samples on the imaginary axis (``recip``'s ``axis``, most of a Nyquist contour)
+    those operations reduce, bit for bit, to ``Re c = Kp + 0`` and ``Im c = (-Ki) / w + 0`` (then
+    ``+ Kd w`` with ``d`` None): ``Ki a1 + b1 = +-0 + 0 = +0``, ``+0 scl + Kp = Kp + 0``,
+    ``(+0 - Ki) scl = (-Ki) scl`` (``+0`` for ``Ki = +-0``, which the ``+ 0`` makes of ``-0``); the
+    complex product ``(Kd + 0j)(+0 + j w)`` is ``(+-0, Kd w)`` and adds ``+-0`` to a real part that
+    is never ``-0``; with ``Kd = +-0`` the term ``Kd s / (0 s + 1)`` is ``(+0, +0)`` and changes
+    nothing. The ``+ 0`` of the imaginary part is left out where ``(-Ki) scl`` cannot be zero."""
     k = np.asarray(g, dtype=float).reshape(-1, 3)
-    a1, b1, a2, b2, scl = recip
+    a1, b1, a2, b2, scl = recip[:5]
+    m, w, scl_min = recip[5] if len(recip) > 5 else (0, None, 1.0)
     out = np.empty((k.shape[0], s.size), dtype=complex)
     tmp = np.empty(s.size)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for i, (Kp, Ki, Kd) in enumerate(k):
-            # Kp + Ki / s: numpy adds Kp + 0j, so the imaginary part is 0 + Im(Ki / s)
-            np.multiply(Ki, a1, out=tmp)
-            tmp += b1
-            tmp *= scl
-            np.add(tmp, Kp, out=out[i].real)
-            np.multiply(Ki, a2, out=tmp)
-            np.subtract(b2, tmp, out=tmp)
-            tmp *= scl
-            np.add(tmp, 0.0, out=out[i].imag)
+        for i, (Kp, Ki, Kd) in enumerate(k.tolist()):
+            row = out[i]
+            if m:
+                row.real[:m] = Kp + 0.0
+                if Ki == 0.0:
+                    row.imag[:m] = 0.0
+                else:
+                    np.multiply(-Ki, scl[:m], out=row.imag[:m])
+                    if not abs(Ki) * scl_min > 1e-290:     # a product may underflow to -0
+                        row.imag[:m] += 0.0
+            if m < s.size:
+                # Kp + Ki / s: numpy adds Kp + 0j, so the imaginary part is 0 + Im(Ki / s)
+                t = tmp[m:]
+                np.multiply(Ki, a1[m:], out=t)
+                t += b1[m:]
+                t *= scl[m:]
+                np.add(t, Kp, out=row.real[m:])
+                np.multiply(Ki, a2[m:], out=t)
+                np.subtract(b2[m:], t, out=t)
+                t *= scl[m:]
+                np.add(t, 0.0, out=row.imag[m:])
             if d is None and Kd != 0.0 and math.isfinite(Kd):
-                out[i] += Kd * s
+                if m:
+                    np.multiply(w, Kd, out=tmp[:m])
+                    row.imag[:m] += tmp[:m]
+                if m < s.size:
+                    row[m:] += Kd * s[m:]
+            elif d is None:
+                if m < s.size:
+                    row[m:] += Kd * s[m:] / (0.0 * s[m:] + 1.0)
             else:
-                out[i] += Kd * s / (d if d is not None else 0.0 * s + 1.0)
+                row += Kd * s / d
     return out
 
 
@@ -1258,6 +1568,51 @@ def _small_increments(q) -> np.ndarray:
     return ok
 
 
+_ENDS_CACHE: dict = {}
+
+
+def _piece_ends(bounds) -> np.ndarray:
+    """Indices of the pieces' first samples, then of their last ones (cached on ``bounds``)."""
+    key = bounds.tobytes()
+    out = _ENDS_CACHE.get(key)
+    if out is None:
+        out = np.concatenate([bounds[:-1], bounds[1:] - 1])
+        if len(_ENDS_CACHE) > 64:
+            _ENDS_CACHE.clear()
+        _ENDS_CACHE[key] = out
+    return out
+
+
+#: :func:`_small_steps` classifies without dividing when every ``|F|`` on the contour is within these.
+_STEP_RANGE = (1e-100, 1e100)
+
+
+def _small_steps(v) -> tuple:
+    """``(_small_increments(v[1:] / v[:-1]), in_range)``, mostly without the complex division;
+    ``in_range``: every ``|v|`` lies in :data:`_STEP_RANGE` (so every ``v`` is finite).
+
+    ``w = v[1:] conj(v[:-1])`` has the argument of the ratio and, with every ``|v|`` in
+    :data:`_STEP_RANGE`, normal parts whose rounding (a few ulps of ``|w|``) moves its angle by
+    about ``1e-15``; the ratio computed by division is as close, and neither over- nor underflows.
+    So outside the ``1e-9`` band of :func:`_small_increments`, ``w``'s side of ``pi / 4`` is the
+    ratio's; in the band (and wherever ``|v|`` leaves the range) the ratio is divided and classified
+    by :func:`_small_increments` itself. A complex division costs several multiplications.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        a = np.abs(v)
+        if not (a.min() >= _STEP_RANGE[0] and a.max() <= _STEP_RANGE[1]):
+            with np.errstate(divide="ignore"):
+                return _small_increments(v[1:] / v[:-1]), False
+        w = v[1:] * np.conj(v[:-1])
+        wr, aw = w.real, np.abs(w.imag)
+        ok = aw < wr * (1.0 - 1e-9)
+        large = aw > wr * (1.0 + 1e-9)
+    if np.count_nonzero(ok) + np.count_nonzero(large) < ok.size:     # some in the band
+        k = np.flatnonzero(~(ok | large))
+        ok[k] = _small_increments(v[1:][k] / v[:-1][k])
+    return ok, True
+
+
 def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
     """The closed-loop right-half-plane (``Re s > -shift``) pole count of :func:`nyquist_stable`
     (:func:`nyquist_decay`) before rounding: ``(winding, finite, unresolved)``.
@@ -1280,49 +1635,105 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
     """
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
     v = _det_from_minors(minors, _controller_rows(g, s, d, recip))
-    keep = _needed_samples(blocks, g)
-    if keep is not None:
-        # F on every sample, then the needed ones: cheaper than gathering the minors, ``s`` and ``d``
-        # first (and elementwise, so the same bits)
-        t, v = t[keep], v[keep]
-        bounds = np.searchsorted(keep, bounds)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = v[1:] / v[:-1]
-    ok = _small_increments(q)
-    lower = np.signbit(v.imag)
-    down = (v.real[1:] < 0.0) & (v.real[:-1] < 0.0)
-    down &= lower[1:] != lower[:-1]
-    cross = down.copy()
-    down &= lower[1:]
-    ends = np.angle(v[np.stack([bounds[:-1], bounds[1:] - 1]).ravel()]).reshape(2, -1)
+    # The telescoped pieces are counted on every sample: the samples a skipped block leaves out
+    # (_needed_samples) lie in the disk |F - 1| <= sin(pi/8), so their increments are small and they
+    # cross no negative real axis, and the block's first and last samples, which are kept, are the
+    # pieces' ends: which pieces telescope and their phase changes are the same bits as on the needed
+    # samples alone, without gathering them. A refined piece gathers its needed samples.
+    ok, in_range = _small_steps(v)
+    # crossings of the negative real axis (both real parts negative, the sign bits of the imaginary
+    # parts differ; downwards when the second one is set): looked for among the pairs of negative
+    # real parts only
+    neg = v.real < 0.0
+    pairs = np.flatnonzero(neg[1:] & neg[:-1])
+    if pairs.size:
+        lower = np.signbit(v.imag[pairs + 1])
+        crossing = lower != np.signbit(v.imag[pairs])
+        pairs, lower = pairs[crossing], lower[crossing]
+    ends = np.angle(v[_piece_ends(bounds)]).reshape(2, -1)
+    # which pieces telescope: their increments all small (a junction's increment left out)
+    ok[bounds[1:-1] - 1] = True
+    telescoped = np.logical_and.reduceat(ok, bounds[:-1]).tolist()
+    if pairs.size:
+        # crossings per piece: pairs (and the downward ones) before each piece's start and last increment
+        edges = np.searchsorted(pairs, np.concatenate([bounds[:-1], bounds[1:] - 1])).tolist()
+        downs = np.concatenate([[0], np.cumsum(lower)]).tolist()
+    keep = None
     pieces = []
+    m = len(maps)
     for j, (to_s, a, b) in enumerate(zip(maps, bounds[:-1].tolist(), bounds[1:].tolist())):
-        if ok[a:b - 1].all():
-            turns = 2 * np.count_nonzero(down[a:b - 1]) - np.count_nonzero(cross[a:b - 1])
+        if telescoped[j]:
+            turns = 0
+            if pairs.size:
+                lo, hi = edges[j], edges[m + j]
+                turns = 2 * (downs[hi] - downs[lo]) - (hi - lo)
             pieces.append((float(ends[1, j] - ends[0, j] + 2 * math.pi * turns), v[a:b], 0))
         else:
             def F(tt, to_s=to_s):
                 return return_difference(plant, g, to_s(tt), Tf)
+            if keep is None:
+                keep = _needed_samples(blocks, g)
+                if keep is None:
+                    keep = np.arange(v.size)
+            idx = keep[np.searchsorted(keep, a):np.searchsorted(keep, b)]
+            tp, vp = t[idx], v[idx]
             with np.errstate(divide="ignore", invalid="ignore"):
-                inc = np.angle(q[a:b - 1])
-            change, _, vp, unresolved = _refine(F, t[a:b], v[a:b], inc)
+                inc = np.angle(vp[1:] / vp[:-1])
+            change, _, vp, unresolved = _refine(F, tp, vp, inc)
             pieces.append((change, vp, unresolved))
-    Fw = pieces[0][1]
+    # F finite on the first piece's samples: every |F| within _STEP_RANGE says so for a telescoped one
+    finite = True if (in_range and telescoped[0]) else bool(np.all(np.isfinite(pieces[0][1])))
     unresolved = sum(p[2] for p in pieces)
     if shift:
         phi, dtop, dright = (p[0] for p in pieces)
         P = int(np.count_nonzero(g.reshape(-1, 3)[:, 1]))
         winding = P - (2 * phi + 2 * dtop + 2 * dright) / (2 * math.pi)
-        return float(winding), bool(np.all(np.isfinite(Fw))), unresolved
+        return float(winding), finite, unresolved
     phi, d0, dtop, dright = (p[0] for p in pieces)
     winding = -(2 * phi + d0 + 2 * dtop + 2 * dright) / (2 * math.pi)
-    return float(winding), bool(np.all(np.isfinite(Fw))), unresolved
+    return float(winding), finite, unresolved
 
 
 _REAL_AXIS_CACHE: dict = {}
 #: Points of the positive real axis (log spaced over the Nyquist contour's ``eps .. R``) that
 #: :func:`real_axis_root` samples.
 REAL_AXIS_POINTS = 200
+
+
+def _real_axis_samples(plant: Plant, derivative_filter: float) -> tuple:
+    """``(G(sigma).real, sigma, 1 / sigma, 1 / (Tf sigma + 1))`` on the :data:`REAL_AXIS_POINTS`
+    samples of :func:`real_axis_root` (gain-independent, cached per plant and ``Tf``)."""
+    memo, mkey = _memo(plant), ("real axis", float(derivative_filter))
+    hit = memo.get(mkey)
+    if hit is not None:
+        return hit
+    key = (plant, float(derivative_filter))
+    hit = _REAL_AXIS_CACHE.get(key)
+    if hit is None:
+        w = frequency_grid(plant)
+        sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
+        # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
+        hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
+               1.0 / (float(derivative_filter) * sig + 1.0))
+        if len(_REAL_AXIS_CACHE) > 16:
+            _REAL_AXIS_CACHE.clear()
+        _REAL_AXIS_CACHE[key] = hit
+    memo[mkey] = hit
+    return hit
+
+
+def _real_axis_values(Gs, sig, inv, inv_d, gains) -> tuple:
+    """``(F, scale)`` of :func:`real_axis_root` on the samples ``(Gs, sig, inv, inv_d)``
+    (:func:`_real_axis_samples`, or some of them: elementwise, so the same bits on each sample)."""
+    # C(sigma) in real arithmetic, the operations of controller_response on s = sigma + 0j: the
+    # same bits (numpy divides by a real complex number as x * (1 / sigma)), several times faster
+    k = np.asarray(gains, dtype=float).reshape(-1, 3)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        c = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
+        M = Gs * c[:, None, :]
+        F = _det_identity_plus(M)
+        scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
+    return F, scale
 
 
 def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
@@ -1350,28 +1761,93 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
     rounding of the determinant. The samples are :data:`REAL_AXIS_POINTS` log-spaced points
     over the Nyquist contour's ``eps .. R``; ``G`` there is cached per plant.
     """
-    key = (plant, float(derivative_filter))
-    hit = _REAL_AXIS_CACHE.get(key)
+    F, scale = _real_axis_values(*_real_axis_samples(plant, derivative_filter), gains)
+    # two consecutive counted samples of opposite signs exist iff counted samples of both signs do
+    threshold = 1e-10 * scale
+    return bool(np.any(F > threshold) and np.any(F < -threshold))
+
+
+def _real_axis_ends(plant: Plant, derivative_filter: float) -> tuple:
+    """The first and last samples of :func:`real_axis_root`, for :func:`real_axis_ends_differ`:
+    ``(True, ((G rows, sigma, 1 / sigma, 1 / (Tf sigma + 1)), ...))`` in plain floats up to 3 x 3,
+    ``(False, (Gs, sig, inv, inv_d))`` on those two samples above (kept per plant object and ``Tf``,
+    :func:`_memo`)."""
+    memo, mkey = _memo(plant), ("real ends", float(derivative_filter))
+    hit = memo.get(mkey)
     if hit is None:
-        w = frequency_grid(plant)
-        sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
-        # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
-        hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
-               1.0 / (float(derivative_filter) * sig + 1.0))
-        if len(_REAL_AXIS_CACHE) > 16:
-            _REAL_AXIS_CACHE.clear()
-        _REAL_AXIS_CACHE[key] = hit
-    Gs, sig, inv, inv_d = hit
-    # C(sigma) in real arithmetic, the operations of controller_response on s = sigma + 0j: the
-    # same bits (numpy divides by a real complex number as x * (1 / sigma)), several times faster
-    k = np.asarray(gains, dtype=float).reshape(-1, 3)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        c = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
-        M = Gs * c[:, None, :]
-        F = _det_identity_plus(M)
-        scale = np.prod(1.0 + np.sum(np.abs(M), axis=2), axis=1)
-    sign = np.sign(F[np.abs(F) > 1e-10 * scale])
-    return bool(np.any(sign[1:] != sign[:-1]))
+        Gs, sig, inv, inv_d = _real_axis_samples(plant, derivative_filter)
+        if plant.shape[0] <= 3:
+            hit = (True, tuple((Gs[k].tolist(), float(sig[k]), float(inv[k]), float(inv_d[k])) for k in (0, -1)))
+        else:
+            ends = np.array([0, sig.size - 1])
+            hit = (False, (Gs[ends], sig[ends], inv[ends], inv_d[ends]))
+        memo[mkey] = hit
+    return hit
+
+
+def _real_axis_end_values(plant: Plant, gains, derivative_filter: float) -> list:
+    """``[(F, scale), (F, scale)]`` of :func:`_real_axis_values` on the first and last samples of
+    :func:`real_axis_root`, bit for bit: up to 3 x 3 the same operations in plain floats (``M = G c``
+    column by column, ``a = M + I``, the closed-form determinant, each row's sum of ``|M_ij|`` and
+    the product of ``1 + sum`` from the left, as numpy reduces a short axis), numpy on the two
+    samples above."""
+    floats, ends = _real_axis_ends(plant, derivative_filter)
+    if not floats:
+        F, scale = _real_axis_values(*ends, gains)
+        return [(float(F[0]), float(scale[0])), (float(F[1]), float(scale[1]))]
+    k = np.asarray(gains, dtype=float).tolist()
+    n = len(k) // 3
+    out = []
+    for G, sig, inv, inv_d in ends:
+        c = [(k[3 * j] + k[3 * j + 1] * inv) + (k[3 * j + 2] * sig) * inv_d for j in range(n)]
+        M = [[G[i][j] * c[j] for j in range(n)] for i in range(n)]
+        if n == 1:
+            F = 1.0 + M[0][0]
+        else:
+            a = [[M[i][j] + (1.0 if i == j else 0.0) for j in range(n)] for i in range(n)]
+            if n == 2:
+                F = a[0][0] * a[1][1] - a[0][1] * a[1][0]
+            else:
+                F = (a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+                     - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+                     + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]))
+        scale = None
+        for row in M:
+            total = abs(row[0])
+            for x in row[1:]:
+                total += abs(x)
+            scale = 1.0 + total if scale is None else scale * (1.0 + total)
+        out.append((F, scale))
+    return out
+
+
+def real_axis_ends_differ(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
+    """:func:`real_axis_root` on its first and last samples only: True implies that it is True.
+
+    Parameters
+    ----------
+    plant : Plant
+        Square, paired plant.
+    gains : array_like, shape (3n,)
+    derivative_filter : float
+        ``Tf`` (0: ideal derivative).
+
+    Returns
+    -------
+    bool
+        True when ``F`` counts (``|F| > 1e-10 scale``) at both ends of the screen's samples
+        with opposite signs: a real closed-loop pole in the right half plane. False says nothing.
+
+    Notes
+    -----
+    Two counted samples of opposite signs make some two consecutive counted samples differ, so
+    :func:`real_axis_root` says True too; the values are its bits on those samples
+    (:func:`_real_axis_end_values`). Integral action of the wrong sign makes ``F(0+)`` and ``F(R)``
+    differ in sign, so this decides most grossly unstable gains for a few dozen float operations,
+    a fraction of the neutral test or of the full screen.
+    """
+    (F0, s0), (F1, s1) = _real_axis_end_values(plant, gains, derivative_filter)
+    return bool(abs(F0) > 1e-10 * s0 and abs(F1) > 1e-10 * s1 and (F0 > 0.0) != (F1 > 0.0))
 
 
 class VerdictLog:
