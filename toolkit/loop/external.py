@@ -164,35 +164,36 @@ def _nodes(F: ca.Function, seeds):
     last = {}     # slot -> the node that wrote it last
     vec = []      # node -> does it hold a per-lane value?
     nodes, consts = [], []
+    iid, iin, iout = F.instruction_id, F.instruction_input, F.instruction_output   # looked up once
     for k in range(F.n_instructions()):
-        op = F.instruction_id(k)
+        op = iid(k)
         if op == ca.OP_CONST:
             nodes.append((S_CONST, (), len(consts), 0))
             consts.append(F.instruction_constant(k))
             vec.append(False)
         elif op == ca.OP_INPUT:
-            i, nz = F.instruction_input(k)
+            i, nz = iin(k)
             vec.append(i in seeds)
             nodes.append((V_IN if vec[-1] else S_IN, (), i, nz))
         elif op == ca.OP_OUTPUT:
-            d = last[F.instruction_input(k)[0]]
-            i, nz = F.instruction_output(k)
+            d = last[iin(k)[0]]
+            i, nz = iout(k)
             nodes.append((V_OUT if vec[d] else S_OUT, (d,), i, nz))
             vec.append(False)
             continue
         elif op in _BIN:
-            a, b = (last[x] for x in F.instruction_input(k)[:2])
+            a, b = (last[x] for x in iin(k)[:2])
             va, vb = vec[a], vec[b]
             nodes.append(((V_ADD if va and vb else VS_ADD if va else SV_ADD if vb else S_ADD) + _BIN[op],
                           (a, b), 0, 0))
             vec.append(va or vb)
         elif op in _UN:
-            a = last[F.instruction_input(k)[0]]
+            a = last[iin(k)[0]]
             nodes.append(((V_SQ if vec[a] else S_SQ) + _UN[op], (a,), 0, 0))
             vec.append(vec[a])
         else:
             raise UnsupportedGraph(f"SX operation {op} is not run by the block's interpreter")
-        last[F.instruction_output(k)[0]] = len(nodes) - 1
+        last[iout(k)[0]] = len(nodes) - 1
     return nodes, vec, np.array(consts, dtype=float)
 
 
@@ -226,20 +227,22 @@ def program(F: ca.Function, seeds=()) -> tuple[np.ndarray, np.ndarray, int, int]
     """
     nodes, vec, K = _nodes(F, seeds)
     n = len(nodes)
+    # plain lists, not arrays: this runs once per instruction, and a numpy scalar's
+    # indexing and arithmetic cost several times a list's
+    udeps = [tuple(set(deps)) for _, deps, _, _ in nodes]   # each node's distinct operands
     users = [[] for _ in range(n)]
-    indeg = np.zeros(n, dtype=np.int64)
-    for k, (_, deps, _, _) in enumerate(nodes):
-        for d in set(deps):
+    for k, ud in enumerate(udeps):
+        for d in ud:
             users[d].append(k)
-        indeg[k] = len(set(deps))
-    uses = np.array([len(u) for u in users])
+    indeg = [len(ud) for ud in udeps]
+    uses = [len(u) for u in users]
     ready: dict[int, list[int]] = {}
     for k in range(n):
         if indeg[k] == 0:
             ready.setdefault(nodes[k][0], []).append(k)
     free = ([], [])            # free scalar, vector slots
     top = [0, 0]
-    slot = np.full(n, -1, dtype=np.int64)
+    slot = [-1] * n
     out = []
     done = 0
     while done < n:
@@ -263,8 +266,7 @@ def program(F: ca.Function, seeds=()) -> tuple[np.ndarray, np.ndarray, int, int]
         out.append(np.array([op, len(run)], dtype=np.int64))
         out.append(np.array(rows, dtype=np.int64).ravel())
         for k in run:
-            deps = nodes[k][1]
-            for d in set(deps):
+            for d in udeps[k]:
                 uses[d] -= 1
                 if uses[d] == 0:
                     free[1 if vec[d] else 0].append(slot[d])
