@@ -1346,10 +1346,13 @@ def _principal_minors(plant: Plant, w_min, w_max, shift: float, Tf: float = 0.0)
         for _, to_s, t0, G0 in _contour(plant, w_min, w_max, shift):
             m = np.empty((2 ** n - 1, t0.size), dtype=complex)
             for mask in range(1, 2 ** n):
-                idx = [i for i in range(n) if mask >> i & 1]
-                sub = G0[:, idx][:, :, idx]
+                idx = np.array([i for i in range(n) if mask >> i & 1])
+                if idx.size == 1:
+                    m[mask - 1] = G0[:, idx[0], idx[0]]
+                    continue
+                sub = G0[:, idx[:, None], idx]      # one gather (G_SS per sample), not two copies
                 with np.errstate(invalid="ignore", over="ignore"):
-                    m[mask - 1] = sub[:, 0, 0] if len(idx) == 1 else np.linalg.det(sub)
+                    m[mask - 1] = np.linalg.det(sub)
             sv = np.atleast_1d(np.asarray(to_s(t0), dtype=complex))
             # With Tf = 0, d = 1 + 0j and numpy's x / d (Smith's rule: (x.re + x.im * 0) * 1, ...)
             # returns x itself, signed zeros included, whenever x = Kd s has Kd != 0 and no
