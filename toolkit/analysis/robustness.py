@@ -13,10 +13,9 @@ frequency-domain functions is square and already paired (loop ``i`` = output
 
 from __future__ import annotations
 
-import collections
+import functools
 import itertools
 import math
-import threading
 
 import casadi as ca
 import numpy as np
@@ -195,22 +194,14 @@ def perturbed_plant(plant: Plant, factors: dict) -> Plant:
     return perturbed(plant, factors)
 
 
-#: Built folds of :func:`sampled_cost`, least recently used last: a robustness study evaluates
-#: the same perturbed corners for every controller of a plant, and building a fold costs
-#: tens of milliseconds where evaluating it costs a few.
-_FOLDS: "collections.OrderedDict" = collections.OrderedDict()
-_FOLDS_MAX = 256
-_CACHE_LOCK = threading.Lock()
-
-
+@functools.lru_cache(maxsize=256)
 def _fold(plant, h, horizon, Tf):
-    """``(l1, run, W)``: the block=1 loop, its two-level fold over the horizon and the padded step weights."""
-    key = (plant, h, horizon, Tf)
-    with _CACHE_LOCK:
-        hit = _FOLDS.get(key)
-        if hit is not None:
-            _FOLDS.move_to_end(key)
-            return hit
+    """``(l1, run, W)``: the block=1 loop, its two-level fold over the horizon and the padded step weights.
+
+    Cached per process: a robustness study evaluates the same perturbed corners for every
+    controller of a plant, and building a fold costs tens of milliseconds where evaluating
+    it costs a few.
+    """
     l1 = SampledLoop(plant, h, horizon, Tf, block=1)
     F = one_step_function(l1)
     N1 = l1.n_blocks
@@ -229,10 +220,6 @@ def _fold(plant, h, horizon, Tf):
     pad = np.zeros((5, nc * Lc - N1))
     pad[4] = 1.0
     W = np.hstack([l1.weights, pad])
-    with _CACHE_LOCK:
-        _FOLDS[key] = (l1, run, W)
-        while len(_FOLDS) > _FOLDS_MAX:
-            _FOLDS.popitem(last=False)
     return l1, run, W
 
 
@@ -255,10 +242,12 @@ def sampled_cost(loop: SampledLoop, gains, setpoints=None, weights=(1.0, 1.0)) -
     return float(J) if math.isfinite(J) else math.inf
 
 
-#: Built set costs of :func:`corner_costs` by their corners, least recently used last (the
-#: same corners serve every controller of a plant).
-_CORNER_COSTS: "collections.OrderedDict" = collections.OrderedDict()
-_CORNER_COSTS_MAX = 16
+@functools.lru_cache(maxsize=16)
+def _corner_cost(loops: tuple, weights: tuple, setpoints):
+    """The compiled set cost of ``loops``, built once per process and set of corners (the same
+    corners serve every controller of a plant)."""
+    from ..loop.parametric import ParametricCost
+    return ParametricCost(list(loops), weights, setpoints, workers=1)
 
 
 def corner_costs(loops, gains, setpoints=None, weights=(1.0, 1.0)) -> np.ndarray:
@@ -284,21 +273,9 @@ def corner_costs(loops, gains, setpoints=None, weights=(1.0, 1.0)) -> np.ndarray
     ndarray, shape (len(loops),)
         ``J`` per model; ``inf`` where it is not finite.
     """
-    from ..loop.parametric import ParametricCost
     w = tuple(float(x) for x in weights)
     r = None if setpoints is None else tuple(float(x) for x in np.ravel(setpoints))
-    key = (tuple(loops), w, r)
-    with _CACHE_LOCK:
-        cost = _CORNER_COSTS.get(key)
-        if cost is not None:
-            _CORNER_COSTS.move_to_end(key)
-    if cost is None:
-        cost = ParametricCost(list(loops), w, r, workers=1)
-        with _CACHE_LOCK:
-            _CORNER_COSTS[key] = cost
-            while len(_CORNER_COSTS) > _CORNER_COSTS_MAX:
-                _CORNER_COSTS.popitem(last=False)
-    return cost.costs(np.asarray(gains, dtype=float))[0]
+    return _corner_cost(tuple(loops), w, r).costs(np.asarray(gains, dtype=float))[0]
 
 
 def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: int | None = None,

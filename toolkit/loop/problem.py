@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import os
@@ -419,23 +420,11 @@ class Problem:
                           itse=itse, isco=isco, J=J if math.isfinite(J) else math.inf)
 
 
-#: Trajectory functions by loop, least recently used last: problems of one loop that differ in
-#: their set-points (a study's responses to one set-point at a time) build it once per process.
-_TRAJECTORIES: dict = {}
-_TRAJECTORIES_MAX = 16
-_TRAJECTORIES_LOCK = threading.Lock()
-
-
+@functools.lru_cache(maxsize=16)
 def _trajectory_function(loop: SampledLoop) -> ca.Function:
-    with _TRAJECTORIES_LOCK:
-        f = _TRAJECTORIES.pop(loop, None)
-    if f is None:
-        f = loop.trajectory_function()
-    with _TRAJECTORIES_LOCK:
-        _TRAJECTORIES[loop] = f  # (re)inserted last: dicts keep insertion order
-        while len(_TRAJECTORIES) > _TRAJECTORIES_MAX:
-            del _TRAJECTORIES[next(iter(_TRAJECTORIES))]
-    return f
+    """``loop.trajectory_function()``, once per loop and process: problems of one loop that differ
+    in their set-points (a study's responses to one set-point at a time) share it."""
+    return loop.trajectory_function()
 
 
 def _number(v, what: str) -> float:

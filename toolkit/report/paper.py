@@ -73,7 +73,7 @@ from ..study import ALGORITHMS, atomic_write_json, load_results, read_unit
 from ..study.tuning_study import COMPARISON_BUDGETS, convergence_comparison, polish_settings
 from .command import section_main
 from .engineering import ENGINEERING_FILES, engineering_macros, render_engineering
-from .figures import (COLORS, draw_all, drawing, figure_env, finish, step_curve, style, submit_figure, write_figure,
+from .figures import (COLORS, draw_all, figure_env, finish, step_curve, style, submit_figure, write_figure,
                       write_text)
 from .latex import (ALG_LABEL, DASH, Macros, dagger, element_tex, fmt, fmt_exact, fmt_g, fmt_sig, fmt_text,
                     j_decimals, macro_name, sig_decimals, table, tex_escape)
@@ -990,9 +990,8 @@ def render(s: dict, records: list[dict], plants: dict, out, *, figures: bool = T
         have_conv.update(stats["order"])
     files["figures.tex"] = _figures_tex(stats, have_conv) if figures else "% generated: no figures\n"
     if s.get("engineering"):
-        with drawing():
-            eng_files, eng_figs = render_engineering(s["engineering"], stats["order"], plants, out,
-                                                     rob=rob, figures=figures, executor=executor)
+        eng_files, eng_figs = render_engineering(s["engineering"], stats["order"], plants, out,
+                                                 rob=rob, figures=figures, executor=executor)
         files.update(eng_files)
         written += eng_figs
     else:
