@@ -70,3 +70,29 @@ def test_guard_replay_times_both_versions_on_the_recorded_verdicts():
     assert r["plant"] == "WW" and r["calls"] == sum(r["by_step"].values()) > 0
     assert r["mismatches"] == 0 and r["reference"] > 0 and r["current"] > 0
     assert format_guard_replay([r]).splitlines()[1].startswith("WW")
+
+
+def test_record_shares_sum_a_study_s_records(tmp_path, capsys):
+    """--records sums every unit record's breakdown.ea per plant (what the README's table shows) and
+    refuses a folder without one, in one line."""
+    import json
+
+    from toolkit.study.tuning_study import SCHEMA
+    recs = {"WB/ga-0.json": (0.25, 0.5), "WB/es-0.json": (0.25, 0.0), "VL/ga-0.json": (1.0, 0.125)}
+    for name, (cost, guard) in recs.items():
+        path = tmp_path / name
+        path.parent.mkdir(exist_ok=True)
+        algorithm, run = path.stem.split("-")
+        path.write_text(json.dumps({"schema": SCHEMA, "plant": path.parent.name, "algorithm": algorithm, "run": int(run),
+                                    "breakdown": {"ea": {"cost": {"seconds": cost}, "guard": {"seconds": guard}}}}))
+    (tmp_path / "WB" / "old.json").write_text(json.dumps({"schema": SCHEMA, "plant": "WB", "algorithm": "ca",
+                                                          "run": 0}))   # no breakdown: skipped
+    assert main(["--records", str(tmp_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[2:] == ["| VL | 1.00 | 0.12 | 0.12 |", "| WB | 0.50 | 0.50 | 1.00 |"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    for bad, what in ((tmp_path / "none", "no folder"), (empty, "no unit record")):
+        with pytest.raises(SystemExit) as e:
+            main(["--records", str(bad)])
+        assert e.value.code == 2 and what in capsys.readouterr().err

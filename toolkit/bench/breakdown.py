@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["breakdown_rows", "format_breakdown", "study_steps", "main", "DEFAULT_ALGORITHMS", "guard_replay_rows",
+__all__ = ["breakdown_rows", "format_breakdown", "record_shares", "format_record_shares", "study_steps", "main", "DEFAULT_ALGORITHMS", "guard_replay_rows",
            "format_guard_replay", "load_reference_stability", "REPLAY_PLANTS"]
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -266,8 +266,45 @@ def format_guard_replay(rows) -> str:
     return "\n".join(out)
 
 
+def record_shares(records) -> list[dict]:
+    """The guard's seconds against the cost's, per plant, summed over stored tuning records.
+
+    Parameters
+    ----------
+    records : iterable of dict
+        Unit records (:func:`toolkit.load_results`); those without a ``breakdown`` are skipped.
+
+    Returns
+    -------
+    list of dict
+        Per plant in sorted order: ``plant``, ``units``, ``cost`` and ``guard`` (seconds of every
+        unit's ``breakdown.ea``), ``guard_per_cost``.
+    """
+    sums: dict = {}
+    for r in records:
+        ea = (r.get("breakdown") or {}).get("ea")
+        if not ea:
+            continue
+        row = sums.setdefault(r["plant"], {"plant": r["plant"], "units": 0, "cost": 0.0, "guard": 0.0})
+        row["units"] += 1
+        row["cost"] += ea["cost"]["seconds"]
+        row["guard"] += (ea["guard"] or {}).get("seconds", 0.0)
+    rows = [sums[p] for p in sorted(sums)]
+    for row in rows:
+        row["guard_per_cost"] = row["guard"] / row["cost"] if row["cost"] > 0 else float("nan")
+    return rows
+
+
+def format_record_shares(rows) -> str:
+    """The rows of :func:`record_shares` as the README's Markdown table."""
+    lines = ["| plant | cost s | guard s | guard / cost |", "|---|---|---|---|"]
+    lines += [f"| {r['plant']} | {r['cost']:.2f} | {r['guard']:.2f} | {r['guard_per_cost']:.2f} |" for r in rows]
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
-    """``python -m toolkit.bench.breakdown [--plants ...] [--algorithms ...] [--budget N] [--json]``.
+    """``python -m toolkit.bench.breakdown [--plants ...] [--algorithms ...] [--budget N] [--json]``,
+    ``--replay STABILITY_PY`` or ``--records DIR ...``.
 
     Parameters
     ----------
@@ -287,7 +324,20 @@ def main(argv=None) -> int:
     ap.add_argument("--replay", metavar="STABILITY_PY",
                     help="instead: replay the guard's verdicts through this version of toolkit/loop/stability.py "
                          "and the current one (default plants WB,OLMR,TY)")
+    ap.add_argument("--records", nargs="+", metavar="DIR",
+                    help="instead: the guard's seconds against the cost's per plant, summed over the unit records "
+                         "of these study folders (studies/reproduce.py's, studies/nxn.py's), computing nothing")
     args = ap.parse_args(argv)
+    if args.records:
+        from ..study import load_results
+        missing = [d for d in args.records if not Path(d).is_dir()]
+        if missing:
+            ap.error(f"--records: no folder {missing[0]!r}")
+        rows = record_shares(r for d in args.records for r in load_results(d))
+        if not rows:
+            ap.error("--records: no unit record with a breakdown in " + ", ".join(args.records))
+        print(json.dumps({"rows": rows}, indent=2) if args.json else format_record_shares(rows))
+        return 0
     if args.replay:
         plants, algorithms = _checked(ap, args)
         if not Path(args.replay).is_file():
