@@ -88,7 +88,8 @@ def test_bad_arguments(wb_set):
 def test_one_library_for_the_set_and_its_cost_function(rp, wb_set):
     assert rp.evaluator == "parametric"
     J = rp.model_costs(X_WB)
-    assert rp.how in ("compiled", "cached")
+    # "cached+compiled" when the cache held one of its libraries and not the other
+    assert rp.how and set(rp.how.split("+")) <= {"compiled", "cached"}
     f = rp.model_cost_function()
     np.testing.assert_allclose(np.array(f(X_WB)).ravel(), J, rtol=1e-12)
     import pickle

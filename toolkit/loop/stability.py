@@ -1616,33 +1616,46 @@ def _small_steps(v) -> tuple:
     return ok, True
 
 
-def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
-    """The closed-loop right-half-plane (``Re s > -shift``) pole count of :func:`nyquist_stable`
-    (:func:`nyquist_decay`) before rounding: ``(winding, finite, unresolved)``.
+#: Which pass evaluates ``F`` on the contour for :func:`_winding`: ``"auto"`` the compiled one
+#: (:mod:`toolkit.loop.contour_kernel`) where it reproduces numpy's bits, else numpy; ``"numpy"``
+#: always numpy. The same values and verdicts either way.
+CONTOUR_PASS = "auto"
 
-    The same contour, refinement and count; ``F`` on the initial samples comes from the cached
-    principal minors of ``G`` (:func:`_principal_minors`), on refined samples from
-    :func:`return_difference`. The initial samples of all pieces are evaluated in one pass
-    (:func:`_stacked_contour`): ``F`` is elementwise, so each piece's values are the bits a pass
-    over that piece alone gives, and which increments exceed the threshold is decided exactly as
-    there (:func:`_small_increments`); the increments across a junction of two pieces are left out.
-    A piece with an increment above the threshold is refined and summed as before (:func:`_refine`).
 
-    On a piece whose principal increments ``d_k`` are all at most ``pi/4`` their sum telescopes:
-    ``d_k = theta_{k+1} - theta_k + 2 pi c_k``, ``theta = arg F`` (``numpy.angle``) and ``c_k = +1``
-    (``-1``) where ``F`` crosses the negative real axis downwards (upwards) between the two samples,
-    i.e. both real parts are negative and the sign bits of the imaginary parts (the side
-    ``numpy.angle`` puts ``+-0`` on) differ. So the sum is ``theta_last - theta_first + 2 pi C``
-    without an ``arctan2`` per sample: the same number up to rounding, and the count, an integer
-    up to rounding on a contour whose increments are all resolved, rounds the same.
-    """
+def _contour_values(plant: Plant, g, Tf: float, shift: float) -> tuple:
+    """``(F, telescoped, turns, in_range)`` on the stacked contour (:func:`_stacked_contour`) at gains
+    ``g``: ``F = det(I + G C)`` on every sample; per piece whether its phase increments are all at
+    most ``pi/4`` (the junctions' left out) and its signed crossings of the negative real axis
+    (``+1`` downwards); whether every ``|F|`` lies in :data:`_STEP_RANGE`. Compiled
+    (:func:`toolkit.loop.contour_kernel.contour_pass`) or in numpy (:data:`CONTOUR_PASS`), the same bits."""
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
+    if CONTOUR_PASS == "auto":
+        memo, key = _memo(plant), ("contour pass", float(Tf), shift)
+        args = memo.get(key, False)
+        if args is False:
+            from .contour_kernel import kernel, kernel_args
+            args = kernel_args(s, d, recip, minors, bounds) if kernel() is not None else None
+            memo[key] = args
+        if args is not None:
+            from .contour_kernel import contour_pass
+            v, classified = contour_pass(args, g, len(maps), _STEP_RANGE)
+            if classified is None:
+                return (v, *_classified(v, bounds))
+            large, turns, band = classified
+            telescoped = [k == 0 for k in large]
+            if band.size:
+                # the increments in the 1e-9 band, decided on the quotient as _small_steps decides them
+                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                    small = _small_increments(v[band + 1] / v[band])
+                for j in np.searchsorted(bounds, band[~small], side="right").tolist():
+                    telescoped[j - 1] = False
+            return v, telescoped, turns, True
     v = _det_from_minors(minors, _controller_rows(g, s, d, recip))
-    # The telescoped pieces are counted on every sample: the samples a skipped block leaves out
-    # (_needed_samples) lie in the disk |F - 1| <= sin(pi/8), so their increments are small and they
-    # cross no negative real axis, and the block's first and last samples, which are kept, are the
-    # pieces' ends: which pieces telescope and their phase changes are the same bits as on the needed
-    # samples alone, without gathering them. A refined piece gathers its needed samples.
+    return (v, *_classified(v, bounds))
+
+
+def _classified(v, bounds) -> tuple:
+    """``(telescoped, turns, in_range)`` of :func:`_contour_values` from ``F`` on the samples, in numpy."""
     ok, in_range = _small_steps(v)
     # crossings of the negative real axis (both real parts negative, the sign bits of the imaginary
     # parts differ; downwards when the second one is set): looked for among the pairs of negative
@@ -1653,24 +1666,51 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
         lower = np.signbit(v.imag[pairs + 1])
         crossing = lower != np.signbit(v.imag[pairs])
         pairs, lower = pairs[crossing], lower[crossing]
-    ends = np.angle(v[_piece_ends(bounds)]).reshape(2, -1)
     # which pieces telescope: their increments all small (a junction's increment left out)
     ok[bounds[1:-1] - 1] = True
     telescoped = np.logical_and.reduceat(ok, bounds[:-1]).tolist()
+    m = bounds.size - 1
+    turns = [0] * m
     if pairs.size:
         # crossings per piece: pairs (and the downward ones) before each piece's start and last increment
         edges = np.searchsorted(pairs, np.concatenate([bounds[:-1], bounds[1:] - 1])).tolist()
         downs = np.concatenate([[0], np.cumsum(lower)]).tolist()
+        for j in range(m):
+            lo, hi = edges[j], edges[m + j]
+            turns[j] = 2 * (downs[hi] - downs[lo]) - (hi - lo)
+    return telescoped, turns, in_range
+
+
+def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
+    """The closed-loop right-half-plane (``Re s > -shift``) pole count of :func:`nyquist_stable`
+    (:func:`nyquist_decay`) before rounding: ``(winding, finite, unresolved)``.
+
+    The same contour, refinement and count; ``F`` on the initial samples comes from the cached
+    principal minors of ``G`` (:func:`_principal_minors`), on refined samples from
+    :func:`return_difference`. The initial samples of all pieces are evaluated in one pass
+    (:func:`_stacked_contour`): ``F`` is elementwise, so each piece's values are the bits a pass
+    over that piece alone gives, and which increments exceed the threshold is decided exactly as
+    there (:func:`_small_increments`); the increments across a junction of two pieces are left out.
+    That pass (:func:`_contour_values`) runs compiled where the library reproduces numpy's bits
+    (:mod:`toolkit.loop.contour_kernel`). A piece with an increment above the threshold is refined
+    and summed as before (:func:`_refine`).
+
+    On a piece whose principal increments ``d_k`` are all at most ``pi/4`` their sum telescopes:
+    ``d_k = theta_{k+1} - theta_k + 2 pi c_k``, ``theta = arg F`` (``numpy.angle``) and ``c_k = +1``
+    (``-1``) where ``F`` crosses the negative real axis downwards (upwards) between the two samples,
+    i.e. both real parts are negative and the sign bits of the imaginary parts (the side
+    ``numpy.angle`` puts ``+-0`` on) differ. So the sum is ``theta_last - theta_first + 2 pi C``
+    without an ``arctan2`` per sample: the same number up to rounding, and the count, an integer
+    up to rounding on a contour whose increments are all resolved, rounds the same.
+    """
+    t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
+    v, telescoped, turns, in_range = _contour_values(plant, g, Tf, shift)
+    ends = np.angle(v[_piece_ends(bounds)]).reshape(2, -1)
     keep = None
     pieces = []
-    m = len(maps)
     for j, (to_s, a, b) in enumerate(zip(maps, bounds[:-1].tolist(), bounds[1:].tolist())):
         if telescoped[j]:
-            turns = 0
-            if pairs.size:
-                lo, hi = edges[j], edges[m + j]
-                turns = 2 * (downs[hi] - downs[lo]) - (hi - lo)
-            pieces.append((float(ends[1, j] - ends[0, j] + 2 * math.pi * turns), v[a:b], 0))
+            pieces.append((float(ends[1, j] - ends[0, j] + 2 * math.pi * turns[j]), v[a:b], 0))
         else:
             def F(tt, to_s=to_s):
                 return return_difference(plant, g, to_s(tt), Tf)

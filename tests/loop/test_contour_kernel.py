@@ -1,0 +1,112 @@
+"""The compiled pass of the Nyquist count over the contour: numpy's bits, and numpy where it cannot be had."""
+
+import numpy as np
+import pytest
+
+from toolkit.loop import contour_kernel, stability
+from toolkit.loop.compile import build_library, find_compiler
+from toolkit.plants.registry import load_plant, plant_names
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+
+
+def _bits(a):
+    return np.ascontiguousarray(a).view(np.float64)
+
+
+def _both(plant, g, Tf, shift):
+    """``_contour_values`` compiled and in numpy, and the two windings."""
+    out = {}
+    for mode in ("auto", "numpy"):
+        stability.CONTOUR_PASS = mode
+        try:
+            out[mode] = (stability._contour_values(plant, g, Tf, shift), stability._winding(plant, g, Tf, shift))
+        finally:
+            stability.CONTOUR_PASS = "auto"
+    return out["auto"], out["numpy"]
+
+
+def _gains(n, rng, count):
+    """Random gains in the box, and the edge cases of the controller's rows: Kd = +-0, Ki = 0, Kp = -0."""
+    out = [rng.uniform(-6.0, 6.0, 3 * n) for _ in range(count)]
+    g = rng.uniform(-2.0, 2.0, 3 * n)
+    g[2], g[1], g[0] = -0.0, 0.0, -0.0
+    g[3 * n - 1] = 0.0
+    out.append(g)
+    return out
+
+
+@needs_cc
+@pytest.mark.parametrize("key", plant_names())
+def test_compiled_pass_is_numpys_bits(key):
+    """On every catalogue plant, ideal and filtered derivative, plain and shifted contour: F bit for
+    bit, the same telescoped pieces, crossings and range, and the same winding."""
+    assert contour_kernel.kernel() is not None
+    plant = load_plant(key)
+    rng = np.random.default_rng(11)
+    for Tf, shift in ((0.0, 0.0), (0.1, 0.0), (0.0, 1.0 / plant.horizon)):
+        for g in _gains(plant.shape[0], rng, 6):
+            (va, *ra), wa = (got := _both(plant, g, Tf, shift))[0]
+            (vb, *rb), wb = got[1]
+            assert np.array_equal(_bits(va), _bits(vb), equal_nan=True), (key, Tf, shift, g)
+            assert ra == rb and repr(wa) == repr(wb), (key, Tf, shift, g)
+
+
+@needs_cc
+def test_compiled_pass_leaves_an_uncertain_range_to_numpy():
+    """Gains so large that |F| passes 1e100: the pass returns F alone and numpy classifies it."""
+    plant = load_plant("WB")
+    g = np.tile([1e60, 1e58, 1e61], 2)
+    args = stability._memo(plant).get(("contour pass", 0.0, 0.0)) or contour_kernel.kernel_args(
+        *(stability._stacked_contour(plant, 0.0, 0.0)[i] for i in (1, 2, 3, 4, 5)))
+    v, classified = contour_kernel.contour_pass(args, g, 4, stability._STEP_RANGE)
+    assert classified is None
+    (va, *ra), wa = (got := _both(plant, g, 0.0, 0.0))[0]
+    (vb, *rb), wb = got[1]
+    assert np.array_equal(_bits(va), _bits(vb)) and ra == rb and ra[-1] is False and repr(wa) == repr(wb)
+
+
+@needs_cc
+def test_probe_rejects_a_library_that_is_not_numpys(tmp_path):
+    """A library whose complex product rounds each of its four products (not numpy's fused kernel)
+    fails the probe, so the guard keeps numpy's pass."""
+    plain = contour_kernel.SOURCE.replace("r.re = fma(a.re, b.re, -q); r.im = fma(a.re, b.im, p);",
+                                          "volatile double x = a.re * b.re, y = a.re * b.im; "
+                                          "r.re = x - q; r.im = y + p;")
+    assert plain != contour_kernel.SOURCE
+    import ctypes
+    lib, _ = build_library(plain, contour_kernel.CONTOUR_CFLAGS, cache=tmp_path)
+    handle = ctypes.CDLL(str(lib))
+    for name in ("tk_cmul", "tk_cdiv"):
+        getattr(handle, name).argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 3
+    assert contour_kernel._probe(handle) is False
+    good, _ = build_library(contour_kernel.SOURCE, contour_kernel.CONTOUR_CFLAGS, cache=tmp_path)
+    handle = ctypes.CDLL(str(good))
+    for name in ("tk_cmul", "tk_cdiv"):
+        getattr(handle, name).argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 3
+    assert contour_kernel._probe(handle) is True
+
+
+def test_without_the_library_the_verdict_runs_in_numpy(monkeypatch):
+    """No compiler (kernel() None): the same count, from the numpy pass."""
+    plant = load_plant("OR")
+    g = np.array([0.8, 0.05, 0.3, -0.2, -0.01, -0.1])
+    want = stability._winding(plant, g, 0.0)
+    monkeypatch.setitem(contour_kernel._STATE, "fn", None)
+    stability._memo(plant).pop(("contour pass", 0.0, 0.0), None)
+    try:
+        assert contour_kernel.contour_pass((0,) * 7, g, 4, stability._STEP_RANGE) is None
+        assert repr(stability._winding(plant, g, 0.0)) == repr(want)
+        assert stability._memo(plant)[("contour pass", 0.0, 0.0)] is None
+    finally:
+        stability._memo(plant).pop(("contour pass", 0.0, 0.0), None)
+
+
+def test_more_loops_than_the_pass_serves_stay_in_numpy():
+    """kernel_args declines a contour with more than MAX_LOOPS loops (2**n - 1 minor rows)."""
+    n = contour_kernel.MAX_LOOPS + 1
+    s = 1j * np.linspace(0.1, 1.0, 8)
+    recip = stability._reciprocal_parts(s)
+    assert contour_kernel.kernel_args(s, None, recip, np.zeros((2 ** n - 1, 8), complex), np.array([0, 8])) is None
+    assert contour_kernel.kernel_args(s, None, recip, np.zeros((2 ** (n - 1) - 1, 8), complex),
+                                      np.array([0, 8])) is not None
