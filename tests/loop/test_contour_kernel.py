@@ -36,12 +36,29 @@ def _gains(n, rng, count):
     return out
 
 
+def _fma_cpu() -> bool:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return any(line.startswith("flags") and " fma" in line for line in fh)
+    except OSError:
+        return False
+
+
+@needs_cc
+def test_the_library_serves_where_numpy_fuses():
+    """On a CPU with FMA (numpy's complex product is its fused kernel there) the probe passes."""
+    if not _fma_cpu():
+        pytest.skip("no FMA: numpy's complex product here is not the library's")
+    assert contour_kernel.kernel() is not None
+
+
 @needs_cc
 @pytest.mark.parametrize("key", plant_names())
 def test_compiled_pass_is_numpys_bits(key):
     """On every catalogue plant, ideal and filtered derivative, plain and shifted contour: F bit for
     bit, the same telescoped pieces, crossings and range, and the same winding."""
-    assert contour_kernel.kernel() is not None
+    if contour_kernel.kernel() is None:
+        pytest.skip("the library does not reproduce numpy's complex arithmetic on this machine")
     plant = load_plant(key)
     rng = np.random.default_rng(11)
     for Tf, shift in ((0.0, 0.0), (0.1, 0.0), (0.0, 1.0 / plant.horizon)):
@@ -55,6 +72,8 @@ def test_compiled_pass_is_numpys_bits(key):
 @needs_cc
 def test_compiled_pass_leaves_an_uncertain_range_to_numpy():
     """Gains so large that |F| passes 1e100: the pass returns F alone and numpy classifies it."""
+    if contour_kernel.kernel() is None:
+        pytest.skip("the library does not reproduce numpy's complex arithmetic on this machine")
     plant = load_plant("WB")
     g = np.tile([1e60, 1e58, 1e61], 2)
     args = stability._memo(plant).get(("contour pass", 0.0, 0.0)) or contour_kernel.kernel_args(

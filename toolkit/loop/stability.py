@@ -1200,6 +1200,16 @@ def _contour(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
     out = _CONTOUR_CACHE.get(key)
     if out is not None:
         return out
+    pieces = _contour_pieces(plant, w_min, w_max, shift)
+    out = [(name, to_s, t0, plant_response(plant, to_s(t0))) for name, to_s, t0 in pieces]
+    if len(_CONTOUR_CACHE) > 16:
+        _CONTOUR_CACHE.clear()
+    _CONTOUR_CACHE[key] = out
+    return out
+
+
+def _contour_pieces(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
+    """The pieces of :func:`_contour` without ``G``: ``(name, t -> s, t0)`` each."""
     if shift:
         # the shifted contour of nyquist_decay: no indentation (s = 0 lies inside)
         w = np.concatenate([[0.0], frequency_grid(plant, w_min, w_max)])
@@ -1215,11 +1225,7 @@ def _contour(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
                    np.linspace(-math.pi / 2, math.pi / 2, 721)),
                   ("top", lambda t, R=R: t + 1j * R, np.concatenate([[0.0], np.geomspace(eps, R, 1500)]))]
     pieces.append(("right", lambda t, R=R: R + 1j * (R - t), np.linspace(0.0, R, 2001)))
-    out = [(name, to_s, t0, plant_response(plant, to_s(t0))) for name, to_s, t0 in pieces]
-    if len(_CONTOUR_CACHE) > 16:
-        _CONTOUR_CACHE.clear()
-    _CONTOUR_CACHE[key] = out
-    return out
+    return pieces
 
 
 def _as_plant(p):
@@ -1397,35 +1403,93 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
     key = (plant, float(Tf), shift)
     out = _STACK_CACHE.get(key)
     if out is None:
-        contour = _contour(plant, None, None, shift)
-        minors = _principal_minors(plant, None, None, shift, Tf)
-        sizes = [t0.size for _, _, t0, _ in contour]
-        bounds = np.concatenate([[0], np.cumsum(sizes)])
-        s = np.concatenate([sv for _, sv, _ in minors])
-        d = None if all(dv is None for _, _, dv in minors) else float(Tf) * s + 1.0
-        gsum, smin, q, size, interior = [], [], [], [], []
-        for (_, _, t0, G0), sv in zip(contour, np.split(s, bounds[1:-1])):
-            start = np.arange(0, t0.size, CONTOUR_BLOCK)
-            with np.errstate(invalid="ignore", over="ignore"):
-                absG = np.abs(G0)
-                gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
-                gsum.append(np.sum(gmax, axis=2))
-                smin.append(np.minimum.reduceat(np.abs(sv), start))
-                q.append(np.maximum.reduceat(np.abs(sv / (Tf * sv + 1.0)), start))
-            size.append(np.diff(np.append(start, t0.size)))
-            local = np.repeat(np.arange(start.size), size[-1])
-            pos = np.arange(t0.size) - start[local]
-            interior.append((pos >= 1) & (pos <= size[-1][local] - 2))
-        blocks = (np.ascontiguousarray(np.concatenate(gsum).T), np.concatenate(smin), np.concatenate(q),
-                  np.concatenate(size), np.concatenate(interior))
-        out = (np.concatenate([t0 for _, _, t0, _ in contour]), s, d, _reciprocal_parts(s),
-               np.concatenate([m for m, _, _ in minors], axis=1), bounds, blocks,
-               [to_s for _, to_s, _, _ in contour])
+        pieces = _contour_pieces(plant, None, None, shift)
+        stored = _stored_tables(plant, shift, pieces)
+        if stored is None:
+            # the plant's response and its principal minors on the contour: the costly part, stored
+            contour = _contour(plant, None, None, shift)
+            minors = np.concatenate([m for m, _, _ in _principal_minors(plant, None, None, shift, Tf)], axis=1)
+            gsum = []
+            for _, _, t0, G0 in contour:
+                start = np.arange(0, t0.size, CONTOUR_BLOCK)
+                with np.errstate(invalid="ignore", over="ignore"):
+                    absG = np.abs(G0)
+                    gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
+                    gsum.append(np.sum(gmax, axis=2))
+            gsum = np.ascontiguousarray(np.concatenate(gsum).T)
+            _store_tables(plant, shift, pieces, minors, gsum)
+        else:
+            minors, gsum = stored
+        out = _assemble_stack(pieces, minors, gsum, float(Tf))
         if len(_STACK_CACHE) > 16:
             _STACK_CACHE.clear()
         _STACK_CACHE[key] = out
     memo[mkey] = out
     return out
+
+
+def _assemble_stack(pieces, minors, gsum, Tf: float) -> tuple:
+    """:func:`_stacked_contour` from the contour's pieces (:func:`_contour_pieces`), the minors
+    end to end and the blocks' ``gsum``: the rest is cheap arithmetic on the samples, the same
+    operations as :func:`_principal_minors` (``s``, ``d``) and as the blocks were first computed."""
+    svs, plain = [], True
+    for _, to_s, t0 in pieces:
+        sv = np.atleast_1d(np.asarray(to_s(t0), dtype=complex))
+        plain = plain and Tf == 0.0 and not np.any((sv.real == 0.0) & np.signbit(sv.real))
+        svs.append(sv)
+    sizes = [sv.size for sv in svs]
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    s = np.concatenate(svs)
+    d = None if plain else float(Tf) * s + 1.0
+    smin, q, size, interior = [], [], [], []
+    for sv in svs:
+        start = np.arange(0, sv.size, CONTOUR_BLOCK)
+        with np.errstate(invalid="ignore", over="ignore"):
+            smin.append(np.minimum.reduceat(np.abs(sv), start))
+            q.append(np.maximum.reduceat(np.abs(sv / (Tf * sv + 1.0)), start))
+        size.append(np.diff(np.append(start, sv.size)))
+        local = np.repeat(np.arange(start.size), size[-1])
+        pos = np.arange(sv.size) - start[local]
+        interior.append((pos >= 1) & (pos <= size[-1][local] - 2))
+    blocks = (gsum, np.concatenate(smin), np.concatenate(q), np.concatenate(size), np.concatenate(interior))
+    return (np.concatenate([t0 for _, _, t0 in pieces]), s, d, _reciprocal_parts(s), minors, bounds, blocks,
+            [to_s for _, to_s, _ in pieces])
+
+
+def _tables_key(plant: Plant, shift: float) -> str:
+    """The tables' key: the plant and the contour's shift (the minors and ``gsum`` do not depend on ``Tf``)."""
+    from .table_store import table_key
+    return table_key("contour minors", plant, shift, source=__file__)
+
+
+def _grid_digest(pieces) -> np.ndarray:
+    """A digest of the pieces' samples (their bytes): stored tables must be of the same grid."""
+    import hashlib
+    h = hashlib.sha256()
+    for _, _, t0 in pieces:
+        h.update(np.ascontiguousarray(t0, dtype=float).tobytes())
+    return np.frombuffer(h.digest(), dtype=np.uint8)
+
+
+def _stored_tables(plant: Plant, shift: float, pieces) -> tuple | None:
+    """``(minors, gsum)`` of :func:`_stacked_contour` from the disk (:mod:`toolkit.loop.table_store`),
+    or None (absent, unreadable, or of another grid)."""
+    from .table_store import load_tables
+    z = load_tables(_tables_key(plant, shift))
+    if z is None or not {"minors", "gsum", "grid"} <= set(z):
+        return None
+    n = plant.shape[0]
+    total = sum(t0.size for _, _, t0 in pieces)
+    blocks = sum(-(-t0.size // CONTOUR_BLOCK) for _, _, t0 in pieces)
+    if (z["minors"].shape != (2 ** n - 1, total) or z["gsum"].shape != (n, blocks)
+            or not np.array_equal(z["grid"], _grid_digest(pieces))):
+        return None
+    return np.ascontiguousarray(z["minors"]), np.ascontiguousarray(z["gsum"])
+
+
+def _store_tables(plant: Plant, shift: float, pieces, minors, gsum) -> None:
+    from .table_store import save_tables
+    save_tables(_tables_key(plant, shift), {"minors": minors, "gsum": gsum, "grid": _grid_digest(pieces)})
 
 
 def _needed_samples(blocks, g) -> np.ndarray | None:
