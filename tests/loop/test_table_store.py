@@ -11,8 +11,10 @@ from toolkit.plants.registry import load_plant
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
-    """A private cache folder, and no in-memory stacked contours of an earlier test."""
+    """A private cache folder, every table stored however fast it was computed, and no in-memory
+    stacked contours of an earlier test."""
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
+    monkeypatch.setattr(stability, "STORE_SECONDS", 0.0)
     stability._STACK_CACHE.clear()
     stability._BY_ID.clear()
     yield tmp_path
@@ -117,3 +119,10 @@ def test_an_unwritable_cache_leaves_the_tables_in_memory(tmp_path, monkeypatch):
     assert stack[4].shape[1] == stack[5][-1]
     stability._STACK_CACHE.clear()
     stability._BY_ID.clear()
+
+
+def test_tables_computed_faster_than_the_threshold_stay_in_memory(cache, monkeypatch):
+    """Below STORE_SECONDS of computing (a robust set's many small model plants) nothing is written."""
+    monkeypatch.setattr(stability, "STORE_SECONDS", 1e9)
+    _fresh_stack(load_plant("WB"), 0.0, 0.0)
+    assert not (cache / "tables").exists()

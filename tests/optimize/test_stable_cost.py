@@ -120,3 +120,37 @@ def test_timings_count_the_evaluations_and_the_verdicts(vl):
     assert v["seconds"] == pytest.approx(sum(s["seconds"] for s in v["by_step"].values()))
     clone = __import__("pickle").loads(__import__("pickle").dumps(g))
     assert clone.timings()["guard"]["verdicts"] == g.checks
+
+
+def _no_tables(*args, **kwargs):
+    raise AssertionError("a verdict built the contour's tables")
+
+
+def test_the_guard_builds_its_tables_before_the_run(monkeypatch):
+    """StableCost prepares the verdicts' shared tables at construction (its setup_seconds): the
+    run's verdicts, a full Nyquist count among them, build none of them."""
+    from toolkit.loop import stability
+    problem = toolkit.Problem("VL")
+    stability._STACK_CACHE.clear()
+    stability._BY_ID.clear()
+    g = StableCost(problem)
+    assert g.setup_seconds > 0 and g.timings()["guard"]["setup_seconds"] == g.setup_seconds
+    for name in ("_contour", "_principal_minors", "_contour_pieces", "_stored_tables"):
+        monkeypatch.setattr(stability, name, _no_tables)
+    J = g(np.array([VL_STABLE]))
+    assert g.checks == 1 and g.verdicts.stats()["by_step"]["nyquist"]["count"] == 1 and g.best == J[0]
+
+
+def test_prepare_covers_every_model_and_a_refused_rate():
+    """A robust problem's guard asks every model: prepare builds each model's tables; a decay rate
+    beyond the plant's poles (which nyquist_decay refuses) prepares no contour and does not raise."""
+    from toolkit.loop import stability
+    rp = toolkit.RobustProblem(toolkit.ModelSet.box("WB", 0.1, sample="lhs", n=3, seed=1), step=0.1)
+    stability._STACK_CACHE.clear()
+    stability._BY_ID.clear()
+    stability.prepare(rp)
+    for loop in rp._stability_loops:
+        assert ("stack", 0.0, 0.0) in stability._memo(loop.plant)
+    loop = toolkit.Problem("WB").loop
+    stability.prepare(loop, decay=1e6)
+    assert ("stack", 0.0, 1e6) not in stability._memo(loop.plant)

@@ -2,7 +2,8 @@
 
 One unit per (plant, algorithm), exactly as the tuning study runs it (:func:`toolkit.tune` on the
 guarded cost with the study's seed of run 0, then the Ipopt polish, then the final verdicts and
-the record's sampled spectral radius; one BLAS thread, as in a study's unit): seconds of the EA's cost evaluations, of the stability
+the record's sampled spectral radius; one BLAS thread, as in a study's unit): seconds of the guard's setup (its
+gain-independent tables, before the EA), of the EA's cost evaluations, of the stability
 guard's verdicts (by the step that decided them: the neutral operator, the real-axis screen, the
 Nyquist count, the sampled spectral-radius fallback), of the optimizer itself, of the polish and
 of the final checks. The paper's plants run at their default steps, the n x n plants at the
@@ -74,7 +75,8 @@ def breakdown_rows(plants=None, algorithms=DEFAULT_ALGORITHMS, budget: int | Non
         ``plant, algorithm, step, steps, budget, seed``, the unit's ``J`` (polished) and
         ``stable``, and seconds: ``total`` (the unit, problem build excluded), ``ea``,
         ``cost`` (with ``evaluations``), ``guard`` (with ``verdicts``, ``unstable`` and
-        ``by_step``: ``{step: {"count", "seconds"}}``), ``other`` (the optimizer),
+        ``by_step``: ``{step: {"count", "seconds"}}``), ``guard_setup`` (the tables the verdicts
+        share, built before the EA: :func:`toolkit.loop.stability.prepare`), ``other`` (the optimizer),
         ``polish`` (with ``polish_verdicts``), ``checks``; and ``cost_share``,
         ``guard_share`` of the EA's wall time.
     """
@@ -107,6 +109,7 @@ def breakdown_rows(plants=None, algorithms=DEFAULT_ALGORITHMS, budget: int | Non
                    "budget": budget, "seed": seed, "J": rec["J_polished"], "stable": rec["stable"],
                    "total": total, "ea": b["ea"]["seconds"], "cost": b["ea"]["cost"]["seconds"],
                    "evaluations": b["ea"]["cost"]["evaluations"], "guard": g["seconds"],
+                   "guard_setup": g.get("setup_seconds", 0.0),
                    "verdicts": g["verdicts"], "unstable": g["unstable"], "by_step": g["by_step"],
                    "other": b["ea"]["other_seconds"], "polish": b["polish"]["seconds"],
                    "polish_verdicts": b["polish"]["verdicts"]["verdicts"], "checks": b["checks"]["seconds"],
@@ -128,9 +131,9 @@ def format_breakdown(rows) -> str:
     -------
     str
     """
-    head = (f"{'plant':5} {'alg':4} {'steps':>6} {'unit s':>7} {'EA s':>7} {'cost s':>7} {'guard s':>8} "
-            f"{'other s':>8} {'polish s':>8} {'checks s':>8} {'guard/cost':>10}  verdicts (neutral/screen/"
-            f"nyquist/fallback)")
+    head = (f"{'plant':5} {'alg':4} {'steps':>6} {'unit s':>7} {'setup s':>7} {'EA s':>7} {'cost s':>7} "
+            f"{'guard s':>8} {'other s':>8} {'polish s':>8} {'checks s':>8} {'guard/cost':>10}  verdicts "
+            f"(neutral/screen/nyquist/fallback)")
     out = [head]
     for r in rows:
         bs = r["by_step"]
@@ -138,7 +141,8 @@ def format_breakdown(rows) -> str:
         sec = "/".join(f"{bs.get(k, {}).get('seconds', 0.0):.2f}" for k in ("neutral", "screen", "nyquist",
                                                                            "fallback"))
         ratio = r["guard"] / r["cost"] if r["cost"] > 0 else float("inf")
-        out.append(f"{r['plant']:5} {r['algorithm']:4} {r['steps']:6d} {r['total']:7.1f} {r['ea']:7.1f} "
+        out.append(f"{r['plant']:5} {r['algorithm']:4} {r['steps']:6d} {r['total']:7.1f} "
+                   f"{r.get('guard_setup', 0.0):7.2f} {r['ea']:7.1f} "
                    f"{r['cost']:7.2f} {r['guard']:8.2f} {r['other']:8.2f} {r['polish']:8.1f} {r['checks']:8.2f} "
                    f"{ratio:10.2f}  {r['verdicts']} = {cnt} ({sec} s)")
     worst = max((r["guard"] / r["cost"] if r["cost"] > 0 else float("inf")) for r in rows) if rows else 0.0

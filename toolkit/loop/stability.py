@@ -51,7 +51,7 @@ __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_sta
            "one_step_function",
            "DENSE_LIMIT", "STABILITY_TOL", "is_stable", "nyquist_decay", "neutral_stable", "neutral_verdict",
            "zeros_inside_circle", "real_axis_root", "real_axis_ends_differ", "verdict_log", "VerdictLog",
-           "WINDING_PASSES",
+           "WINDING_PASSES", "prepare",
            "REAL_AXIS_POINTS"]
 
 #: Closed-loop matrices up to this size go to ``numpy.linalg.eigvals``; larger ones to
@@ -1406,6 +1406,7 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
         pieces = _contour_pieces(plant, None, None, shift)
         stored = _stored_tables(plant, shift, pieces)
         if stored is None:
+            t_build = time.perf_counter()
             # the plant's response and its principal minors on the contour: the costly part, stored
             contour = _contour(plant, None, None, shift)
             minors = np.concatenate([m for m, _, _ in _principal_minors(plant, None, None, shift, Tf)], axis=1)
@@ -1417,7 +1418,8 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
                     gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
                     gsum.append(np.sum(gmax, axis=2))
             gsum = np.ascontiguousarray(np.concatenate(gsum).T)
-            _store_tables(plant, shift, pieces, minors, gsum)
+            if time.perf_counter() - t_build >= STORE_SECONDS:
+                _store_tables(plant, shift, pieces, minors, gsum)
         else:
             minors, gsum = stored
         out = _assemble_stack(pieces, minors, gsum, float(Tf))
@@ -1454,6 +1456,48 @@ def _assemble_stack(pieces, minors, gsum, Tf: float) -> tuple:
     blocks = (gsum, np.concatenate(smin), np.concatenate(q), np.concatenate(size), np.concatenate(interior))
     return (np.concatenate([t0 for _, _, t0 in pieces]), s, d, _reciprocal_parts(s), minors, bounds, blocks,
             [to_s for _, to_s, _ in pieces])
+
+
+#: The contour's tables are stored on disk (:mod:`toolkit.loop.table_store`) only where computing them
+#: took at least this long (the larger catalogue plants): loading a file costs a few milliseconds, and a
+#: robust study's many model plants, each with tables of its own, would fill the cache for nothing.
+STORE_SECONDS = 0.05
+
+
+def prepare(problem_or_loop, decay: float = 0.0) -> float:
+    """Build what the guard's verdicts on ``problem_or_loop`` share, before the first one asks: the
+    contour's tables (:func:`_stacked_contour`, from the disk where stored), the compiled contour
+    pass (:mod:`toolkit.loop.contour_kernel`, compiled once per machine) and the real-axis screen's
+    samples; for a :class:`~toolkit.loop.robust_problem.RobustProblem`, of every model it asks.
+
+    Parameters
+    ----------
+    problem_or_loop : Problem, RobustProblem or SampledLoop
+    decay : float
+        The verdicts' decay rate (:func:`is_stable`); a rate the plant's poles refuse
+        (:func:`nyquist_decay`) prepares nothing.
+
+    Returns
+    -------
+    float
+        Seconds spent (a :class:`~toolkit.StableCost` records them as its ``setup_seconds``).
+    """
+    t0 = time.perf_counter()
+    loops = getattr(problem_or_loop, "_stability_loops", None)
+    if loops is None:
+        loops = [problem_or_loop.loop if hasattr(problem_or_loop, "loop") else problem_or_loop]
+    for loop in loops:
+        plant, Tf = loop.plant, float(loop.derivative_filter)
+        _real_axis_ends(plant, Tf)
+        if decay:
+            try:
+                _nyquist_decay_plant_check(plant, float(decay), Tf)
+            except ValueError:
+                continue
+        _stacked_contour(plant, Tf, float(decay))
+        if CONTOUR_PASS == "auto":
+            _contour_args(plant, Tf, float(decay))
+    return time.perf_counter() - t0
 
 
 def _tables_key(plant: Plant, shift: float) -> str:
@@ -1694,12 +1738,7 @@ def _contour_values(plant: Plant, g, Tf: float, shift: float) -> tuple:
     (:func:`toolkit.loop.contour_kernel.contour_pass`) or in numpy (:data:`CONTOUR_PASS`), the same bits."""
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
     if CONTOUR_PASS == "auto":
-        memo, key = _memo(plant), ("contour pass", float(Tf), shift)
-        args = memo.get(key, False)
-        if args is False:
-            from .contour_kernel import kernel, kernel_args
-            args = kernel_args(s, d, recip, minors, bounds) if kernel() is not None else None
-            memo[key] = args
+        args = _contour_args(plant, Tf, shift)
         if args is not None:
             from .contour_kernel import contour_pass
             v, classified = contour_pass(args, g, len(maps), _STEP_RANGE)
@@ -1716,6 +1755,21 @@ def _contour_values(plant: Plant, g, Tf: float, shift: float) -> tuple:
             return v, telescoped, turns, True
     v = _det_from_minors(minors, _controller_rows(g, s, d, recip))
     return (v, *_classified(v, bounds))
+
+
+def _contour_args(plant: Plant, Tf: float, shift: float):
+    """The compiled pass's arguments for the stacked contour (cached per plant), None without the library."""
+    memo, key = _memo(plant), ("contour pass", float(Tf), shift)
+    args = memo.get(key, False)
+    if args is False:
+        from .contour_kernel import kernel, kernel_args
+        if kernel() is None:
+            args = None
+        else:
+            _, s, d, recip, minors, bounds, _, _ = _stacked_contour(plant, Tf, shift)
+            args = kernel_args(s, d, recip, minors, bounds)
+        memo[key] = args
+    return args
 
 
 def _classified(v, bounds) -> tuple:

@@ -52,7 +52,7 @@ import time
 
 import numpy as np
 
-from ..loop.stability import VerdictLog, is_stable, verdict_log
+from ..loop.stability import VerdictLog, is_stable, prepare, verdict_log
 
 __all__ = ["StableCost", "UNSTABLE_COST", "STABILITY_MODES", "guarded_cost"]
 
@@ -102,6 +102,9 @@ class StableCost:
         Wall time spent in ``problem.cost_batch`` and the points it evaluated.
     verdicts : toolkit.loop.stability.VerdictLog
         The verdicts by the step that decided them, with their seconds.
+    setup_seconds : float
+        Seconds of :func:`toolkit.loop.stability.prepare` at construction: the tables and library the
+        verdicts share, which the first verdict would otherwise build.
 
     Notes
     -----
@@ -122,6 +125,8 @@ class StableCost:
         self.cost_seconds = 0.0
         self.evaluations = 0
         self.verdicts = VerdictLog()
+        # the verdicts' shared tables and library, built here rather than by the run's first verdict
+        self.setup_seconds = prepare(problem, self.decay)
         lo, hi = (np.asarray(b, dtype=float) for b in problem.bounds)
         self._centre, self._half = 0.5 * (lo + hi), 0.5 * (hi - lo)
 
@@ -174,9 +179,10 @@ class StableCost:
 
     def timings(self) -> dict:
         """Where the guarded cost's time went: ``{"cost": {"seconds", "evaluations"}, "guard": ...}``,
-        ``guard`` the :meth:`VerdictLog.stats <toolkit.loop.stability.VerdictLog.stats>` of its verdicts."""
+        ``guard`` the :meth:`VerdictLog.stats <toolkit.loop.stability.VerdictLog.stats>` of its verdicts
+        and ``setup_seconds``, the tables built before the run (:func:`toolkit.loop.stability.prepare`)."""
         return {"cost": {"seconds": float(self.cost_seconds), "evaluations": int(self.evaluations)},
-                "guard": self.verdicts.stats()}
+                "guard": {**self.verdicts.stats(), "setup_seconds": float(self.setup_seconds)}}
 
 
 def guarded_cost(problem, mode: str, workers: int | None = None) -> StableCost | None:
