@@ -79,6 +79,15 @@ def _memo(plant) -> dict:
     return hit[1]
 
 
+def _keep(cache: dict, key, value, limit: int):
+    """Put ``value`` in one of this module's caches, emptied first when it holds more than ``limit``
+    entries (the verdicts ask for the values of a few plants at a time); returns ``value``."""
+    if len(cache) > limit:
+        cache.clear()
+    cache[key] = value
+    return value
+
+
 # ====================================================================== sampled loop
 def _loop_of(problem_or_loop) -> SampledLoop:
     """The one-step (``block=1``) copy of a Problem's or a SampledLoop's loop."""
@@ -123,9 +132,7 @@ def _jacobian_function(loop: SampledLoop) -> ca.Function:
         g = ca.SX.sym("gains", F.size1_in(1))
         zn = F(z, g, ca.DM.zeros(loop.n), ca.DM([0, 0, 0, 0, 1]))
         f = ca.Function("one_step_jac", [g], [ca.jacobian(zn, z)])
-        if len(_ONE_STEP_CACHE) > 32:
-            _ONE_STEP_CACHE.clear()
-        _ONE_STEP_CACHE[key] = f
+        _keep(_ONE_STEP_CACHE, key, f, 32)
     return f
 
 
@@ -322,9 +329,7 @@ def _element_groups(plant: Plant) -> list:
                 np.array([el.delay for _, _, el in g], dtype=float)[:, None],
                 np.array([el.num for _, _, el in g], dtype=float), np.array([el.den for _, _, el in g], dtype=float))
                for g in groups.values()]
-        if len(_ELEMENT_GROUPS_CACHE) > 64:
-            _ELEMENT_GROUPS_CACHE.clear()
-        _ELEMENT_GROUPS_CACHE[plant] = out
+        _keep(_ELEMENT_GROUPS_CACHE, plant, out, 64)
     return out
 
 
@@ -483,9 +488,7 @@ def _high_frequency_structure(plant: Plant) -> tuple:
         n = plant.shape[0]
         out = tuple(tuple((j, len(el.den) - len(el.num), el.gain, el.num[0], el.den[0], el.delay)
                           for j in range(n) for el in (plant[i, j],) if not el.is_zero) for i in range(n))
-        if len(_HF_CACHE) > 64:
-            _HF_CACHE.clear()
-        _HF_CACHE[plant] = out
+        _keep(_HF_CACHE, plant, out, 64)
     memo["hf"] = out
     return out
 
@@ -556,9 +559,7 @@ def _neutral_exponents(A, Th):
         else:
             P = np.rint(np.where(nz, Th / h0, 0)).astype(int)
             hit = (h0, P, int(sum(P[i][nz[i]].max() if nz[i].any() else 0 for i in range(n))))
-        if len(_EXPONENTS_CACHE) > 256:
-            _EXPONENTS_CACHE.clear()
-        _EXPONENTS_CACHE[key] = hit
+        _keep(_EXPONENTS_CACHE, key, hit, 256)
     return hit
 
 
@@ -577,9 +578,7 @@ def _neutral_coefficients(A, P, deg):
         # z_k ** P_ij on the N-th roots of unity: gain-independent (the exponents are), cached
         z = np.exp(2j * math.pi * np.arange(N) / N)
         zP = z[:, None, None] ** P[None]
-        if len(_POWERS_CACHE) > 64:
-            _POWERS_CACHE.clear()
-        _POWERS_CACHE[key] = zP
+        _keep(_POWERS_CACHE, key, zP, 64)
     M = np.where(nz[None], A[None] * zP, 0.0)
     vals = np.linalg.det(np.eye(n) + M)
     c = np.fft.fft(vals).real / N                   # ascending powers of z
@@ -767,9 +766,7 @@ def _real_zero_inside(c, radius: float) -> bool:
         z = float(radius) * np.cos(math.pi * (np.arange(m) + 0.5) / m)
         with np.errstate(under="ignore", over="ignore"):
             V = np.power(z[:, None], np.arange(d + 1, dtype=float)[None, :])
-        if len(_SEGMENT_CACHE) > 16:
-            _SEGMENT_CACHE.clear()
-        _SEGMENT_CACHE[key] = V
+        _keep(_SEGMENT_CACHE, key, V, 16)
     with np.errstate(over="ignore", invalid="ignore"):
         vals = V @ c
         bound = (np.abs(V) @ np.abs(c)) * (8 * (d + 2) * np.finfo(float).eps)
@@ -817,9 +814,7 @@ def _real_det_zero_inside(A, P, radius: float, degree: int) -> bool:
         with np.errstate(under="ignore", over="ignore"):
             Z = (z[:, None, None] ** P[None].astype(float),
                  float(radius) ** P.astype(float))
-        if len(_DET_SEGMENT_CACHE) > 64:
-            _DET_SEGMENT_CACHE.clear()
-        _DET_SEGMENT_CACHE[key] = Z
+        _keep(_DET_SEGMENT_CACHE, key, Z, 64)
     powers, rP = Z
     absA = np.abs(A)
     with np.errstate(over="ignore", invalid="ignore", under="ignore"):
@@ -941,9 +936,7 @@ def neutral_verdict(plant: Plant, gains, derivative_filter: float = 0.0, decay: 
     if hit is None:
         stable, how, _ = _neutral_verdict(plant, A, Th, improper, max_degree, float(decay))
         hit = (bool(stable), how)
-        if len(_NEUTRAL_CACHE) > 4096:
-            _NEUTRAL_CACHE.clear()
-        _NEUTRAL_CACHE[key] = hit
+        _keep(_NEUTRAL_CACHE, key, hit, 4096)
     return hit
 
 
@@ -1202,9 +1195,7 @@ def _contour(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
         return out
     pieces = _contour_pieces(plant, w_min, w_max, shift)
     out = [(name, to_s, t0, plant_response(plant, to_s(t0))) for name, to_s, t0 in pieces]
-    if len(_CONTOUR_CACHE) > 16:
-        _CONTOUR_CACHE.clear()
-    _CONTOUR_CACHE[key] = out
+    _keep(_CONTOUR_CACHE, key, out, 16)
     return out
 
 
@@ -1365,9 +1356,7 @@ def _principal_minors(plant: Plant, w_min, w_max, shift: float, Tf: float = 0.0)
             # sample has a real part of -0 (the contour's never do): d = None then skips it.
             plain = Tf == 0.0 and not np.any((sv.real == 0.0) & np.signbit(sv.real))
             out.append((m, sv, None if plain else float(Tf) * sv + 1.0))
-        if len(_MINORS_CACHE) > 16:
-            _MINORS_CACHE.clear()
-        _MINORS_CACHE[key] = out
+        _keep(_MINORS_CACHE, key, out, 16)
     return out
 
 
@@ -1423,9 +1412,7 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
         else:
             minors, gsum = stored
         out = _assemble_stack(pieces, minors, gsum, float(Tf))
-        if len(_STACK_CACHE) > 16:
-            _STACK_CACHE.clear()
-        _STACK_CACHE[key] = out
+        _keep(_STACK_CACHE, key, out, 16)
     memo[mkey] = out
     return out
 
@@ -1688,9 +1675,7 @@ def _piece_ends(bounds) -> np.ndarray:
     out = _ENDS_CACHE.get(key)
     if out is None:
         out = np.concatenate([bounds[:-1], bounds[1:] - 1])
-        if len(_ENDS_CACHE) > 64:
-            _ENDS_CACHE.clear()
-        _ENDS_CACHE[key] = out
+        _keep(_ENDS_CACHE, key, out, 64)
     return out
 
 
@@ -1876,9 +1861,7 @@ def _real_axis_samples(plant: Plant, derivative_filter: float) -> tuple:
         # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
         hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
                1.0 / (float(derivative_filter) * sig + 1.0))
-        if len(_REAL_AXIS_CACHE) > 16:
-            _REAL_AXIS_CACHE.clear()
-        _REAL_AXIS_CACHE[key] = hit
+        _keep(_REAL_AXIS_CACHE, key, hit, 16)
     memo[mkey] = hit
     return hit
 
