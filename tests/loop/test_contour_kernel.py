@@ -76,8 +76,7 @@ def test_compiled_pass_leaves_an_uncertain_range_to_numpy():
         pytest.skip("the library does not reproduce numpy's complex arithmetic on this machine")
     plant = load_plant("WB")
     g = np.tile([1e60, 1e58, 1e61], 2)
-    args = stability._memo(plant).get(("contour pass", 0.0, 0.0)) or contour_kernel.kernel_args(
-        *(stability._stacked_contour(plant, 0.0, 0.0)[i] for i in (1, 2, 3, 4, 5)))
+    args = stability._contour_args(plant, 0.0, 0.0)
     v, classified = contour_kernel.contour_pass(args, g, 4, stability._STEP_RANGE)
     assert classified is None
     (va, *ra), wa = (got := _both(plant, g, 0.0, 0.0))[0]
@@ -112,13 +111,14 @@ def test_without_the_library_the_verdict_runs_in_numpy(monkeypatch):
     g = np.array([0.8, 0.05, 0.3, -0.2, -0.01, -0.1])
     want = stability._winding(plant, g, 0.0)
     monkeypatch.setitem(contour_kernel._STATE, "fn", None)
-    stability._memo(plant).pop(("contour pass", 0.0, 0.0), None)
+    entry = stability._stack_entry(plant, 0.0, 0.0)
+    saved, entry[2] = entry[2], False
     try:
         assert contour_kernel.contour_pass((0,) * 7, g, 4, stability._STEP_RANGE) is None
         assert repr(stability._winding(plant, g, 0.0)) == repr(want)
-        assert stability._memo(plant)[("contour pass", 0.0, 0.0)] is None
+        assert entry[2] is None
     finally:
-        stability._memo(plant).pop(("contour pass", 0.0, 0.0), None)
+        entry[2] = saved
 
 
 def test_more_loops_than_the_pass_serves_stay_in_numpy():

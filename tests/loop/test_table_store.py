@@ -126,3 +126,38 @@ def test_tables_computed_faster_than_the_threshold_stay_in_memory(cache, monkeyp
     monkeypatch.setattr(stability, "STORE_SECONDS", 1e9)
     _fresh_stack(load_plant("WB"), 0.0, 0.0)
     assert not (cache / "tables").exists()
+
+
+def test_a_robust_sets_models_keep_their_tables_in_memory(monkeypatch):
+    """More model plants than the old per-count caches held (33 in the robust study): asking each in
+    turn, again and again, builds each one's stacked contour once."""
+    import toolkit
+    ms = toolkit.ModelSet.box("WB", 0.05, sample="lhs", n=20, seed=0)
+    plants = [load_plant("WB"), *ms.plants]
+    assert len({id(p) for p in plants}) > 17
+    stability._STACK_CACHE.clear()
+    built = []
+    real = stability._assemble_stack
+    monkeypatch.setattr(stability, "_assemble_stack", lambda *a: built.append(1) or real(*a))
+    for _ in range(3):
+        for p in plants:
+            stability._stacked_contour(p, 0.0, 0.0)
+    assert len(built) == len(plants)
+
+
+def test_the_stack_cache_drops_the_least_recently_used_beyond_its_bytes(monkeypatch):
+    """STACK_CACHE_BYTES bounds the memory: beyond it the oldest stacked contours go first."""
+    plants = [load_plant(k) for k in ("WB", "VL", "WW")]
+    stability._STACK_CACHE.clear()
+    sizes = []
+    for p in plants:
+        sizes.append(stability._stack_entry(p, 0.0, 0.0)[1])
+    assert len(stability._STACK_CACHE) == 3
+    monkeypatch.setattr(stability, "STACK_CACHE_BYTES", sizes[1] + sizes[2])
+    stability._stacked_contour(plants[1], 0.0, 0.0)             # VL now the most recent
+    stability._stacked_contour(load_plant("OR"), 0.0, 0.0)
+    kept = {k[0] for k in stability._STACK_CACHE}
+    tokens = [stability._memo(p)["token"] for p in plants]
+    assert tokens[0] not in kept and tokens[1] in kept
+    assert sum(e[1] for e in stability._STACK_CACHE.values()) <= stability.STACK_CACHE_BYTES
+    stability._STACK_CACHE.clear()

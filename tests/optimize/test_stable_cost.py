@@ -150,7 +150,7 @@ def test_prepare_covers_every_model_and_a_refused_rate():
     stability._BY_ID.clear()
     stability.prepare(rp)
     for loop in rp._stability_loops:
-        assert ("stack", 0.0, 0.0) in stability._memo(loop.plant)
+        assert (stability._memo(loop.plant)["token"], 0.0, 0.0) in stability._STACK_CACHE
     loop = toolkit.Problem("WB").loop
     stability.prepare(loop, decay=1e6)
-    assert ("stack", 0.0, 1e6) not in stability._memo(loop.plant)
+    assert (stability._memo(loop.plant)["token"], 0.0, 1e6) not in stability._STACK_CACHE

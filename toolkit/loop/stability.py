@@ -35,7 +35,9 @@ import contextlib
 import contextvars
 import itertools
 import math
+import threading
 import time
+from collections import OrderedDict
 from fractions import Fraction
 from functools import reduce
 
@@ -61,6 +63,9 @@ DENSE_LIMIT = 4000
 STABILITY_TOL = 1e-10
 
 
+#: Plants whose gain-independent values are kept (:func:`_memo`, and the caches keyed on plants): more
+#: than the models a robust problem asks in turn (the robust study's 33).
+MEMO_PLANTS = 256
 _BY_ID: dict = {}
 _TOKENS = itertools.count()
 
@@ -72,7 +77,7 @@ def _memo(plant) -> dict:
     unique to the object for the life of the process (it stands for the plant in cache keys)."""
     hit = _BY_ID.get(id(plant))
     if hit is None or hit[0] is not plant:
-        if len(_BY_ID) > 16:                      # as many plants as the contour caches keep
+        if len(_BY_ID) > MEMO_PLANTS:
             _BY_ID.clear()
         hit = (plant, {"token": next(_TOKENS)})
         _BY_ID[id(plant)] = hit
@@ -329,7 +334,7 @@ def _element_groups(plant: Plant) -> list:
                 np.array([el.delay for _, _, el in g], dtype=float)[:, None],
                 np.array([el.num for _, _, el in g], dtype=float), np.array([el.den for _, _, el in g], dtype=float))
                for g in groups.values()]
-        _keep(_ELEMENT_GROUPS_CACHE, plant, out, 64)
+        _keep(_ELEMENT_GROUPS_CACHE, plant, out, MEMO_PLANTS)
     return out
 
 
@@ -488,7 +493,7 @@ def _high_frequency_structure(plant: Plant) -> tuple:
         n = plant.shape[0]
         out = tuple(tuple((j, len(el.den) - len(el.num), el.gain, el.num[0], el.den[0], el.delay)
                           for j in range(n) for el in (plant[i, j],) if not el.is_zero) for i in range(n))
-        _keep(_HF_CACHE, plant, out, 64)
+        _keep(_HF_CACHE, plant, out, MEMO_PLANTS)
     memo["hf"] = out
     return out
 
@@ -1367,7 +1372,13 @@ CONTOUR_BLOCK = 32
 _SKIP_BOUND = 0.38
 
 
-_STACK_CACHE: dict = {}
+#: Bytes of stacked contours (:func:`_stacked_contour`) kept in memory, least recently used dropped first:
+#: a robust problem asks for the verdicts of tens of model plants in turn (33 in the robust study), each
+#: with tables of its own (about 1 MB on the paper's plants, 25 MB on TY).
+STACK_CACHE_BYTES = 256 * 2 ** 20
+#: ``(plant token, Tf, shift) -> [stack, bytes, contour-pass arguments or False before they are asked]``.
+_STACK_CACHE: OrderedDict = OrderedDict()
+_STACK_LOCK = threading.Lock()
 
 
 def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
@@ -1385,36 +1396,51 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
     ``|s / (Tf s + 1)|`` there, ``size[b]`` its sample count and ``interior`` whether a sample is
     neither the first nor the last of its block (a skipped block keeps those two).
     """
-    memo, mkey = _memo(plant), ("stack", float(Tf), shift)
-    out = memo.get(mkey)
-    if out is not None:
-        return out
-    key = (plant, float(Tf), shift)
-    out = _STACK_CACHE.get(key)
-    if out is None:
-        pieces = _contour_pieces(plant, None, None, shift)
-        stored = _stored_tables(plant, shift, pieces)
-        if stored is None:
-            t_build = time.perf_counter()
-            # the plant's response and its principal minors on the contour: the costly part, stored
-            contour = _contour(plant, None, None, shift)
-            minors = np.concatenate([m for m, _, _ in _principal_minors(plant, None, None, shift, Tf)], axis=1)
-            gsum = []
-            for _, _, t0, G0 in contour:
-                start = np.arange(0, t0.size, CONTOUR_BLOCK)
-                with np.errstate(invalid="ignore", over="ignore"):
-                    absG = np.abs(G0)
-                    gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
-                    gsum.append(np.sum(gmax, axis=2))
-            gsum = np.ascontiguousarray(np.concatenate(gsum).T)
-            if time.perf_counter() - t_build >= STORE_SECONDS:
-                _store_tables(plant, shift, pieces, minors, gsum)
-        else:
-            minors, gsum = stored
-        out = _assemble_stack(pieces, minors, gsum, float(Tf))
-        _keep(_STACK_CACHE, key, out, 16)
-    memo[mkey] = out
-    return out
+    return _stack_entry(plant, Tf, shift)[0]
+
+
+def _stack_entry(plant: Plant, Tf: float, shift: float) -> list:
+    """The entry of :data:`_STACK_CACHE` for the stacked contour of ``plant`` (built on a miss)."""
+    key = (_memo(plant)["token"], float(Tf), shift)
+    with _STACK_LOCK:
+        entry = _STACK_CACHE.get(key)
+        if entry is not None:
+            _STACK_CACHE.move_to_end(key)
+            return entry
+    out = _build_stack(plant, float(Tf), shift)
+    nbytes = sum(x.nbytes for x in (*out[:2], *out[3][:5], out[4], out[5], *out[6]))
+    nbytes += 0 if out[2] is None else out[2].nbytes
+    entry = [out, nbytes, False]
+    with _STACK_LOCK:
+        _STACK_CACHE[key] = entry
+        total = sum(e[1] for e in _STACK_CACHE.values())
+        while total > STACK_CACHE_BYTES and len(_STACK_CACHE) > 1:
+            total -= _STACK_CACHE.popitem(last=False)[1][1]
+    return entry
+
+
+def _build_stack(plant: Plant, Tf: float, shift: float) -> tuple:
+    """:func:`_stacked_contour` built: its tables from the disk where stored, else computed."""
+    pieces = _contour_pieces(plant, None, None, shift)
+    stored = _stored_tables(plant, shift, pieces)
+    if stored is None:
+        t_build = time.perf_counter()
+        # the plant's response and its principal minors on the contour: the costly part, stored
+        contour = _contour(plant, None, None, shift)
+        minors = np.concatenate([m for m, _, _ in _principal_minors(plant, None, None, shift, Tf)], axis=1)
+        gsum = []
+        for _, _, t0, G0 in contour:
+            start = np.arange(0, t0.size, CONTOUR_BLOCK)
+            with np.errstate(invalid="ignore", over="ignore"):
+                absG = np.abs(G0)
+                gmax = np.maximum.reduceat(np.where(np.isfinite(absG), absG, np.inf), start, axis=0)
+                gsum.append(np.sum(gmax, axis=2))
+        gsum = np.ascontiguousarray(np.concatenate(gsum).T)
+        if time.perf_counter() - t_build >= STORE_SECONDS:
+            _store_tables(plant, shift, pieces, minors, gsum)
+    else:
+        minors, gsum = stored
+    return _assemble_stack(pieces, minors, gsum, float(Tf))
 
 
 def _assemble_stack(pieces, minors, gsum, Tf: float) -> tuple:
@@ -1743,18 +1769,13 @@ def _contour_values(plant: Plant, g, Tf: float, shift: float) -> tuple:
 
 
 def _contour_args(plant: Plant, Tf: float, shift: float):
-    """The compiled pass's arguments for the stacked contour (cached per plant), None without the library."""
-    memo, key = _memo(plant), ("contour pass", float(Tf), shift)
-    args = memo.get(key, False)
-    if args is False:
+    """The compiled pass's arguments for the stacked contour (kept with it), None without the library."""
+    entry = _stack_entry(plant, Tf, shift)
+    if entry[2] is False:
         from .contour_kernel import kernel, kernel_args
-        if kernel() is None:
-            args = None
-        else:
-            _, s, d, recip, minors, bounds, _, _ = _stacked_contour(plant, Tf, shift)
-            args = kernel_args(s, d, recip, minors, bounds)
-        memo[key] = args
-    return args
+        _, s, d, recip, minors, bounds, _, _ = entry[0]
+        entry[2] = kernel_args(s, d, recip, minors, bounds) if kernel() is not None else None
+    return entry[2]
 
 
 def _classified(v, bounds) -> tuple:
@@ -1861,7 +1882,7 @@ def _real_axis_samples(plant: Plant, derivative_filter: float) -> tuple:
         # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
         hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
                1.0 / (float(derivative_filter) * sig + 1.0))
-        _keep(_REAL_AXIS_CACHE, key, hit, 16)
+        _keep(_REAL_AXIS_CACHE, key, hit, MEMO_PLANTS)
     memo[mkey] = hit
     return hit
 
