@@ -1183,7 +1183,7 @@ def _nyquist_decay_plant_check(plant: Plant, decay: float, Tf: float) -> None:
 _CONTOUR_CACHE: dict = {}
 
 
-def _contour(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
+def _contour(plant: Plant, w_min, w_max, shift: float = 0.0, keep: bool = True) -> list:
     """The pieces of the Nyquist contour (see :func:`nyquist_stable`), with ``G`` on them.
 
     Each piece is ``(name, t -> s, t0, G(s(t0)))``: the positive imaginary
@@ -1192,7 +1192,8 @@ def _contour(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
     ``shift > 0`` (:func:`nyquist_decay`) the line ``-shift + j w``, the top
     edge from ``-shift`` and the right edge. The plant's
     response there does not depend on the gains, so it is computed once per
-    plant and grid (cached) and only ``C(s)`` is evaluated per verdict.
+    plant and grid (cached; ``keep=False`` computes it without keeping it, for a caller that keeps
+    what it derives) and only ``C(s)`` is evaluated per verdict.
     """
     key = (plant, w_min, w_max, shift)
     out = _CONTOUR_CACHE.get(key)
@@ -1200,7 +1201,8 @@ def _contour(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
         return out
     pieces = _contour_pieces(plant, w_min, w_max, shift)
     out = [(name, to_s, t0, plant_response(plant, to_s(t0))) for name, to_s, t0 in pieces]
-    _keep(_CONTOUR_CACHE, key, out, 16)
+    if keep:
+        _keep(_CONTOUR_CACHE, key, out, 16)
     return out
 
 
@@ -1335,17 +1337,18 @@ def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
 _MINORS_CACHE: dict = {}
 
 
-def _principal_minors(plant: Plant, w_min, w_max, shift: float, Tf: float = 0.0) -> list:
+def _principal_minors(plant: Plant, w_min, w_max, shift: float, Tf: float = 0.0, contour=None) -> list:
     """Per contour piece (:func:`_contour`): ``(minors, s, d)`` with ``minors[k - 1] = det(G_SS)``
     for every nonempty subset ``S`` of the loops (bit ``i`` of ``k`` set: loop ``i`` in ``S``),
     shape ``(2**n - 1, len(t0))``, the piece's ``s`` and ``d = Tf s + 1``; gain-independent,
-    cached with the contour. One contiguous row per minor: the verdict's sums run along rows."""
+    cached with the contour. One contiguous row per minor: the verdict's sums run along rows. Given
+    ``contour`` (:func:`_contour` of the same arguments), computed from it and not kept."""
     key = (plant, w_min, w_max, shift, float(Tf))
-    out = _MINORS_CACHE.get(key)
+    out = None if contour is not None else _MINORS_CACHE.get(key)
     if out is None:
         n = plant.shape[0]
         out = []
-        for _, to_s, t0, G0 in _contour(plant, w_min, w_max, shift):
+        for _, to_s, t0, G0 in (contour if contour is not None else _contour(plant, w_min, w_max, shift)):
             m = np.empty((2 ** n - 1, t0.size), dtype=complex)
             for mask in range(1, 2 ** n):
                 idx = np.array([i for i in range(n) if mask >> i & 1])
@@ -1361,7 +1364,8 @@ def _principal_minors(plant: Plant, w_min, w_max, shift: float, Tf: float = 0.0)
             # sample has a real part of -0 (the contour's never do): d = None then skips it.
             plain = Tf == 0.0 and not np.any((sv.real == 0.0) & np.signbit(sv.real))
             out.append((m, sv, None if plain else float(Tf) * sv + 1.0))
-        _keep(_MINORS_CACHE, key, out, 16)
+        if contour is None:
+            _keep(_MINORS_CACHE, key, out, 16)
     return out
 
 
@@ -1425,9 +1429,11 @@ def _build_stack(plant: Plant, Tf: float, shift: float) -> tuple:
     stored = _stored_tables(plant, shift, pieces)
     if stored is None:
         t_build = time.perf_counter()
-        # the plant's response and its principal minors on the contour: the costly part, stored
-        contour = _contour(plant, None, None, shift)
-        minors = np.concatenate([m for m, _, _ in _principal_minors(plant, None, None, shift, Tf)], axis=1)
+        # the plant's response and its principal minors on the contour: the costly part, stored; not
+        # kept beside the stack (a robust set's many plants would keep twice their memory)
+        contour = _contour(plant, None, None, shift, keep=False)
+        minors = np.concatenate([m for m, _, _ in _principal_minors(plant, None, None, shift, Tf, contour)],
+                                axis=1)
         gsum = []
         for _, _, t0, G0 in contour:
             start = np.arange(0, t0.size, CONTOUR_BLOCK)
