@@ -95,6 +95,21 @@ def test_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains):
     assert a.fun == b.fun and np.array_equal(a.x, b.x) and (a.nit, a.status) == (b.nit, b.status)
 
 
+@pytest.mark.parametrize("aggregate", ["max", "mean"])
+def test_robust_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains, aggregate):
+    """A RobustProblem's polish (the epigraph NLP of every model's J, or their mean) on the External of
+    its set's parametric block and on the VM (backend='vm'): the same Ipopt run, bit for bit."""
+    monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
+    g = np.asarray(paper_gains["WB"]["ca"], dtype=float)
+    models = toolkit.ModelSet.box("WB", 0.2, sample="lhs", n=3, seed=0)
+    fast = toolkit.RobustProblem(models, aggregate=aggregate, horizon=20.0)
+    vm = toolkit.RobustProblem(models, aggregate=aggregate, horizon=20.0, backend="vm")
+    assert ipopt_polish._external_block(fast) is not None and ipopt_polish._external_block(vm) is None
+    a, b = (toolkit.polish(p, g, max_iter=8) for p in (fast, vm))
+    assert a.fun == b.fun and np.array_equal(a.x, b.x) and (a.nit, a.status) == (b.nit, b.status)
+    assert a.nit > 1
+
+
 def test_no_compiler_polishes_on_the_vm(tmp_path, monkeypatch, paper_gains):
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
     p = toolkit.Problem("WB", horizon=20.0)

@@ -452,7 +452,7 @@ class ParametricLoop:
         return ca.Function("pgroup", [s0, h0, P, g, r, w], [s, hist], ["s", "hist", "P", "gains", "r", "w"],
                            ["s_next", "hist_next"])
 
-    def _chain(self, g, P, r, store: str = "buffer"):
+    def _chain(self, g, P, r, store: str = "buffer", block: ca.Function | None = None):
         """The final block state, on one of three stores of the past inputs; the same reads, the same J bit for bit.
 
         * ``"buffer"`` (the cost): one buffer of every input, written in place block
@@ -465,10 +465,13 @@ class ParametricLoop:
           blocks it emits one C function that gcc takes minutes over; the groups
           keep each generated function short, for one extra forward pass of a
           group inside its adjoint.
+
+        ``block`` replaces :meth:`block_function` (a function of its signature and values: the
+        polish's compiled External, :class:`toolkit.loop.external.BlockLibrary`).
         """
         if store not in ("buffer", "window", "groups"):
             raise ValueError(f"store must be 'buffer', 'window' or 'groups', got {store!r}")
-        block = self.block_function()
+        block = self.block_function() if block is None else block
         frame = self._frame
         s = frame.initial_state(r)
         L, W, nb = self.L, self.window, self.n_blocks
@@ -495,17 +498,19 @@ class ParametricLoop:
             s, hist = self._window_step(block, s, hist, idx, P, g, r, ca.DM(Wt[:, b]))
         return s
 
-    def cost_function(self, name: str = "pcost", store: str = "buffer") -> ca.Function:
+    def cost_function(self, name: str = "pcost", store: str = "buffer", block: ca.Function | None = None
+                      ) -> ca.Function:
         """MX function ``(gains[3n], P[p], r[n], wJ[2]) -> (J, itse[n], isco[n])`` for one model's ``P``.
 
-        ``store`` chooses how the past inputs are kept (see :meth:`_chain`; the same numbers).
+        ``store`` chooses how the past inputs are kept (see :meth:`_chain`; the same numbers);
+        ``block``, another function of :meth:`block_function`'s signature and values in its place.
         """
         n = self.n
         g = ca.MX.sym("gains", 3 * n)
         P = ca.MX.sym("P", self.n_params)
         r = ca.MX.sym("r", n)
         wJ = ca.MX.sym("wJ", 2)
-        sN = self._chain(g, P, r, store)
+        sN = self._chain(g, P, r, store, block)
         lay = self._frame.state_layout
         itse, isco = sN[lay["itse"]], sN[lay["isco"]]
         J = wJ[0] * ca.sum1(itse) + wJ[1] * ca.sum1(isco)

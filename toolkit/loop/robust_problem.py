@@ -310,20 +310,27 @@ class RobustProblem:
             return float(J[k]), dJ[k]
         return float(J.mean()), dJ.mean(axis=0)
 
-    def model_cost_function(self) -> ca.Function:
+    def model_cost_function(self, block: ca.Function | None = None) -> ca.Function:
         """CasADi function ``gains (3n) -> J (K)`` of every model, differentiable (for the Ipopt polish).
 
         Built from the set's parametric MX graph mapped over the models' parameters (or, for a set
-        evaluated model by model, from each model's MX cost graph); CasADi VM, not compiled.
+        evaluated model by model, from each model's MX cost graph), on CasADi's VM. ``block``, for the
+        parametric graph: a function of the set's block's signature and values in its place (the
+        polish's compiled External, :meth:`set_block`).
         """
         g = ca.MX.sym("gains", self.n_gains)
         r, w = ca.DM(self.setpoints), ca.DM(self.weights)
         if self._set_loop is not None:
-            F = self._set_loop.cost_function("set_cost").map(self.K)
+            F = self._set_loop.cost_function("set_cost", block=block).map(self.K)
             J = F(ca.repmat(g, 1, self.K), ca.DM(self._set_loop.params.T), r, w)[0]
             return ca.Function("model_costs", [g], [J.T], ["gains"], ["J"])
         Js = [loop.cost_function(f"model{k}_cost")(g, r, w)[0] for k, loop in enumerate(self.loops)]
         return ca.Function("model_costs", [g], [ca.vertcat(*Js)], ["gains"], ["J"])
+
+    def set_block(self) -> ca.Function | None:
+        """The SX block of the set's parametric loop (one function for every model, their parameters an
+        input), or None for a set evaluated model by model."""
+        return None if self._set_loop is None else self._set_loop.block_function()
 
     def simulate(self, gains, model: int = 0):
         """Closed-loop trajectories of model ``model`` (default the nominal), as :meth:`toolkit.Problem.simulate`."""

@@ -33,7 +33,8 @@ For a :class:`~toolkit.loop.robust_problem.RobustProblem` of the worst case,
 ``max_k J_k`` has kinks where the worst model changes, so :func:`polish`
 solves its epigraph NLP instead (:func:`minimize_epigraph`): ``min t``
 subject to ``J_k(x) <= t`` for every model, over the gains and ``t``, with
-every model's exact derivatives (:meth:`RobustProblem.model_cost_function`).
+every model's exact derivatives (:meth:`RobustProblem.model_cost_function`; the
+set's parametric block, one for every model, on the same compiled External).
 ``t`` is in units of the start's worst J, as J is for one model. At a KKT
 point the constraints' multipliers are nonnegative and sum to 1: the
 weights of the binding models' gradients. For the mean, the mean of the
@@ -471,29 +472,37 @@ _EXTERNAL = True
 
 def _external_block(problem) -> ca.Function | None:
     """The compiled External of ``problem``'s block (:mod:`toolkit.loop.external`: the SX block's values
-    and derivatives, bit for bit), or None: not a Problem's loop, ``backend="vm"``, or no C compiler."""
-    from ..loop.graph import SampledLoop
-    if (not _EXTERNAL or not isinstance(problem.loop, SampledLoop)
-            or getattr(problem, "backend", "auto") == "vm"):
+    and derivatives, bit for bit), or None: ``backend="vm"``, no C compiler, or no single block (a
+    RobustProblem whose models are evaluated one by one). A RobustProblem's is its set's parametric block."""
+    if not _EXTERNAL or getattr(problem, "backend", "auto") == "vm":
+        return None
+    if _robust(problem):
+        if getattr(problem.nominal, "backend", "auto") == "vm":
+            return None
+        block = problem.set_block()
+    else:
+        from ..loop.graph import SampledLoop
+        block = problem.loop._block if isinstance(problem.loop, SampledLoop) else None
+    if block is None:
         return None
     from ..loop.external import BlockLibrary
     from ..loop.kernel import UnsupportedGraph
     try:
-        return BlockLibrary(problem.loop._block).function
+        return BlockLibrary(block).function
     except (UnsupportedGraph, RuntimeError):  # no compiler (warned by build_library): the VM
         return None
 
 
 def _objective(problem) -> ca.Function:
     """``problem``'s closed-loop cost as ``f(gains) -> J`` (the MX graph): for a RobustProblem of the
-    worst case every model's J (the epigraph's constraints), of the mean their mean (on CasADi's VM).
+    worst case every model's J (the epigraph's constraints), of the mean their mean.
 
-    For a Problem the chain's block is :func:`_external_block`'s where there is one, else the SX block on
-    the VM: the same values and derivatives either way.
+    The chain's block (a RobustProblem's: its set's parametric block) is :func:`_external_block`'s
+    where there is one, else the SX block on the VM: the same values and derivatives either way.
     """
     g = ca.MX.sym("gains", problem.n_gains)
     if _robust(problem):
-        F = problem.model_cost_function()
+        F = problem.model_cost_function(_external_block(problem))
         if _epigraph(problem):
             return F
         return ca.Function("polish_mean_J", [g], [ca.sum1(F(g)) / problem.K], ["gains"], ["J"])
