@@ -36,19 +36,20 @@ def _gains(n, rng, count):
     return out
 
 
-def _fma_cpu() -> bool:
+def _numpy_fuses() -> bool:
+    """Does numpy run its AVX2/FMA3 kernels here (where its complex product is the fused one)?"""
     try:
-        with open("/proc/cpuinfo") as fh:
-            return any(line.startswith("flags") and " fma" in line for line in fh)
-    except OSError:
+        from numpy._core._multiarray_umath import __cpu_features__
+    except ImportError:
         return False
+    return bool(__cpu_features__.get("FMA3") and __cpu_features__.get("AVX2"))
 
 
 @needs_cc
 def test_the_library_serves_where_numpy_fuses():
-    """On a CPU with FMA (numpy's complex product is its fused kernel there) the probe passes."""
-    if not _fma_cpu():
-        pytest.skip("no FMA: numpy's complex product here is not the library's")
+    """Where numpy dispatches its FMA kernels (its complex product fused) the probe passes."""
+    if not _numpy_fuses():
+        pytest.skip("numpy runs no FMA kernels here: its complex product is not the library's")
     assert contour_kernel.kernel() is not None
 
 
