@@ -96,13 +96,11 @@ def test_probe_rejects_a_library_that_is_not_numpys(tmp_path):
     import ctypes
     lib, _ = build_library(plain, contour_kernel.CONTOUR_CFLAGS, cache=tmp_path)
     handle = ctypes.CDLL(str(lib))
-    for name in ("tk_cmul", "tk_cdiv"):
-        getattr(handle, name).argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 3
+    contour_kernel._declare(handle)
     assert contour_kernel._probe(handle) is False
     good, _ = build_library(contour_kernel.SOURCE, contour_kernel.CONTOUR_CFLAGS, cache=tmp_path)
     handle = ctypes.CDLL(str(good))
-    for name in ("tk_cmul", "tk_cdiv"):
-        getattr(handle, name).argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 3
+    contour_kernel._declare(handle)
     assert contour_kernel._probe(handle) is True
 
 

@@ -13,7 +13,7 @@ The bits of ``F`` are numpy's: the same IEEE operations in the same order, with 
 product as numpy computes it on this machine (its SIMD kernel fuses each part's second product
 into a multiply-add, ``re = fma(a.re, b.re, -(a.im b.im))``, ``im = fma(a.re, b.im, a.im b.re)``)
 and its complex division (Smith's rule). That the library reproduces numpy here is not assumed:
-before its first use a probe of products, quotients and contour values is compared with numpy's
+before its first use a probe of its products and quotients is compared with numpy's
 bit for bit (:func:`kernel`), and on a mismatch (another numpy kernel, a CPU without FMA) the guard
 keeps its numpy pass. The classification needs no bit equality: outside the ``1e-9`` band of
 :func:`~toolkit.loop.stability._small_steps` the rounding of ``F[k+1] conj(F[k])`` cannot change
@@ -38,7 +38,7 @@ import numpy as np
 
 __all__ = ["contour_pass", "kernel", "kernel_args", "SOURCE", "CONTOUR_CFLAGS", "MAX_LOOPS"]
 
-#: Loops the compiled pass serves (its per-sample arrays hold 2**8 products); more run in numpy.
+#: Loops the compiled pass serves (its per-block arrays hold the 2**6 subset products); more run in numpy.
 MAX_LOOPS = 6
 
 #: ``-O3`` and the CPU's vector width for the loops over a block of samples, no contraction, and
@@ -204,6 +204,13 @@ def _load():
         handle = ctypes.CDLL(str(lib))
     except OSError:
         return None
+    _declare(handle)
+    _STATE["handle"] = handle
+    return handle.tk_contour if _probe(handle) else None
+
+
+def _declare(handle) -> None:
+    """The ctypes signatures of the library's entry points (``tk_cmul``, ``tk_cdiv``, ``tk_contour``)."""
     vp, cl = ctypes.c_void_p, ctypes.c_long
     for name in ("tk_cmul", "tk_cdiv"):
         getattr(handle, name).argtypes = [cl, vp, vp, vp]
@@ -212,8 +219,6 @@ def _load():
     fn.argtypes = [cl, cl, cl, vp, ctypes.c_double, vp, vp, vp, vp, vp, vp, vp, vp, cl, vp, ctypes.c_double,
                    ctypes.c_double, vp, vp, vp, vp]
     fn.restype = ctypes.c_int
-    _STATE["handle"] = handle
-    return fn if _probe(handle) else None
 
 
 def _probe(handle) -> bool:

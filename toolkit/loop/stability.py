@@ -1834,6 +1834,11 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
     up to rounding on a contour whose increments are all resolved, rounds the same.
     """
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
+    # The telescoped pieces are counted on every sample: the samples a skipped block leaves out
+    # (_needed_samples) lie in the disk |F - 1| <= sin(pi/8), so their increments are small and they
+    # cross no negative real axis, and the block's first and last samples, which are kept, are the
+    # pieces' ends: which pieces telescope and their phase changes are the same bits as on the needed
+    # samples alone, without gathering them. A refined piece gathers its needed samples.
     v, telescoped, turns, in_range = _contour_values(plant, g, Tf, shift)
     ends = np.angle(v[_piece_ends(bounds)]).reshape(2, -1)
     keep = None

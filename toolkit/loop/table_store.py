@@ -9,7 +9,7 @@ first verdict. They are stored next to the compiled libraries (``<cache>/tables/
 :func:`toolkit.loop.compile.cache_dir`) and loaded instead.
 
 The key hashes everything the tables' bits depend on: the plant's elements (their numbers as
-exact hexadecimal floats), the filter and shift of the contour, the source of the module that
+exact hexadecimal floats), the contour's shift, the source of the module that
 computes them, numpy's version, and the CPU (numpy and its LAPACK choose their kernels by CPU). A
 file is written to a private name and published by an atomic rename, so a concurrent process
 loads all of it or nothing; one that cannot be read is computed again and replaced. Where the cache
