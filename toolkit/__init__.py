@@ -31,6 +31,10 @@ from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_M
                        RefineResult, ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, refine_robust, tune)
 from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, validate_robust,
                        worst_case_cost, ziegler_nichols)
+from .analysis import (best_at, best_by_median, best_known, convergence_speed, cost_parts, disturbance_plant,
+                       distribution, evaluations_to, frequency_response, holm, input_disturbance, load_problem,
+                       load_response, mann_whitney, most_effective, pairwise_tests, plant_statistics, step_metrics,
+                       study_statistics, success_rate)
 from .study import load_results, run_study
 
 __all__ = [
@@ -47,6 +51,11 @@ __all__ = [
     # analysis
     "analyze", "Analysis", "loop_margins", "luyben_lcm", "worst_case_cost", "convergence_rows",
     "ziegler_nichols", "blt", "validate_robust",
+    # engineering metrics, frequency responses and the statistics of repeated runs
+    "cost_parts", "step_metrics", "input_disturbance", "disturbance_plant", "load_problem", "load_response",
+    "frequency_response", "distribution", "best_known", "success_rate", "holm", "mann_whitney", "pairwise_tests",
+    "best_by_median", "most_effective", "plant_statistics", "study_statistics", "best_at", "evaluations_to",
+    "convergence_speed",
     # studies
     "run_study", "load_results",
 ]

@@ -76,6 +76,12 @@ def _quantiles(a: np.ndarray, qs) -> list[float]:
 def distribution(values) -> dict:
     """Summary of one sample of final costs.
 
+    Parameters
+    ----------
+    values : iterable of float
+        The final costs ``J`` of the runs (the cost's units); None and NaN (a missing or failed
+        run) count as ``+inf``, ranked above every finite cost.
+
     Returns
     -------
     dict
@@ -83,7 +89,19 @@ def distribution(values) -> dict:
         NumPy's linear interpolation between order statistics; ``inf`` when
         the upper quartile is), ``min``, ``max``, ``mean`` (``inf`` if any
         cost is), ``std`` (sample, ``ddof = 1``; None for fewer than two runs
-        or any non-finite cost). All None for an empty sample.
+        or any non-finite cost). All None for an empty sample. Costs in the units of ``values``.
+
+    Raises
+    ------
+    ValueError
+        When a value is not a number.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> d = toolkit.distribution([3.0, 1.0, 2.0, float("inf")])
+    >>> d["median"], d["q25"], d["iqr"], d["mean"], d["std"]
+    (2.5, 1.75, inf, inf, None)
     """
     a = _array(values)
     keys = ("median", "q25", "q75", "iqr", "min", "max", "mean", "std")
@@ -104,7 +122,29 @@ def distribution(values) -> dict:
 
 
 def best_known(*samples) -> float:
-    """The lowest finite cost in any of the given iterables of costs (``inf`` if none)."""
+    """The lowest finite cost in any of the given iterables of costs.
+
+    Parameters
+    ----------
+    *samples : iterable of float
+        Costs ``J`` (None, NaN and ``inf`` are ignored).
+
+    Returns
+    -------
+    float
+        The lowest finite cost, in the units of the samples; ``inf`` if none is finite.
+
+    Raises
+    ------
+    ValueError
+        When a value is not a number.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> toolkit.best_known([3.0, None], [2.5, float("nan")])
+    2.5
+    """
     best = math.inf
     for s in samples:
         a = _array(s)
@@ -115,13 +155,38 @@ def best_known(*samples) -> float:
 
 
 def success_rate(values, best: float, tol: float = SUCCESS_TOL, valid=None) -> float | None:
-    """Fraction of ``values`` with ``J <= best + tol |best|`` (None for an empty sample or no best).
+    """Fraction of ``values`` with ``J <= best + tol |best|``.
 
-    ``best`` is the best cost known for the plant (see :func:`best_known`);
-    it should come from every result available, the polished ones included,
-    so that a success means "found the optimum", not "matched the others".
-    ``valid`` (booleans, one per value) excludes runs from success whatever
-    their cost, e.g. the runs whose controller is not closed-loop stable.
+    Parameters
+    ----------
+    values : iterable of float
+        The final costs of the runs (None and NaN count as ``+inf``: never a success).
+    best : float
+        The best cost known for the plant (see :func:`best_known`); it should come from every
+        result available, the polished ones included, so that a success means "found the
+        optimum", not "matched the others".
+    tol : float
+        Relative tolerance (a fraction of ``|best|``; default :data:`SUCCESS_TOL`, 0.1 %).
+    valid : iterable of bool, optional
+        One per value: a run with False is no success whatever its cost (e.g. a run whose
+        controller is not closed-loop stable).
+
+    Returns
+    -------
+    float or None
+        The fraction of successful runs, in ``[0, 1]``; None for an empty sample or when
+        ``best`` is None or not finite.
+
+    Raises
+    ------
+    ValueError
+        When ``valid`` has not one entry per value.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> toolkit.success_rate([1.0, 1.0005, 1.1, 1.0], best=1.0, valid=[True, True, True, False])
+    0.5
     """
     a = _array(values)
     if a.size == 0 or best is None or not math.isfinite(best):
@@ -142,7 +207,29 @@ def holm(pvalues) -> np.ndarray:
     With the ``m`` p-values sorted ascending, ``p_(1) <= ... <= p_(m)``, the
     adjusted ``p~_(k) = max_{j <= k} min(1, (m - j + 1) p_(j))`` (Holm 1979);
     rejecting every hypothesis with ``p~ < alpha`` controls the family-wise
-    error rate at ``alpha``. NaN p-values are treated as 1.
+    error rate at ``alpha``.
+
+    Parameters
+    ----------
+    pvalues : array_like of float
+        The raw p-values of one family of tests (probabilities in ``[0, 1]``); NaN is treated
+        as 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        The adjusted p-values, shape ``(m,)``, in the order of ``pvalues``.
+
+    Raises
+    ------
+    ValueError
+        When a p-value is not a number.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> toolkit.holm([0.01, 0.04, 0.03]).round(4).tolist()
+    [0.03, 0.06, 0.06]
     """
     p = np.asarray(pvalues, dtype=float).ravel()
     m = p.size
@@ -160,11 +247,34 @@ def holm(pvalues) -> np.ndarray:
 def mann_whitney(x, y) -> dict:
     """Two-sided Mann--Whitney U test of ``x`` against ``y`` (costs; lower is better).
 
-    Returns ``U`` (the statistic of ``x``), ``p``, ``method`` ("exact" or
-    "asymptotic", what ``method="auto"`` chose), ``prob_lower`` (the
-    probability that a run of ``x`` ends below one of ``y``, ties counted
-    half: ``1 - U / (n_x n_y)``) and ``lower`` (``"x"``, ``"y"`` or None:
-    the side the ranks favour). Identical samples (all ties) give ``p = 1``.
+    Exact for samples of at most 8 without ties, otherwise the normal approximation with tie
+    correction (:func:`scipy.stats.mannwhitneyu`). ``+inf`` costs rank above every finite one.
+
+    Parameters
+    ----------
+    x, y : iterable of float
+        The final costs of two algorithms' runs (None and NaN count as ``+inf``).
+
+    Returns
+    -------
+    dict
+        ``U`` (the statistic of ``x``), ``p`` (two-sided, a probability), ``method`` ("exact"
+        or "asymptotic"), ``prob_lower`` (the probability that a run of ``x`` ends below one of
+        ``y``, ties counted half: ``1 - U / (n_x n_y)``) and ``lower`` (``"x"``, ``"y"`` or
+        None: the side the ranks favour). Identical samples (all ties) give ``p = 1``; an empty
+        sample gives every entry None.
+
+    Raises
+    ------
+    ValueError
+        When a value is not a number.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> r = toolkit.mann_whitney([1.0, 1.1, 1.2, 1.3], [2.0, 2.1, 2.2, 2.3])
+    >>> r["U"], round(r["p"], 4), r["method"], r["lower"]
+    (0.0, 0.0286, 'exact', 'x')
     """
     from scipy.stats import mannwhitneyu
     a, b = _array(x), _array(y)
@@ -198,6 +308,13 @@ def pairwise_tests(samples: Mapping[str, Sequence[float]], alpha: float = ALPHA)
     ``samples`` (one plant). Pairs are in the order of ``itertools.combinations``
     over the keys.
 
+    Parameters
+    ----------
+    samples : mapping of str to sequence of float
+        ``{algorithm: final costs of its runs}`` of one plant (:func:`mann_whitney`).
+    alpha : float
+        Significance level (a probability; default :data:`ALPHA`, 0.05).
+
     Returns
     -------
     list of dict
@@ -205,7 +322,19 @@ def pairwise_tests(samples: Mapping[str, Sequence[float]], alpha: float = ALPHA)
         ``a``), ``p`` (raw, two-sided), ``p_holm``, ``method``,
         ``prob_a_lower``, ``better`` (``a``, ``b`` or None: the side the
         ranks favour, reported only when significant), ``significant``
-        (``p_holm < alpha``).
+        (``p_holm < alpha``), ``alpha`` and ``correction`` (:data:`CORRECTION`).
+
+    Raises
+    ------
+    ValueError
+        When a cost is not a number.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> rows = toolkit.pairwise_tests({"ga": [2.0, 2.1, 2.2, 2.3], "ca": [1.0, 1.1, 1.2, 1.3]})
+    >>> [(r["a"], r["b"], round(r["p_holm"], 4), r["better"]) for r in rows]
+    [('ga', 'ca', 0.0286, 'ca')]
     """
     names = list(samples)
     rows = []
@@ -237,9 +366,36 @@ def best_by_median(summaries: Mapping[str, dict], tests: Sequence[dict], among: 
     """The algorithm with the lowest median (ties: the lower mean, then the order given) and
     whether it is significantly better than every other one of ``among``.
 
-    Returns ``algorithm``, ``median``, ``significant_vs`` (``{other: bool}``),
-    ``significant_all`` (better than each other one after correction),
-    ``strictly_lowest`` (no other median equal to it).
+    Parameters
+    ----------
+    summaries : mapping of str to dict
+        ``{algorithm: distribution}`` (:func:`distribution`: at least ``median`` and ``mean``).
+    tests : sequence of dict
+        The pairwise tests of those algorithms (:func:`pairwise_tests`).
+    among : sequence of str, optional
+        The algorithms compared (default every one of ``summaries``); names not in
+        ``summaries`` are skipped.
+
+    Returns
+    -------
+    dict
+        ``algorithm`` (None if none is compared), ``median`` (its median cost),
+        ``significant_vs`` (``{other: bool}``), ``significant_all`` (better than each other
+        one after correction), ``strictly_lowest`` (no other median equal to it).
+
+    Raises
+    ------
+    KeyError
+        When a summary compared has no ``median`` or ``mean``, or a test no ``significant``
+        or ``better``.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> s = {"ga": [2.0, 2.1, 2.2, 2.3], "ca": [1.0, 1.1, 1.2, 1.3]}
+    >>> b = toolkit.best_by_median({a: toolkit.distribution(v) for a, v in s.items()}, toolkit.pairwise_tests(s))
+    >>> b["algorithm"], b["median"], b["significant_all"]
+    ('ca', 1.15, True)
     """
     names = [a for a in (among if among is not None else summaries) if a in summaries]
     if not names:
@@ -276,13 +432,40 @@ def most_effective(summaries: Mapping[str, dict], tests: Sequence[dict], candida
     ``tests`` from :func:`pairwise_tests`, whose family may include further
     algorithms) with the ranks favouring the candidate.
 
+    Parameters
+    ----------
+    summaries : mapping of str to dict
+        ``{algorithm: distribution}`` (:func:`distribution`).
+    tests : sequence of dict
+        The pairwise tests (:func:`pairwise_tests`).
+    candidate : str
+        The algorithm the claim is about (default the paper's ``"ca"``).
+    rivals : sequence of str
+        The algorithms it must beat (default the paper's ``("ga", "es")``).
+    alpha : float
+        Significance level (a probability; default :data:`ALPHA`).
+
     Returns
     -------
     dict
         ``holds``, ``candidate``, ``rivals``, ``lowest_median`` (strictly),
         ``median`` (the candidate's), ``rival_medians``, ``significant_vs``
         (``{rival: bool}``), ``p_holm`` (``{rival: float}``), ``alpha``, and
-        ``reason`` (one line).
+        ``reason`` (one line). ``holds`` is False, with the reason, when the candidate or a
+        rival has no runs.
+
+    Raises
+    ------
+    KeyError
+        When a summary has no ``median``, or a test no ``p_holm`` or ``better``.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> s = {"ga": [2.0, 2.1, 2.2, 2.3], "es": [2.5, 2.6, 2.7, 2.8], "ca": [1.0, 1.1, 1.2, 1.3]}
+    >>> v = toolkit.most_effective({a: toolkit.distribution(x) for a, x in s.items()}, toolkit.pairwise_tests(s))
+    >>> v["holds"], v["reason"]
+    (False, 'ca has the lowest median but is not significantly better than ga, es')
     """
     rivals = [r for r in rivals if r != candidate]
     if candidate not in summaries or any(r not in summaries for r in rivals):
@@ -326,10 +509,16 @@ def plant_statistics(samples: Mapping[str, Sequence[float]], best: float | None 
     Parameters
     ----------
     samples : mapping
-        ``{algorithm: final costs of its runs}``.
+        ``{algorithm: final costs of its runs}`` (the cost's units).
     best : float, optional
         Best cost known for the plant (default: the best of ``samples``;
         pass the best over every result, polished ones included).
+    alpha : float
+        Significance level of the tests (a probability; default :data:`ALPHA`).
+    tol : float
+        Relative tolerance of a success (:func:`success_rate`; default :data:`SUCCESS_TOL`).
+    candidate, rivals
+        The claim checked (:func:`most_effective`).
     stable : mapping, optional
         ``{algorithm: closed-loop stability of each run's controller}``. A
         run counts as a success only when it is stable, and the same
@@ -348,6 +537,21 @@ def plant_statistics(samples: Mapping[str, Sequence[float]], best: float | None 
         present), ``alpha``, ``tol``, ``correction``; with ``stable`` also
         ``penalized`` (``algorithms``, ``tests``, ``verdict``, ``best_median``
         of the penalized costs).
+
+    Raises
+    ------
+    KeyError
+        When ``stable`` lacks an algorithm of ``samples``.
+    ValueError
+        When a cost is not a number, or a ``stable`` list has not one entry per run.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> s = {"ga": [2.0, 2.1, 2.2, 2.3], "es": [2.5, 2.6, 2.7, 2.8], "ca": [1.0, 1.1, 1.2, 1.3]}
+    >>> st = toolkit.plant_statistics(s, best=1.0)
+    >>> st["algorithms"]["ca"]["success_rate"], st["best_median"]["algorithm"], st["verdict"]["holds"]
+    (0.25, 'ca', False)
     """
     if best is None:
         best = best_known(*samples.values())
@@ -382,9 +586,40 @@ def study_statistics(samples_by_plant: Mapping[str, Mapping[str, Sequence[float]
                      stable_by_plant: Mapping[str, Mapping[str, Sequence[bool]]] | None = None) -> dict:
     """:func:`plant_statistics` for every plant, plus the overall verdict.
 
-    ``claim_holds`` is True when the verdict holds on every plant;
-    ``holds_on`` lists the plants where it does (``penalized_holds_on``
-    likewise for the penalized costs, when ``stable_by_plant`` is given).
+    Parameters
+    ----------
+    samples_by_plant : mapping
+        ``{plant: {algorithm: final costs of its runs}}``.
+    best_by_plant : mapping, optional
+        ``{plant: best cost known}`` (default, and for a plant missing: the best of its samples).
+    alpha : float
+        Significance level (a probability; default :data:`ALPHA`).
+    tol : float
+        Relative tolerance of a success (default :data:`SUCCESS_TOL`).
+    stable_by_plant : mapping, optional
+        ``{plant: {algorithm: closed-loop stability of each run}}`` (:func:`plant_statistics`'s
+        ``stable``).
+
+    Returns
+    -------
+    dict
+        ``plants`` (``{plant: plant_statistics}``), ``holds_on`` (the plants where the verdict
+        holds), ``claim_holds`` (True when it holds on every plant), ``alpha``, ``tol``,
+        ``correction``; with ``stable_by_plant`` also ``penalized_holds_on`` and
+        ``penalized_claim_holds`` for the penalized costs.
+
+    Raises
+    ------
+    KeyError, ValueError
+        As :func:`plant_statistics`.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> s = {"ga": [2.0] * 8, "es": [2.5] * 8, "ca": [1.0 + 0.01 * k for k in range(8)]}
+    >>> out = toolkit.study_statistics({"WB": s})
+    >>> out["holds_on"], out["claim_holds"]
+    (['WB'], True)
     """
     plants = {}
     for p, s in samples_by_plant.items():
@@ -411,12 +646,25 @@ def best_at(history, budget: float) -> float:
     history : sequence of (evaluations, best J so far)
         A run's convergence history (nondecreasing evaluations).
     budget : float
-        Evaluations.
+        Cost evaluations.
 
     Returns
     -------
     float
-        ``inf`` before the first recorded point.
+        The best cost recorded at or before ``budget`` evaluations (the cost's units); ``inf``
+        before the first recorded point.
+
+    Raises
+    ------
+    ValueError
+        When ``history`` is not pairs of numbers.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> h = [(10, 5.0), (50, 3.0), (400, 2.0)]
+    >>> toolkit.best_at(h, 5), toolkit.best_at(h, 100), toolkit.best_at(h, 400)
+    (inf, 3.0, 2.0)
     """
     h = np.asarray(history, dtype=float).reshape(-1, 2)
     k = np.searchsorted(h[:, 0], float(budget), side="right") - 1
@@ -429,11 +677,25 @@ def evaluations_to(history, target: float) -> float | None:
     Parameters
     ----------
     history : sequence of (evaluations, best J so far)
+        As :func:`best_at`.
     target : float
+        The cost to reach (the cost's units).
 
     Returns
     -------
     float or None
+        The evaluations of the first recorded point at or below ``target``; None if none is.
+
+    Raises
+    ------
+    ValueError
+        As :func:`best_at`.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> [toolkit.evaluations_to([(20, 4.0), (700, 1.5)], J) for J in (4.0, 2.0, 1.0)]
+    [20.0, 700.0, None]
     """
     h = np.asarray(history, dtype=float).reshape(-1, 2)
     hit = np.nonzero(h[:, 1] <= target)[0]
@@ -447,7 +709,7 @@ def convergence_speed(histories: Sequence, best: float, tols=(1e-2, 1e-3), budge
     Parameters
     ----------
     histories : sequence of histories
-        One per run (:func:`evaluations_to`).
+        One per run: ``(evaluations, best J so far)`` pairs (:func:`evaluations_to`).
     best : float
         The best cost known for the plant (``J*``).
     tols : sequence of float
@@ -464,6 +726,19 @@ def convergence_speed(histories: Sequence, best: float, tols=(1e-2, 1e-3), budge
         and ``median`` (of the runs that reached it; None if none); ``at``: per budget, the
         ``values`` per run, how many are ``feasible`` (finite, below ``penalty``), their ``mean``
         and sample ``std`` (None unless every run is feasible; std None for one run).
+
+    Raises
+    ------
+    ValueError
+        When a history is not pairs of numbers.
+
+    Examples
+    --------
+    >>> import toolkit
+    >>> hs = [[(10, 5.0), (50, 1.005)], [(10, 4.0), (80, 1.02), (300, 1.0)]]
+    >>> c = toolkit.convergence_speed(hs, best=1.0, budgets=(100,))
+    >>> c["reach"][0.01]["evaluations"], c["at"][100]["mean"]
+    ([50.0, 300.0], 1.0125)
     """
     reach = {}
     for tol in tols:
