@@ -52,5 +52,17 @@ test: setup
 bench: setup
 	$(PY) -m toolkit bench
 
+# The documentation site (docs/, Sphinx): the `docs` extra installed once into ./.venv, then
+# docs/_build/html/index.html, every warning an error.
+.PHONY: docs
+DOCS_STAMP := $(VENV)/.installed-docs
+
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(VENV)/bin/sphinx-build -W --keep-going -b html docs docs/_build/html
+
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info docs/_build docs/api.rst
