@@ -8,6 +8,7 @@ module that defines them), stages in the order in which ``toolkit.__all__`` firs
 
 from __future__ import annotations
 
+import ast
 import inspect
 import re
 import sys
@@ -17,25 +18,30 @@ PAGE = "api.rst"
 _TITLE = "API reference"
 
 
-def _defining_module(name: str, obj) -> str:
-    """The module that defines ``obj`` (exported as ``toolkit.<name>``).
+def _defining_module(name: str, obj) -> tuple[str, str]:
+    """The module that defines ``obj`` (exported as ``toolkit.<name>``) and its name there.
 
-    Classes and functions carry it in ``__module__``. Constants do not: the defining module is the
-    imported ``toolkit`` module whose source assigns ``name`` at top level and holds the same object.
+    Classes and functions carry the module in ``__module__``. Constants do not: the defining module is
+    the imported ``toolkit`` module whose source assigns the same object at top level, under ``name``
+    or, for a constant re-exported under another name (``import X as Y``), under its own.
     """
     if inspect.isclass(obj) or inspect.isroutine(obj):
-        return obj.__module__
-    pattern = re.compile(rf"^{re.escape(name)}\s*(:[^=\n]*)?=", re.MULTILINE)
-    for modname in sorted(sys.modules):
-        if not modname.startswith("toolkit.") or getattr(sys.modules[modname], name, None) is not obj:
-            continue
-        try:
-            source = inspect.getsource(sys.modules[modname])
-        except (OSError, TypeError):
-            continue
-        if pattern.search(source):
-            return modname
-    return "toolkit"
+        return obj.__module__, obj.__name__
+    modules = [m for m in sorted(sys.modules) if m.startswith("toolkit.")]
+    aliases = [name] + sorted({var for m in modules for var, value in vars(sys.modules[m]).items()
+                               if value is obj and var != name})
+    for var in aliases:
+        pattern = re.compile(rf"^{re.escape(var)}\s*(:[^=\n]*)?=", re.MULTILINE)
+        for modname in modules:
+            if getattr(sys.modules[modname], var, None) is not obj:
+                continue
+            try:
+                source = inspect.getsource(sys.modules[modname])
+            except (OSError, TypeError):
+                continue
+            if pattern.search(source):
+                return modname, var
+    return "toolkit", name
 
 
 def _stage(modname: str) -> str:
@@ -44,14 +50,33 @@ def _stage(modname: str) -> str:
 
 
 def _comment_doc(modname: str, name: str) -> list[str]:
-    """The ``#:`` comment (or string after the assignment) documenting ``name`` in ``modname``."""
-    from sphinx.pycode import ModuleAnalyzer, PycodeError
+    """The ``#:`` comment (above or after the assignment) or the string after it documenting ``name``.
 
+    Read as Sphinx's autodoc reads them, without importing Sphinx (the tests run without it).
+    """
     try:
-        docs = ModuleAnalyzer.for_module(modname).find_attr_docs()
-    except PycodeError:
+        source = inspect.getsource(sys.modules[modname])
+    except (KeyError, OSError, TypeError):
         return []
-    return [line for line in docs.get(("", name), []) if line is not None]
+    lines = source.splitlines()
+    body = ast.parse(source).body
+    for k, node in enumerate(body):
+        targets = node.targets if isinstance(node, ast.Assign) else [getattr(node, "target", None)]
+        if not any(isinstance(t, ast.Name) and t.id == name for t in targets):
+            continue
+        comment = []
+        row = node.lineno - 2
+        while row >= 0 and lines[row].lstrip().startswith("#:"):
+            comment.insert(0, lines[row].lstrip()[2:].strip())
+            row -= 1
+        if not comment and "#:" in lines[node.end_lineno - 1]:
+            comment = [lines[node.end_lineno - 1].split("#:", 1)[1].strip()]
+        following = body[k + 1] if k + 1 < len(body) else None
+        if (not comment and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+                and isinstance(following.value.value, str)):
+            comment = inspect.cleandoc(following.value.value).splitlines()
+        return comment
+    return []
 
 
 def _value(obj) -> str | None:
@@ -64,7 +89,7 @@ def _value(obj) -> str | None:
     return text
 
 
-def _entry(name: str, obj, modname: str) -> list[str]:
+def _entry(name: str, obj, modname: str, var: str) -> list[str]:
     target = f"toolkit.{name}"
     if inspect.isclass(obj) and issubclass(obj, BaseException):
         return [f".. autoexception:: {target}", ""]
@@ -77,10 +102,11 @@ def _entry(name: str, obj, modname: str) -> list[str]:
     if value is not None:
         lines.append(f"   :value: {value}")
     lines.append("")
-    doc = _comment_doc(modname, name)
+    doc = _comment_doc(modname, var)
     for line in doc or [f"A constant of type ``{type(obj).__name__}``."]:
         lines.append(f"   {line}" if line.strip() else "")
-    lines += ["", f"   Defined in ``{modname}``.", ""]
+    where = f"``{modname}``" + ("" if var == name else f" as ``{var}``")
+    lines += ["", f"   Defined in {where}.", ""]
     return lines
 
 
@@ -93,11 +119,11 @@ def api_rst() -> str:
     """The text of the API reference page: one autodoc entry per name of ``toolkit.__all__``."""
     import toolkit
 
-    groups: dict[str, list[tuple[str, object, str]]] = {}
+    groups: dict[str, list[tuple[str, object, str, str]]] = {}
     for name in toolkit.__all__:
         obj = getattr(toolkit, name)
-        modname = _defining_module(name, obj)
-        groups.setdefault(_stage(modname), []).append((name, obj, modname))
+        modname, var = _defining_module(name, obj)
+        groups.setdefault(_stage(modname), []).append((name, obj, modname, var))
     lines = [_TITLE, "=" * len(_TITLE), "",
              "Every public name of the toolkit, as ``toolkit.<name>`` (``toolkit.__all__``), grouped by",
              "the stage that defines it. This page is generated by ``docs/apigen.py`` at every build.", ""]
@@ -108,8 +134,8 @@ def api_rst() -> str:
         if summary:
             lines += [summary, ""]
         lines += [".. currentmodule:: toolkit", ""]
-        for name, obj, modname in entries:
-            lines += _entry(name, obj, modname)
+        for name, obj, modname, var in entries:
+            lines += _entry(name, obj, modname, var)
     return "\n".join(lines).rstrip() + "\n"
 
 

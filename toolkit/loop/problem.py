@@ -83,8 +83,8 @@ def default_step(plant: Plant, horizon: float | None = None,
     0.71 min delay, so the loop is first order there), and A1 0.05 min
     (9 600 steps). The paper's plants (at most 10 000 steps) are not
     affected: WB 0.05, VL 0.01, WW 0.2, OR 0.01. The compile times and the
-    accuracy of the capped step are in the README, "Performance and design
-    measurements".
+    accuracy of the capped step are in the design notes (docs/design.md,
+    "Sample step, compilation and stability verdicts").
 
     Parameters
     ----------

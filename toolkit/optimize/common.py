@@ -46,8 +46,8 @@ __all__ = ["DEFAULT_BUDGET", "COST_CEILING", "make_rng", "check_bounds", "reflec
 #: paper's Table III mean for that algorithm. On VL some runs meet the criterion
 #: on slowly unstable gains, whose finite-horizon cost is lower than the stable
 #: optimum (see :mod:`toolkit.optimize.stable_cost`). The per-plant budgets
-#: behind the choice and the CPU time per evaluation are in the README,
-#: "Performance and design measurements".
+#: behind the choice and the CPU time per evaluation are in the design notes
+#: (docs/design.md, "Default budget").
 DEFAULT_BUDGET = 8000
 
 #: Costs with ``|J| > COST_CEILING`` (and NaN, +-inf) are treated as ``+inf``.

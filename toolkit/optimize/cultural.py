@@ -59,8 +59,8 @@ from the optimum. ``margin = 0.5`` lets the region follow the population;
 
 Three choices were made on the paper's plants (``studies/convergence.py``;
 a run counts "above" when more than 1 % above the paper's mean; the runs
-behind each choice are in the README, "Performance and design
-measurements"):
+behind each choice are in the design notes, docs/design.md, "Operator
+choices of the GA, ES and CA"):
 
 * **Acceptance of non-finite individuals.** On Ogunnaike and Ray almost all
   of the box has an infinite cost; when the first finite individuals appear,

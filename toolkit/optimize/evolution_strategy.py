@@ -44,8 +44,8 @@ Defaults: ``mu = lam = 30``, ``rho = 2``, ``sigma0 = 0.5``, ``n_trials = 9``,
 ``c = 0.817``, as in the paper.
 
 Why the three departures from the literal text (chosen on the paper's plants
-with ``studies/convergence.py``; the runs behind each are in the README,
-"Performance and design measurements"):
+with ``studies/convergence.py``; the runs behind each are in the design notes,
+docs/design.md, "Operator choices of the GA, ES and CA"):
 
 * **Shape.** The PID costs are extremely badly scaled: the optimal integral
   gains are ~0.002 on Wood and Berry and the proportional and derivative

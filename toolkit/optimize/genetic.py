@@ -35,8 +35,8 @@ One generation, from a population of ``pop_size`` evaluated individuals:
 The paper does not give its GA settings. Population 50, elite count 2,
 crossover fraction 0.8, rank scaling and stochastic uniform selection are
 MATLAB's defaults. The operators were chosen on the paper's plants
-(``studies/convergence.py``; the runs behind each choice are in the README,
-"Performance and design measurements"):
+(``studies/convergence.py``; the runs behind each choice are in the design
+notes, docs/design.md, "Operator choices of the GA, ES and CA"):
 
 * **Adaptive mutation.** For a problem with constraints MATLAB's ``ga``
   itself does not default to ``mutationgaussian`` but to an adaptive

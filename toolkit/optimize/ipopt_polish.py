@@ -67,8 +67,8 @@ costs ``d`` forward-over-reverse sweeps (``d = 3n`` gains), several
 gradients' worth, and its graph is built once per problem and options
 (the built solver is cached per problem). ``"limited-memory"`` skips that build,
 which may pay off for a single polish of a short-horizon problem. The
-timings behind this choice are in the README, "Performance and design
-measurements"; ``python -m toolkit.optimize.ipopt_polish [PLANT]`` prints
+timings behind this choice are in the design notes (docs/design.md, "Ipopt
+polish: exact Hessian or L-BFGS"); ``python -m toolkit.optimize.ipopt_polish [PLANT]`` prints
 both options side by side.
 
 Parallelism

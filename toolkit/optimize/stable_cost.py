@@ -5,7 +5,7 @@ slowly unstable (a mode that grows, but only past the horizon ``T``) can have
 a *lower* J than every stabilizing controller. This happens on the paper's
 plants (Vinante-Luyben) and on the larger benchmarks (the 3 x 3 OLMR plant),
 so an optimizer on the plain cost can return such gains; they are no answer
-to the design problem (README, "Performance and design measurements").
+to the design problem (docs/design.md, "Stability guard").
 
 :class:`StableCost` wraps :meth:`Problem.cost_batch <toolkit.Problem.cost_batch>`
 and makes unstable gains infeasible -- lazily, because a stability verdict
@@ -42,7 +42,7 @@ are needed at the study's budgets: with rejected points at ``+inf`` the
 optimizer has nothing to descend on a plant whose finite-horizon optimum is
 slowly unstable (OLMR), and with the distance alone it loses the plain
 cost's guidance out of the unstable region (WB, OR); the runs behind this
-choice are in the README's "Performance and design measurements".
+choice are in the design notes, docs/design.md, "Stability guard".
 """
 
 from __future__ import annotations
