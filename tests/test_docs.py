@@ -101,30 +101,41 @@ def test_readme_example_runs():
 
 
 def _tutorial_commands():
+    """The tutorial's ``python -m toolkit`` lines, each with the first line of the ``text`` block that
+    follows its ``sh`` block (the output the page shows), or None."""
+    blocks = re.findall(r"^```([^\n]*)\n(.*?)^```", TUTORIAL.read_text(encoding="utf-8"), re.S | re.M)
     commands = []
-    for block in _blocks(TUTORIAL.read_text(encoding="utf-8"), "sh"):
-        commands += [line for line in block.splitlines() if line.startswith("python -m toolkit ")]
+    for k, (language, body) in enumerate(blocks):
+        if language != "sh":
+            continue
+        lines = [line for line in body.splitlines() if line.startswith("python -m toolkit ")]
+        after = blocks[k + 1] if k + 1 < len(blocks) else ("", "")
+        shown = after[1].splitlines()[0] if after[0] == "text" else None
+        commands += [(line, shown if line == lines[-1] else None) for line in lines]
     return commands
 
 
 def test_tutorial_has_commands_and_example_files():
     commands = _tutorial_commands()
     assert len(commands) >= 4
-    for command in commands:
+    assert sum(shown is not None for _, shown in commands) >= 3
+    for command, _ in commands:
         for word in shlex.split(command):
             if word.endswith(".toml"):
                 assert (ROOT / word).is_file(), word
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("command", _tutorial_commands())
-def test_tutorial_command_runs(command):
+@pytest.mark.parametrize("command, shown", _tutorial_commands(), ids=[c for c, _ in _tutorial_commands()])
+def test_tutorial_command_runs(command, shown):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     done = subprocess.run([sys.executable, *shlex.split(command)[1:]], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     if " tune " in command:
         assert "stable" in done.stdout and "unstable" not in done.stdout, done.stdout
+    if shown is not None:   # the output the page shows is the output the command prints
+        assert done.stdout.splitlines()[0] == shown, done.stdout
 
 
 @pytest.mark.slow
