@@ -25,6 +25,8 @@ def _defining_module(name: str, obj) -> tuple[str, str]:
     the imported ``toolkit`` module whose source assigns the same object at top level, under ``name``
     or, for a constant re-exported under another name (``import X as Y``), under its own.
     """
+    if inspect.ismodule(obj):
+        return obj.__name__, name
     if inspect.isclass(obj) or inspect.isroutine(obj):
         return obj.__module__, obj.__name__
     modules = [m for m in sorted(sys.modules) if m.startswith("toolkit.")]
@@ -98,6 +100,10 @@ def _entry(name: str, obj, modname: str, var: str) -> list[str]:
     if inspect.isroutine(obj):
         return [f".. autofunction:: {target}", ""]
     lines = [f".. py:data:: {target}"]
+    if inspect.ismodule(obj):   # a module re-exported by name: its summary, and where to read on
+        summary = (inspect.getdoc(obj) or "").strip().split("\n\n")[0]
+        return lines + ["", *(f"   {line}" for line in summary.splitlines()), "",
+                        f"   The module ``{obj.__name__}``.", ""]
     value = _value(obj)
     if value is not None:
         lines.append(f"   :value: {value}")
