@@ -40,7 +40,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .sampling import MINUS, PLUS, DiscreteElement, discretize, foh_integrals
+from .block import BlockElement, loop_block, pid_step  # noqa: F401 (pid_step: its old home)
+from .sampling import MINUS, PLUS, DiscreteElement, discretize
 from ..plants.model import Plant
 
 __all__ = ["SampledLoop"]
@@ -211,70 +212,23 @@ class SampledLoop:
         passed through: shifting it is left to the MX level (one memcpy-like
         copy), which keeps the SX code, and gcc's time, to the arithmetic.
         """
-        n, L, h, Tf = self.n, self.L, self.h, self.derivative_filter
-        lay = self.state_layout
+        n, L = self.n, self.L
         s = ca.SX.sym("s", self.n_state)
         hist = ca.SX.sym("hist", self.n_hist)
         g = ca.SX.sym("gains", 3 * n)
         r = ca.SX.sym("r", n)
         w = ca.SX.sym("w", 5 * L)
-
-        def part(key):
-            return [s[k] for k in range(lay[key].start, lay[key].stop)]
-
-        x = {ij: part(f"el{ij[0]}_{ij[1]}") for ij in self.elements}
-        H = self.history
-        # buf[j][sign][H[j] + q - lag] is u<sign>_j[k - lag] at block step q
         hl = self.hist_layout
-        buf = [{sign: [hist[k] for k in range(hl[j, sign].start, hl[j, sign].stop)]
-                for sign in (PLUS, MINUS)} for j in range(n)]
-        I, ep, xi, itse, isco = (part(k) for k in ("I", "eprev", "xi", "itse", "isco"))
-        pid = pid_step(n, L, h, Tf, g, r, w)
-        ys, us = [], []
-
-        def lin(terms, j, q):
-            acc = 0
-            for sign, lag, c in terms:
-                acc = _add(acc, _mul(float(c), buf[j][sign][H[j] + q - lag]))
-            return acc
-
-        for q in range(L):
-            y = {PLUS: [0] * n, MINUS: [0] * n}
-            yd = {PLUS: [0] * n, MINUS: [0] * n}
-            for (i, j), de in self.elements.items():
-                cx = _dot(de.C, x[i, j])
-                cax = _dot(de.CA, x[i, j])
-                for side in (PLUS, MINUS):
-                    v = lin(de.v_terms[side], j, q)
-                    y[side][i] = _add(_add(y[side][i], cx), _scale(de.D, v))
-                    if not Tf:
-                        sl = lin(de.s_terms[side], j, q) if de.D != 0.0 else 0
-                        yd[side][i] = _add(_add(_add(yd[side][i], cax), _scale(de.CB, v)), _scale(de.D, sl))
-            ums, up = pid(q, y, yd, I, ep, xi, itse, isco)
-            for i in range(n):
-                buf[i][MINUS].append(ums[i])
-                buf[i][PLUS].append(up[i])
-            for (i, j), de in self.elements.items():
-                xo = x[i, j]
-                xn = [_dot(de.Phi[a], xo) for a in range(de.order)]
-                for sign, lag, c in de.x_terms:
-                    u_ref = buf[j][sign][H[j] + q - lag]
-                    xn = [_add(xn[a], _scale(c[a], u_ref)) for a in range(de.order)]
-                x[i, j] = xn
-            if trajectories:
-                ys.append(ca.vertcat(*y[PLUS]))
-                us.append(ca.vertcat(*up))
-
-        parts = []
-        for key in lay:
-            if key.startswith("el"):
-                i, j = map(int, key[2:].split("_"))
-                parts += x[i, j]
-        parts += I + ep + xi + itse + isco
-        new = [v for j in range(n) for sign in (PLUS, MINUS) for v in buf[j][sign][H[j]:]]
-        outs, names = [ca.vertcat(*parts), ca.vertcat(*new)], ["s_next", "u_new"]
+        # inputs[j][sign][H_j + q - lag] is u<sign>_j[k - lag] at block step q
+        inputs = [{sign: [hist[k] for k in range(hl[j, sign].start, hl[j, sign].stop)] for sign in (PLUS, MINUS)}
+                  for j in range(n)]
+        elements = [_block_element(key, de, inputs[key[1]], self.history[key[1]])
+                    for key, de in self.elements.items()]
+        blk = loop_block(s, self.state_layout, elements, inputs, g, r, w, L, self.h, self.derivative_filter,
+                         trajectories)
+        outs, names = [blk.s_next, blk.u_new], ["s_next", "u_new"]
         if trajectories:
-            outs += [ca.horzcat(*ys), ca.horzcat(*us)]
+            outs += [ca.horzcat(*blk.y), ca.horzcat(*blk.u)]
             names += ["y", "u"]
         return ca.Function("block_traj" if trajectories else "block", [s, hist, g, r, w], outs,
                            ["s", "hist", "gains", "r", "w"], names, {"cse": True})
@@ -346,84 +300,21 @@ class SampledLoop:
                            ["gains", "r"], ["y", "u", "itse", "isco"])
 
 
-def pid_step(n: int, L: int, h: float, Tf: float, g, r, w):
-    """The controllers' step, shared by :class:`SampledLoop` and :mod:`toolkit.loop.parametric`.
+def _block_element(key, de: DiscreteElement, inputs: dict, H: int) -> BlockElement:
+    """``de``'s sampled numbers as :func:`~toolkit.loop.block.loop_block` reads them.
 
-    Parameters
-    ----------
-    n, L : int
-        Loops, and steps per block.
-    h, Tf : float
-        Step and derivative filter time constant (0: ideal derivative).
-    g, r, w : SX
-        The block's gains ``(Kp1, Ki1, Kd1, ...)``, set-points and weight column
-        (:attr:`SampledLoop.weights`).
-
-    Returns
-    -------
-    callable
-        ``step(q, y, yd, I, ep, xi, itse, isco) -> (u-, u+)`` for block step ``q``:
-        ``y``, ``yd`` map a side to the ``n`` one-sided outputs and output slopes,
-        the state lists are updated in place, and the new one-sided inputs come
-        back as two lists of ``n``.
+    The outputs keep ``D`` and ``CB`` apart from the input terms
+    (``y+- = C x + D v+-``, ``dy/dt+- = CA x + CB v+- + D s+-``) and the
+    state takes its terms one by one: the nominal graph's arithmetic.
+    ``inputs`` are input ``j``'s lists, holding ``H`` values before the block.
     """
-    Kp, Ki, Kd = ([g[3 * i + c] for i in range(n)] for c in range(3))
-    if Tf:
-        fE, fF1, fF2 = foh_integrals(np.array([[-1 / Tf]]), np.array([[1 / Tf]]), h)
-        fa, fb = float(fF1[0] - fF2[0] / h), float(fF2[0] / h)
+    def terms(ts):
+        return tuple((c, inputs[sign], H - lag) for sign, lag, c in ts)
 
-    def step(q, y, yd, I, ep, xi, itse, isco):
-        ums, ups = [], []
-        for i in range(n):
-            em, epl = _sub(r[i], y[MINUS][i]), _sub(r[i], y[PLUS][i])
-            I[i] = _add(I[i], _mul(h / 2, _add(ep[i], em)))
-            if Tf:
-                xi[i] = _add(_add(_mul(float(fE[0, 0]), xi[i]), _mul(fa, ep[i])), _mul(fb, em))
-                Dm, Dp = _mul(Kd[i], _div(_sub(em, xi[i]), Tf)), _mul(Kd[i], _div(_sub(epl, xi[i]), Tf))
-            else:
-                Dm, Dp = _mul(-Kd[i], yd[MINUS][i]), _mul(-Kd[i], yd[PLUS][i])
-            um = _mul(w[4 * L + q], _add(_add(_mul(Kp[i], em), _mul(Ki[i], I[i])), Dm))
-            upl = _add(_add(_mul(Kp[i], epl), _mul(Ki[i], I[i])), Dp)
-            ep[i] = epl
-            itse[i] = _add(_add(itse[i], _mul(w[q], _sq(epl))), _mul(w[L + q], _sq(em)))
-            isco[i] = _add(_add(isco[i], _mul(w[2 * L + q], _sq(upl))), _mul(w[3 * L + q], _sq(um)))
-            ums.append(um)
-            ups.append(upl)
-        return ums, ups
-    return step
-
-
-# The block's arithmetic builds tens of thousands of SX scalars. CasADi's Python operators reach the
-# same SX::binary through an overloaded wrapper that tries many argument types, several times slower
-# than calling it directly: these make the nodes the operators make (``ca.SX(v)`` is the conversion
-# the operators apply to a Python number; the simplifications are SX::binary's own), so the graph and
-# its generated code are unchanged. Two Python numbers stay Python arithmetic, as with the operators.
-def _binary(op, fallback):
-    def f(a, b):
-        sa, sb = isinstance(a, ca.SX), isinstance(b, ca.SX)
-        if not (sa or sb):
-            return fallback(a, b)
-        return ca.SX.binary(op, a if sa else ca.SX(a), b if sb else ca.SX(b))
-    return f
-
-
-_add = _binary(ca.OP_ADD, lambda a, b: a + b)
-_sub = _binary(ca.OP_SUB, lambda a, b: a - b)
-_mul = _binary(ca.OP_MUL, lambda a, b: a * b)
-_div = _binary(ca.OP_DIV, lambda a, b: a / b)
-
-
-def _sq(x):
-    return x ** 2 if not isinstance(x, ca.SX) else ca.SX.binary(ca.OP_POW, x, ca.SX(2))
-
-
-def _dot(row, xs):
-    acc = 0
-    for c, xv in zip(row, xs):
-        if c != 0.0:
-            acc = _add(acc, _mul(float(c), xv))
-    return acc
-
-
-def _scale(c, v):
-    return _mul(float(c), v) if c != 0.0 else 0
+    sums, y, yd = {}, {}, {}
+    for side in (PLUS, MINUS):
+        sums["v" + side], sums["s" + side] = terms(de.v_terms[side]), terms(de.s_terms[side])
+        y[side] = ((de.D, "v" + side),)
+        yd[side] = ((de.CB, "v" + side), (de.D, "s" + side))
+    return BlockElement(key, tuple(tuple(row) for row in de.Phi), tuple(de.C), tuple(de.CA), sums, y, yd,
+                        x_each=terms(de.x_terms))

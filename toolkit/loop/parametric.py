@@ -48,7 +48,8 @@ import casadi as ca
 import numpy as np
 
 from .compile import compile_functions
-from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop, pid_step
+from .block import BlockElement, loop_block
+from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop
 from .parametric_kernel import ParametricKernel, UnsupportedGraph
 from .sampling import MINUS, PLUS
 
@@ -344,7 +345,6 @@ class ParametricLoop:
         if not 1 <= L <= self.L:
             raise ValueError(f"a block of the parametric loop has 1 to {self.L} steps, got {length!r}")
         frame = self._frame
-        lay_s = frame.state_layout
         n_dl = sum(2 * (L + 1) for lay in self._layout if lay.gathered) + 2 * sum(self.tapped)
         s = ca.SX.sym("s", frame.n_state)
         dl = ca.SX.sym("dl", n_dl)
@@ -353,76 +353,26 @@ class ParametricLoop:
         r = ca.SX.sym("r", n)
         w = ca.SX.sym("w", 5 * L)
 
-        def part(key):
-            return [s[k] for k in range(lay_s[key].start, lay_s[key].stop)]
-
-        coef, win, x, pos = {}, {}, {}, 0
-        for lay in self._layout:
-            arrs = {}
-            for name, size, where in lay.arrays:
-                a = [0] * size
-                for i, p in where:
-                    a[i] = P[p]
-                arrs[name] = a
-            coef[lay.key] = arrs
-            if lay.gathered:
-                win[lay.key] = ([dl[pos + t] for t in range(L + 1)], [dl[pos + L + 1 + t] for t in range(L + 1)])
-                pos += 2 * (L + 1)
-            x[lay.key] = part(f"el{lay.key[0]}_{lay.key[1]}")
-        # buf[j][sign][H_j + q - lag] is u<sign>_j[k - lag] at block step q (the tapped elements' reads)
-        H = self.tapped
-        buf = []
+        # inputs[j][sign][H_j + q - lag] is u<sign>_j[k - lag] at block step q (the tapped elements' reads)
+        H, pos_t = self.tapped, sum(2 * (L + 1) for lay in self._layout if lay.gathered)
+        inputs = []
         for j in range(n):
-            buf.append({})
+            inputs.append({})
             for sign in (PLUS, MINUS):
-                buf[j][sign] = [dl[pos + t] for t in range(H[j])]
-                pos += H[j]
-        I, ep, xi, itse, isco = (part(k) for k in ("I", "eprev", "xi", "itse", "isco"))
-        pid = pid_step(n, L, h, Tf, g, r, w)
-        new = [{PLUS: [], MINUS: []} for _ in range(n)]
-
-        def slot_values(lay, q, late: bool):
-            if lay.gathered:
-                Up, Um = win[lay.key]
-                return [Up[q], Up[q + 1], Um[q], Um[q + 1]]
-            j = lay.key[1]
-            # before this step's inputs exist (late=False) a lag-0 tap has a zero coefficient (checked)
-            return [buf[j][sign][H[j] + q - lag] if (late or lag) else 0 for sign, lag in lay.taps]
-
-        for q in range(L):
-            y = {PLUS: [0] * n, MINUS: [0] * n}
-            yd = {PLUS: [0] * n, MINUS: [0] * n}
-            for lay in self._layout:
-                i = lay.key[0]
-                c, xe = coef[lay.key], x[lay.key]
-                vals = slot_values(lay, q, late=False)
-                cx = _dot(c["C"], xe)
-                cax = _dot(c["CA"], xe) if not Tf else 0
-                for side in (PLUS, MINUS):
-                    y[side][i] = y[side][i] + cx + _dot(c["Y" + side], vals)
-                    if not Tf:
-                        yd[side][i] = yd[side][i] + cax + _dot(c["YD" + side], vals)
-            ums, ups = pid(q, y, yd, I, ep, xi, itse, isco)
-            for i in range(n):
-                new[i][MINUS].append(ums[i])
-                new[i][PLUS].append(ups[i])
-                buf[i][MINUS].append(ums[i])
-                buf[i][PLUS].append(ups[i])
-            for lay in self._layout:
-                c, xo, o = coef[lay.key], x[lay.key], lay.order
-                vals = slot_values(lay, q, late=True)
-                Phi, X = c["Phi"], c["X"]
-                x[lay.key] = [_dot(Phi[a * o:(a + 1) * o], xo) + _dot([X[t * o + a] for t in range(len(vals))], vals)
-                              for a in range(o)]
-
-        parts = []
-        for key in lay_s:
-            if key.startswith("el"):
-                i, j = map(int, key[2:].split("_"))
-                parts += x[i, j]
-        parts += I + ep + xi + itse + isco
-        u_new = [v for j in range(n) for sign in (PLUS, MINUS) for v in new[j][sign]]
-        return ca.Function("pblock", [s, dl, P, g, r, w], [ca.vertcat(*parts), ca.vertcat(*u_new)],
+                inputs[j][sign] = [dl[pos_t + t] for t in range(H[j])]
+                pos_t += H[j]
+        elements, pos = [], 0
+        for lay in self._layout:
+            if lay.gathered:  # its four slots at step q: u+[k-d-1], u+[k-d], u-[k-d], u-[k-d+1]
+                Up, Um = [dl[pos + t] for t in range(L + 1)], [dl[pos + L + 1 + t] for t in range(L + 1)]
+                pos += 2 * (L + 1)
+                reads = ((Up, 0), (Up, 1), (Um, 0), (Um, 1))
+            else:
+                j = lay.key[1]
+                reads = tuple((inputs[j][sign], H[j] - lag) for sign, lag in lay.taps)
+            elements.append(_block_element(lay, P, reads, Tf))
+        blk = loop_block(s, frame.state_layout, elements, inputs, g, r, w, L, h, Tf)
+        return ca.Function("pblock", [s, dl, P, g, r, w], [blk.s_next, blk.u_new],
                            ["s", "dl", "P", "gains", "r", "w"], ["s_next", "u_new"], {"cse": True})
 
     def _window_step(self, block, s, hist, idx, P, g, r, wcol):
@@ -731,9 +681,31 @@ class ParametricCost:
         return np.where(ok, J, np.inf), np.where(ok[:, None], dJ, 0.0)
 
 
-def _dot(coefs, xs):
-    acc = 0
-    for c, xv in zip(coefs, xs):
-        if not (isinstance(c, (int, float)) and c == 0):
-            acc = acc + c * xv
-    return acc
+def _block_element(lay: _ElementLayout, P, reads: tuple, Tf: float) -> BlockElement:
+    """An element's coefficients, SX entries of ``P`` (the number 0 where every model has 0), for the block.
+
+    ``reads`` gives per slot (gathered) or tap (tapped) the ``(stream, offset)``
+    it reads. The outputs and the state take one sum over the slots, with the
+    products ``D c`` and ``CB c + D c'`` that :func:`_arrays` puts in ``P``.
+    A lag-0 tap's output coefficients are 0 (checked), so the outputs never read
+    the step's own input before it exists.
+    """
+    c = {}
+    for name, size, where in lay.arrays:
+        a = [0] * size
+        for i, p in where:
+            a[i] = P[p]
+        c[name] = a
+    o = lay.order
+
+    def terms(coefs):
+        return tuple((k, stream, off) for k, (stream, off) in zip(coefs, reads))
+
+    sums = {name: terms(c[name]) for name in ("Y+", "Y-", "YD+", "YD-") if name in c}
+    X = c["X"]
+    x_sum = tuple((tuple(X[t * o + a] for a in range(o)), stream, off) for t, (stream, off) in enumerate(reads))
+    return BlockElement(lay.key, tuple(tuple(c["Phi"][a * o:(a + 1) * o]) for a in range(o)), tuple(c["C"]),
+                        tuple(c.get("CA", ())), sums,
+                        y={side: ((None, "Y" + side),) for side in (PLUS, MINUS)},
+                        yd={side: ((None, "YD" + side),) for side in (PLUS, MINUS)} if not Tf else {},
+                        x_sum=x_sum)
