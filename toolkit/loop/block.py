@@ -27,9 +27,9 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from .sampling import MINUS, PLUS, foh_integrals
+from .sampling import MINUS, PLUS, DiscreteElement, foh_integrals
 
-__all__ = ["BlockElement", "Block", "loop_block", "pid_step"]
+__all__ = ["BlockElement", "Block", "loop_block", "sampled_element", "pid_step"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -182,6 +182,42 @@ def loop_block(s, layout: dict, elements, inputs: list, g, r, w, L: int, h: floa
     parts += I + ep + xi + itse + isco
     new = [v for j in range(n) for sign in (PLUS, MINUS) for v in inputs[j][sign][start[j][sign]:]]
     return Block(ca.vertcat(*parts), ca.vertcat(*new), ys, us)
+
+
+def sampled_element(key: tuple, de: DiscreteElement, inputs: dict, H: int) -> BlockElement:
+    """A sampled element (:func:`~toolkit.loop.sampling.discretize`) as :func:`loop_block` reads it.
+
+    The outputs keep ``D`` and ``CB`` apart from the input terms
+    (``y+- = C x + D v+-``, ``dy/dt+- = CA x + CB v+- + D s+-``) and the
+    state takes its terms one by one: the nominal graph's arithmetic.
+
+    Parameters
+    ----------
+    key : (int, int)
+        ``(output i, input j)``.
+    de : DiscreteElement
+        The sampled element; its coefficients (``Phi``, ``C``, ``CA``, ``D``,
+        ``CB``, the terms' ``c``) numbers, as :func:`~toolkit.loop.sampling.discretize`
+        gives them, or SX (the same arithmetic on symbols: the same values).
+    inputs : dict
+        Input ``j``'s lists of one-sided inputs (sign to list), as passed to :func:`loop_block`.
+    H : int
+        How many inputs those lists hold before the block (at least ``de``'s lookback).
+
+    Returns
+    -------
+    BlockElement
+    """
+    def terms(ts):
+        return tuple((c, inputs[sign], H - lag) for sign, lag, c in ts)
+
+    sums, y, yd = {}, {}, {}
+    for side in (PLUS, MINUS):
+        sums["v" + side], sums["s" + side] = terms(de.v_terms[side]), terms(de.s_terms[side])
+        y[side] = ((de.D, "v" + side),)
+        yd[side] = ((de.CB, "v" + side), (de.D, "s" + side))
+    return BlockElement(key, tuple(tuple(row) for row in de.Phi), tuple(de.C), tuple(de.CA), sums, y, yd,
+                        x_each=terms(de.x_terms))
 
 
 def pid_step(n: int, L: int, h: float, Tf: float, g, r, w):

@@ -40,7 +40,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .block import BlockElement, loop_block, pid_step  # noqa: F401 (pid_step: its old home)
+from .block import loop_block, pid_step, sampled_element  # noqa: F401 (pid_step: its old home)
 from .sampling import MINUS, PLUS, DiscreteElement, discretize
 from ..plants.model import Plant
 
@@ -222,7 +222,7 @@ class SampledLoop:
         # inputs[j][sign][H_j + q - lag] is u<sign>_j[k - lag] at block step q
         inputs = [{sign: [hist[k] for k in range(hl[j, sign].start, hl[j, sign].stop)] for sign in (PLUS, MINUS)}
                   for j in range(n)]
-        elements = [_block_element(key, de, inputs[key[1]], self.history[key[1]])
+        elements = [sampled_element(key, de, inputs[key[1]], self.history[key[1]])
                     for key, de in self.elements.items()]
         blk = loop_block(s, self.state_layout, elements, inputs, g, r, w, L, self.h, self.derivative_filter,
                          trajectories)
@@ -298,23 +298,3 @@ class SampledLoop:
         return ca.Function("trajectory", [g, r],
                            [Y[:, :self.N + 1], U[:, :self.N + 1], sN[lay["itse"]], sN[lay["isco"]]],
                            ["gains", "r"], ["y", "u", "itse", "isco"])
-
-
-def _block_element(key, de: DiscreteElement, inputs: dict, H: int) -> BlockElement:
-    """``de``'s sampled numbers as :func:`~toolkit.loop.block.loop_block` reads them.
-
-    The outputs keep ``D`` and ``CB`` apart from the input terms
-    (``y+- = C x + D v+-``, ``dy/dt+- = CA x + CB v+- + D s+-``) and the
-    state takes its terms one by one: the nominal graph's arithmetic.
-    ``inputs`` are input ``j``'s lists, holding ``H`` values before the block.
-    """
-    def terms(ts):
-        return tuple((c, inputs[sign], H - lag) for sign, lag, c in ts)
-
-    sums, y, yd = {}, {}, {}
-    for side in (PLUS, MINUS):
-        sums["v" + side], sums["s" + side] = terms(de.v_terms[side]), terms(de.s_terms[side])
-        y[side] = ((de.D, "v" + side),)
-        yd[side] = ((de.CB, "v" + side), (de.D, "s" + side))
-    return BlockElement(key, tuple(tuple(row) for row in de.Phi), tuple(de.C), tuple(de.CA), sums, y, yd,
-                        x_each=terms(de.x_terms))
