@@ -29,6 +29,11 @@ to ``u-[k+1]``.
 Cost (per loop), trapezoidal over each step with one-sided end values::
 
     ITSE = int_0^T t e^2 dt,   ISCO = int_0^T u^2 dt
+
+The block's arithmetic (these steps, for the nominal graph and for
+:mod:`toolkit.loop.parametric`'s alike) is built in one place,
+:func:`toolkit.loop.block.loop_block`; this module lays out its state, history and weights
+and chains its calls.
 """
 
 from __future__ import annotations

@@ -33,6 +33,9 @@ element's ``2 (L + 1)`` delayed inputs from it with indices computed from the
 lags in ``P`` (an MX index, which CasADi generates as C and differentiates)
 and the tapped elements' recent inputs at constant indices. The gradient keeps
 only a window of the last ``W_j`` inputs (see :meth:`ParametricLoop._chain`).
+
+The block itself is the nominal graph's builder, :func:`~toolkit.loop.block.loop_block`,
+fed the elements' coefficients as entries of ``P``.
 """
 
 from __future__ import annotations
@@ -48,10 +51,10 @@ import casadi as ca
 import numpy as np
 
 from .compile import compile_functions
-from .block import BlockElement, loop_block
-from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop
+from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop, pid_step
 from .parametric_kernel import ParametricKernel, UnsupportedGraph
 from .sampling import MINUS, PLUS
+from .block import BlockElement, loop_block
 
 __all__ = ["ParametricLoop", "ParametricCost"]
 
