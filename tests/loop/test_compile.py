@@ -7,7 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from toolkit.loop.compile import CompilerWarning, compile_functions
+from toolkit.codegen.compile import CompilerWarning, compile_functions
 
 SNIPPET = """
 import json, toolkit
@@ -62,14 +62,14 @@ def test_concurrent_processes_compile_once(tmp_path):
 
 
 def test_compile_is_logged(tmp_path, caplog):
-    with caplog.at_level("INFO", logger="toolkit.loop.compile"):
+    with caplog.at_level("INFO", logger="toolkit.codegen.compile"):
         compile_functions([_f()], cache=tmp_path)
     assert any(r.getMessage().startswith("compiled ") and "sq" in r.getMessage() for r in caplog.records)
 
 
 def test_native_builds_are_keyed_by_the_cpu(tmp_path):
-    from toolkit.loop.compile import _cpu_tag, build_library
-    assert _cpu_tag(("-O1",)) == "" and _cpu_tag(("-O2", "-march=native"))
+    from toolkit.codegen import build_library, cpu_tag
+    assert cpu_tag(("-O1",)) == "" and cpu_tag(("-O2", "-march=native"))
     src = "double one(void) { return 1.0; }\n"
     a, how = build_library(src, ("-O1", "-fPIC", "-shared"), cache=tmp_path)
     b, how2 = build_library(src, ("-O1", "-march=native", "-fPIC", "-shared"), cache=tmp_path)

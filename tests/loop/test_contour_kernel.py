@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from toolkit.loop import contour_kernel, stability
-from toolkit.loop.compile import build_library, find_compiler
+from toolkit.codegen import build_library, find_compiler
 from toolkit.plants.registry import load_plant, plant_names
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")

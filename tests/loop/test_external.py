@@ -6,8 +6,8 @@ import pytest
 
 import toolkit
 from toolkit import Element, Plant
-from toolkit.loop import external
-from toolkit.loop.external import BlockLibrary, program
+from toolkit.codegen import external
+from toolkit.codegen.external import BlockLibrary, program
 from toolkit.loop.graph import SampledLoop
 from toolkit.optimize import ipopt_polish
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import toolkit
-from toolkit.loop import compile as compile_mod
+from toolkit.codegen import compile as compile_mod
 from toolkit.loop.graph import SampledLoop
 from toolkit.loop.limits import (COARSE_STEP_LIMIT, MAX_BLOCK_OPS, MAX_COMPILE_SECONDS, MAX_HISTORY, MAX_STEPS,
                                  NOTICE_SECONDS, LimitError, LimitWarning, check_work, estimate_work, option)

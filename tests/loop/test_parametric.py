@@ -6,7 +6,7 @@ import pytest
 import toolkit
 from toolkit import Element, Plant
 from toolkit.loop import parametric
-from toolkit.loop.compile import compile_functions
+from toolkit.codegen import compile_functions
 from toolkit.loop.graph import SampledLoop
 from toolkit.loop.parametric import ParametricCost, ParametricLoop
 

@@ -8,12 +8,12 @@ import pytest
 
 import toolkit
 from toolkit import Element, Plant
-from toolkit.loop import parametric_kernel
-from toolkit.loop.compile import CompilerWarning, compile_functions
+from toolkit.codegen import parametric_kernel
+from toolkit.codegen.compile import CompilerWarning, compile_functions
+from toolkit.codegen.parametric_kernel import (ParametricKernel, UnsupportedGraph, coefficient_patterns,
+                                               parametric_kernel_source)
 from toolkit.loop.graph import SampledLoop
 from toolkit.loop.parametric import ParametricCost, ParametricLoop
-from toolkit.loop.parametric_kernel import (ParametricKernel, UnsupportedGraph, coefficient_patterns,
-                                            parametric_kernel_source)
 from toolkit.plants.model_set import ModelSet
 
 #: A stabilizing PI start for OLMR (not in the paper's gains), as tests/loop/test_parametric.py.

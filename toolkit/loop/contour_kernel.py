@@ -193,7 +193,7 @@ def kernel():
 
 
 def _load():
-    from .compile import build_library
+    from ..codegen import build_library
     with warnings.catch_warnings():
         # without a compiler the guard's numpy pass gives the same verdicts: nothing to warn about
         warnings.simplefilter("ignore")

@@ -6,8 +6,8 @@ number of steps ``N = T/h``, the delay-line history ``sum_j H_j`` (the longest
 delay on each input over the step), the SX operations of one unrolled block
 (steps per block x arithmetic per step, which grows with the number of elements
 and their order), and the time to build and compile it: as the toolkit's own
-kernels do (the cost's :mod:`toolkit.loop.kernel`, the gradient's
-:mod:`toolkit.loop.adjoint`: short blocks in a loop, so their C does not grow
+kernels do (the cost's :mod:`toolkit.codegen.kernel`, the gradient's
+:mod:`toolkit.codegen.adjoint`: short blocks in a loop, so their C does not grow
 with ``N``), and as CasADi's C of the whole chain, which grows with ``N`` and is
 what the cost falls back to where the kernel cannot emit its block (and what a
 set of models compiles, :mod:`toolkit.loop.parametric`).
@@ -68,8 +68,8 @@ _SHORT_BUILD_SECONDS_PER_OP = 4.5e-5
 _KERNEL_COMPILE_SECONDS_PER_OP = 3e-4
 _FORWARD_COMPILE_SECONDS_PER_OP = 1e-4
 _INTERPRETER_SECONDS = 0.6
-_KERNEL_STEPS = 16   # toolkit.loop.kernel: a block of KERNEL_BLOCK = 8 steps and a tail of fewer
-_FORWARD_STEPS = 10  # toolkit.loop.adjoint.FORWARD_BLOCK
+_KERNEL_STEPS = 16   # toolkit.codegen.kernel: a block of KERNEL_BLOCK = 8 steps and a tail of fewer
+_FORWARD_STEPS = 10  # toolkit.codegen.adjoint.FORWARD_BLOCK
 _BUILD_SECONDS_PER_SEGMENT = 2e-4
 _COMPILE_SECONDS_PER_OP = 2.5e-4
 _COMPILE_SECONDS_PER_BYTE = 3e-6

@@ -47,9 +47,8 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from .compile import compile_functions
+from ..codegen import ParametricKernel, UnsupportedGraph, compile_functions
 from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop, pid_step
-from .parametric_kernel import ParametricKernel, UnsupportedGraph
 from .sampling import MINUS, PLUS
 
 __all__ = ["ParametricLoop", "ParametricCost"]

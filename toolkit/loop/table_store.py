@@ -35,7 +35,7 @@ FORMAT = "guard tables 1"
 
 
 def _cpu() -> str:
-    from .compile import _cpu_tag
+    from ..codegen import cpu_tag as _cpu_tag
     return _cpu_tag(("-march=native",))
 
 
@@ -73,7 +73,7 @@ def table_key(what: str, plant, *numbers, source: str | Path) -> str:
 
 
 def _path(key: str) -> Path:
-    from .compile import cache_dir
+    from ..codegen import cache_dir
     return cache_dir() / "tables" / f"{key}.npz"
 
 

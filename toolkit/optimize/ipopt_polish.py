@@ -8,7 +8,7 @@ on the *same* closed-loop CasADi graph as the cost the EAs use
 derivatives: the gradient by reverse mode and, by default, the exact Hessian
 (CasADi's forward-over-reverse on the MX graph). The MX graph runs on CasADi's
 virtual machine; its block calls, and their derivatives (nearly all of the
-work), run on the compiled External of :mod:`toolkit.loop.external`, which
+work), run on the compiled External of :mod:`toolkit.codegen.external`, which
 gives the SX VM's values bit for bit, and on the VM itself without a C compiler
 or with ``backend="vm"`` (the same results). The final ``J`` is then
 re-evaluated with the compiled :meth:`Problem.cost`, so the polished cost is
@@ -471,7 +471,7 @@ _EXTERNAL = True
 
 
 def _external_block(problem) -> ca.Function | None:
-    """The compiled External of ``problem``'s block (:mod:`toolkit.loop.external`: the SX block's values
+    """The compiled External of ``problem``'s block (:mod:`toolkit.codegen.external`: the SX block's values
     and derivatives, bit for bit), or None: ``backend="vm"``, no C compiler, or no single block (a
     RobustProblem whose models are evaluated one by one). A RobustProblem's is its set's parametric block."""
     if not _EXTERNAL or getattr(problem, "backend", "auto") == "vm":
@@ -485,8 +485,7 @@ def _external_block(problem) -> ca.Function | None:
         block = problem.loop._block if isinstance(problem.loop, SampledLoop) else None
     if block is None:
         return None
-    from ..loop.external import BlockLibrary
-    from ..loop.kernel import UnsupportedGraph
+    from ..codegen import BlockLibrary, UnsupportedGraph
     try:
         return BlockLibrary(block).function
     except (UnsupportedGraph, RuntimeError):  # no compiler (warned by build_library): the VM
@@ -854,7 +853,7 @@ def _measure(key: str = "WB", gains=(0.273853, 0.001801, 0.25349, -0.25855, -0.0
 
 def _measure_external(keys=("WB", "VL", "WW", "OR")):
     """Per plant: CPU seconds per polish (``time.process_time``, best of 2, solver built beforehand) with
-    the block on CasADi's VM and on the External (:mod:`toolkit.loop.external`), their ratio, and whether
+    the block on CasADi's VM and on the External (:mod:`toolkit.codegen.external`), their ratio, and whether
     the results (x, J, iterations, status) are identical; the starts are the paper's gains of every algorithm
     (:data:`toolkit.plants.paper.GAINS`), polished as the study does (``require_stable=True``)."""
     global _EXTERNAL

@@ -9,7 +9,7 @@ pool. Leaving the ``with`` block closes the client (and the local cluster).
 
 Nothing but the package is needed on a worker: units are pickled top-level functions
 and specs, the parent writes every result file, and each worker compiles the cost
-into its own machine's cache (:mod:`toolkit.loop.compile`, content-hash keyed,
+into its own machine's cache (:mod:`toolkit.codegen.compile`, content-hash keyed,
 published atomically) the first time a unit there needs it. :class:`ToolkitLogging`,
 registered on every worker, sends the ``toolkit`` log (the compile messages) to the
 worker's log.

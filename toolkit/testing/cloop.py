@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..loop.graph import SampledLoop
-from ..loop.compile import find_compiler
+from ..codegen import find_compiler
 from ..loop.sampling import MINUS, PLUS, foh_integrals
 
 __all__ = ["CLoop", "C_LOOP_FLAGS"]

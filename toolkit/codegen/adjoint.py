@@ -1,6 +1,6 @@
 """The cost's gradient without CasADi's C: the block's SX adjoint as a program, in a loop over the blocks.
 
-:meth:`SampledLoop.gradient_function` is an MX chain of ``n_blocks`` block calls
+:meth:`toolkit.loop.graph.SampledLoop.gradient_function` is an MX chain of ``n_blocks`` block calls
 and, in reverse, as many calls of the block's adjoint (``block.reverse(1)``, an
 SX function), with the delay-line history copied between them. CasADi's C for
 it is one unrolled function of all those calls and copies, and gcc's time on
@@ -45,8 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .compile import ADJOINT_CFLAGS, GRADIENT_CFLAGS, UNIT_SEPARATOR, build_library, find_compiler
-from .graph import SampledLoop
-from .kernel import UnsupportedGraph, _check_dense, emit_chunked, streams, total_cost
+from .kernel import UnsupportedGraph, _check_dense, check_block, emit_chunked, streams, total_cost
 
 __all__ = ["GradientKernel", "adjoint_program"]
 
@@ -62,7 +61,7 @@ _ARITH = {ca.OP_ADD: ADD, ca.OP_SUB: SUB, ca.OP_MUL: MUL, ca.OP_DIV: DIV,
           ca.OP_SQ: SQ, ca.OP_NEG: NEG, ca.OP_TWICE: TWICE, ca.OP_ASSIGN: ASSIGN}
 _BINARY_OPS = {ADD, SUB, MUL, DIV}
 # What each op does, in C, on the fields o, a, b of its instruction: the C that
-# toolkit.loop.kernel.emit_chunked emits for that SX instruction (the same IEEE operation on the
+# toolkit.codegen.kernel.emit_chunked emits for that SX instruction (the same IEEE operation on the
 # same operands), so the values are the emitted code's.
 _C = {IN_S: "v[o] = s[a]", IN_H: "v[o] = hp[a][b]", IN_G: "v[o] = g[a]", IN_R: "v[o] = r[a]",
       IN_W: "v[o] = w[a]", IN_AS: "v[o] = as[a]", IN_AP: "v[o] = 0.0 + ap[a][b]", CONST: "v[o] = K[a]",
@@ -114,7 +113,7 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
     adj : casadi.Function
         ``(s, hist, gains, r, w, s_next, u_new, adj_s_next, adj_u_new) -> (adj_s, adj_hist, adj_gains, ...)``.
     stream : dict
-        History entry ``nz -> (delay line, offset)`` (:func:`toolkit.loop.kernel.streams`).
+        History entry ``nz -> (delay line, offset)`` (:func:`toolkit.codegen.kernel.streams`).
     Hm : list of int
         The delay lines' history lengths.
     L : int
@@ -182,14 +181,14 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
     return np.ascontiguousarray(code.astype(dtype)), np.array(consts, dtype=float)
 
 
-def gradient_source(loop: SampledLoop) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+def gradient_source(loop, block_of) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`forward_source` and :func:`adjoint_program` of ``loop``: ``(source, wf, code, K)``."""
-    src, wf = forward_source(loop)
+    src, wf = forward_source(loop, block_of)
     Hm, stream = streams(loop)
-    return (src, wf, *adjoint_program(loop._block.reverse(1), stream, Hm, loop.L))
+    return (src, wf, *adjoint_program(block_of(loop.L).reverse(1), stream, Hm, loop.L))
 
 
-def forward_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
+def forward_source(loop, block_of) -> tuple[str, np.ndarray]:
     """C source of ``int toolkit_grad(g, r, wJ, s0, wts, wf, code, K, nv, adjoint, J, grad)`` for ``loop``, and ``wf``.
 
     The forward pass runs blocks shorter than ``loop``'s, compiled (``wf``:
@@ -198,6 +197,14 @@ def forward_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
     slots) of the interpreter ``adjoint`` (:data:`ADJOINT_SOURCE`). The source
     needs ``loop``'s layout only, not its block, so that gcc can compile it
     while the block and its adjoint are built.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The sampled loop (:class:`toolkit.loop.graph.SampledLoop`), read for its layout.
+    block_of : callable
+        ``length -> casadi.Function``, ``loop``'s SX block of ``length`` steps
+        (:func:`toolkit.loop.problem.loop_blocks`); called here for the short block only.
     """
     n, L, nb = loop.n, loop.L, loop.n_blocks
     Hm, stream = streams(loop)
@@ -210,8 +217,8 @@ def forward_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
     # The forward pass needs the state only at the chain's block boundaries: it runs a short block
     # (d steps, d dividing L) whose values are the same bits, in a fraction of the code.
     d = max(k for k in range(1, min(L, FORWARD_BLOCK) + 1) if L % k == 0)
-    short = SampledLoop(loop.plant, loop.h, loop.horizon, loop.derivative_filter, block=d)
-    short.__dict__["elements"] = loop.elements
+    short = block_of(d)
+    check_block(short, NS, sum(Hm), ns, d)
 
     def reads_fwd(i, nz):
         if i == 0:
@@ -229,7 +236,7 @@ def forward_source(loop: SampledLoop) -> tuple[str, np.ndarray]:
 
     P = ("const double *restrict s, double *restrict so, double *const *restrict hp, const double *restrict g, "
          "const double *restrict r, const double *restrict w")
-    fp, fpieces, fdriver = emit_chunked(short.block_function(), "fwd", P, "s, so, hp, g, r, w", reads_fwd, writes_fwd)
+    fp, fpieces, fdriver = emit_chunked(short, "fwd", P, "s, so, hp, g, r, w", reads_fwd, writes_fwd)
     header = ["#include <stdlib.h>", "#include <string.h>", "typedef double V;",
               "#define bc(x) (x)", *fp,
               "typedef void (*adjoint_fn)(const void *, const double *, const double *, double *const *, "
@@ -296,11 +303,14 @@ class GradientKernel:
     Parameters
     ----------
     loop : SampledLoop
-        The sampled closed loop.
+        The sampled closed loop (:class:`toolkit.loop.graph.SampledLoop`).
+    block_of : callable
+        ``length -> casadi.Function``, ``loop``'s SX block of ``length`` steps
+        (:func:`toolkit.loop.problem.loop_blocks`); the adjoint is that of ``block_of(loop.L)``.
     cache : path, optional
-        The compile cache (default :func:`toolkit.loop.compile.cache_dir`).
+        The compile cache (default :func:`toolkit.codegen.compile.cache_dir`).
     compiler : str, optional
-        The C compiler (default :func:`toolkit.loop.compile.find_compiler`).
+        The C compiler (default :func:`toolkit.codegen.compile.find_compiler`).
 
     Raises
     ------
@@ -310,9 +320,9 @@ class GradientKernel:
         No C compiler, or compiling failed (after a :class:`CompilerWarning`).
     """
 
-    def __init__(self, loop: SampledLoop, *, cache=None, compiler=None):
+    def __init__(self, loop, block_of, *, cache=None, compiler=None):
         self.loop = loop
-        src, self._wf = forward_source(loop)
+        src, self._wf = forward_source(loop, block_of)
         Hm, stream = streams(loop)
 
         def build(source, flags):
@@ -322,7 +332,7 @@ class GradientKernel:
         else:  # gcc compiles the interpreter (once per machine) and the forward pass while Python builds the block
             with ThreadPoolExecutor(2) as pool:
                 jobs = [pool.submit(build, ADJOINT_SOURCE, ADJOINT_CFLAGS), pool.submit(build, src, GRADIENT_CFLAGS)]
-                adj = loop._block.reverse(1)
+                adj = block_of(loop.L).reverse(1)
                 self._code, self._K = adjoint_program(adj, stream, Hm, loop.L)
                 interp, lib = (job.result() for job in jobs)
         (interp, how), (lib, self.how) = interp, lib

@@ -11,7 +11,7 @@ a library is compiled in a private temporary folder and published by an atomic
 rename, so no process ever loads a partial file, and while one process compiles a
 key the others wait for it on a lock file (``<hash>.lock``, POSIX ``flock``) and
 then load its library, so each graph is compiled once per machine. Compiling and
-loading are logged (logger ``toolkit.loop.compile``, INFO; a Dask worker passes
+loading are logged (logger ``toolkit.codegen.compile``, INFO; a Dask worker passes
 them to its log, :mod:`toolkit.study.cluster`).
 
 The cache directory is ``$TOOLKIT_CACHE``, else ``$XDG_CACHE_HOME/toolkit``,
@@ -36,19 +36,19 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["cache_dir", "build_library", "compile_functions", "find_compiler", "CompilerWarning"]
+__all__ = ["cache_dir", "build_library", "compile_functions", "cpu_tag", "find_compiler", "CompilerWarning"]
 
 #: -O1 keeps gcc's compile time of long straight-line SX code short; -O2 buys little speed here.
 CFLAGS = ("-O1", "-fPIC", "-shared", "-fno-math-errno")
-#: The population kernel (:mod:`toolkit.loop.kernel`) is short: -O2 and the CPU's vector width.
+#: The population kernel (:mod:`toolkit.codegen.kernel`) is short: -O2 and the CPU's vector width.
 #: -ffp-contract=off keeps gcc from fusing a*b+c into one rounding (FMA), which -march=native allows
 #: by default: every operation stays the IEEE operation of the SX graph, so the bits do not change.
 KERNEL_CFLAGS = ("-O2", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
-#: The gradient's forward pass (:mod:`toolkit.loop.adjoint`): a block of up to 10 steps, thousands of
+#: The gradient's forward pass (:mod:`toolkit.codegen.adjoint`): a block of up to 10 steps, thousands of
 #: operations on the 4x4 plants, which -O0 compiles several times faster than -O1; the same build for
 #: every CPU.
 GRADIENT_CFLAGS = ("-O0", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
-#: The gradient's adjoint interpreter (:data:`toolkit.loop.adjoint.ADJOINT_SOURCE`): one short loop for
+#: The gradient's adjoint interpreter (:data:`toolkit.codegen.adjoint.ADJOINT_SOURCE`): one short loop for
 #: every plant, so -O2; no contraction, and the same build for every CPU.
 ADJOINT_CFLAGS = ("-O2", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
 
@@ -67,6 +67,13 @@ class CompilerWarning(RuntimeWarning):
 
 
 def cache_dir() -> Path:
+    """The folder of the compiled libraries (and of the stability tables stored beside them).
+
+    Returns
+    -------
+    Path
+        ``$TOOLKIT_CACHE``, else ``$XDG_CACHE_HOME/toolkit``, else ``~/.cache/toolkit`` (not created here).
+    """
     env = os.environ.get("TOOLKIT_CACHE")
     if env:
         return Path(env)
@@ -115,8 +122,20 @@ def _source(functions: list[ca.Function], stem: str) -> str:
         return (Path(tmp) / (stem + ".c")).read_text()
 
 
-def _cpu_tag(flags) -> str:
-    """What a library built with ``flags`` depends on beyond its source: the CPU for ``-march=native``."""
+def cpu_tag(flags) -> str:
+    """What a library built with ``flags`` depends on beyond its source: the CPU for ``-march=native``.
+
+    Parameters
+    ----------
+    flags : sequence of str
+        Compiler flags.
+
+    Returns
+    -------
+    str
+        ``""`` without ``-march=native``; else the CPU's feature line of ``/proc/cpuinfo`` (or the
+        processor's name where that file is absent), part of a cache key.
+    """
     if "-march=native" not in flags:
         return ""
     try:
@@ -152,7 +171,7 @@ def build_library(src: str, flags=CFLAGS, *, cache: Path | None = None, compiler
     cc = compiler or find_compiler()
     # The key leaves out which compiler built the library, so that a process
     # without one (or with another) still finds it; -march=native adds the CPU.
-    key = hashlib.sha256("\0".join([src, " ".join(flags), ca.__version__, sys.platform, _cpu_tag(flags)]
+    key = hashlib.sha256("\0".join([src, " ".join(flags), ca.__version__, sys.platform, cpu_tag(flags)]
                                     ).encode()).hexdigest()[:24]
     cache = Path(cache) if cache is not None else cache_dir()
     lib = cache / f"{key}.so"

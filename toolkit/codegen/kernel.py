@@ -1,10 +1,10 @@
 """The population cost as one C kernel: the block's SX instructions, evaluated for several candidates at once.
 
-CasADi's generated C for the cost (:meth:`SampledLoop.cost_function`) is one
-straight-line function per block of ``L`` steps, chained by copying the
+CasADi's generated C for the cost (:meth:`toolkit.loop.graph.SampledLoop.cost_function`)
+is one straight-line function per block of ``L`` steps, chained by copying the
 delay-line history between blocks. This module emits C of its own from the
-same SX block (:meth:`SampledLoop.block_function`, read instruction by
-instruction), with three differences that change no arithmetic:
+same SX block (:meth:`~toolkit.loop.graph.SampledLoop.block_function`, read
+instruction by instruction), with three differences that change no arithmetic:
 
 * every scalar is a vector of ``lanes`` candidates (GCC/Clang vector
   extensions; ``lanes`` is 8 with AVX-512, 4 with AVX, else 2), so one
@@ -21,6 +21,11 @@ compiled with ``-ffp-contract=off`` (no fused multiply-add), so each candidate's
 loop runs the same padded number of steps as the CasADi chain (its last,
 partly weighted block included) so that even a response that overflows in the
 padding gives the same non-finite value.
+
+The loop is read through its layout only (``n``, ``L``, ``n_blocks``,
+``n_state``, ``hist_layout``, ``state_layout``, ``weights``,
+``initial_state``), and its SX blocks come from the caller's ``block_of``
+(``length -> block``): this stage imports no loop code.
 """
 
 from __future__ import annotations
@@ -33,7 +38,6 @@ import casadi as ca
 import numpy as np
 
 from .compile import KERNEL_CFLAGS, build_library
-from .graph import SampledLoop
 
 __all__ = ["CostKernel", "KERNEL_BLOCK", "UnsupportedGraph"]
 
@@ -152,7 +156,7 @@ def emit_chunked(f: ca.Function, name: str, params: str, args: str, reads, write
     return protos, pieces, driver
 
 
-def streams(loop: SampledLoop) -> tuple[list[int], dict[int, tuple[int, int]]]:
+def streams(loop) -> tuple[list[int], dict[int, tuple[int, int]]]:
     """The delay lines of ``loop``'s history: their lengths, and ``nz -> (line, offset)`` of each history entry."""
     lengths, where = [], {}
     for m, (_, sl) in enumerate(loop.hist_layout.items()):
@@ -162,7 +166,7 @@ def streams(loop: SampledLoop) -> tuple[list[int], dict[int, tuple[int, int]]]:
     return lengths, where
 
 
-def total_cost(loop: SampledLoop, state: str, indent: str) -> list[str]:
+def total_cost(loop, state: str, indent: str) -> list[str]:
     """C lines setting ``x`` to ``J`` from the final ``state[k]``, as CasADi's MX evaluates it.
 
     ``J = w1 * (0 + 1*itse_1 + ...) + w2 * (0 + 1*isco_1 + ...)`` (``wJ`` the weights).
@@ -233,13 +237,38 @@ def block_weights(weights, L: int, n_blocks: int, block: int) -> tuple[int, int,
     return nb, tail, np.ascontiguousarray(np.concatenate(cols))
 
 
-def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, dict]:
+def check_block(f: ca.Function, n_state: int, n_hist: int, lines: int, length: int) -> None:
+    """Raise :class:`UnsupportedGraph` unless ``f`` is a block ``(s, hist, ...) -> (s_next, u_new)`` of this layout.
+
+    ``n_state`` states, ``n_hist`` history entries and ``lines`` delay lines
+    that the block appends ``length`` inputs to each.
+    """
+    if (f.nnz_in(0), f.nnz_in(1), f.nnz_out(0), f.nnz_out(1)) != (n_state, n_hist, n_state, lines * length):
+        raise UnsupportedGraph(f"a block of {length} steps has another layout")
+
+
+def kernel_source(loop, block_of, block: int = KERNEL_BLOCK) -> tuple[str, dict]:
     """C source of the kernel for ``loop``, and its layout (blocks, weights, work size).
 
     The kernel runs ``loop.n_blocks * loop.L`` steps, the CasADi chain's padded
     count, as blocks of ``block`` steps and one shorter tail block.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        The sampled loop (:class:`toolkit.loop.graph.SampledLoop`), read for its layout.
+    block_of : callable
+        ``length -> casadi.Function``: ``loop``'s SX block of ``length`` steps, of
+        ``loop``'s layout (:func:`toolkit.loop.problem.loop_blocks`).
+    block : int
+        Steps per kernel block.
+
+    Raises
+    ------
+    UnsupportedGraph
+        The block uses an SX operation the kernel does not emit, or has another layout.
     """
-    n, Tf = loop.n, loop.derivative_filter
+    n = loop.n
     total = loop.n_blocks * loop.L
     Lk = max(1, min(int(block), total))
     nb, tail, wts = block_weights(loop.weights, loop.L, loop.n_blocks, Lk)
@@ -261,10 +290,8 @@ def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, di
 
     blocks = [("block", Lk)] + ([("tail", tail)] if tail else [])
     for name, length in blocks:
-        sub = SampledLoop(loop.plant, loop.h, loop.horizon, Tf, block=length)
-        sub.__dict__["elements"] = loop.elements  # the same sampled elements, not discretized again
-        if sub.L != length or sub.hist_layout != loop.hist_layout or sub.n_state != NS:
-            raise UnsupportedGraph(f"a block of {length} steps has another layout")
+        f = block_of(length)
+        check_block(f, NS, sum(Hm), ns, length)
 
         def writes(i, nz, length=length):
             if i == 0:
@@ -276,7 +303,7 @@ def kernel_source(loop: SampledLoop, block: int = KERNEL_BLOCK) -> tuple[str, di
                      "const double *restrict r, const double *restrict w) {")
         # Reads ([0, H)) and appends ([H, H + L)) of one buffer never overlap, hence two restrict pointers.
         lines += [f"  const V *restrict h{m} = hp[{m}]; V *restrict n{m} = hp[{m}] + {Hm[m]};" for m in range(ns)]
-        lines += emit_block(sub.block_function(), reads, writes)
+        lines += emit_block(f, reads, writes)
         lines.append("}")
 
     def call(name, length, wexpr):
@@ -345,7 +372,7 @@ class KernelLibrary:
     what : str
         What it computes, for the compiler's warning.
     cache, compiler
-        As for :func:`toolkit.loop.compile.build_library`.
+        As for :func:`toolkit.codegen.compile.build_library`.
     n_args : int
         ``toolkit_kernel``'s number of arguments.
     longs : sequence of int
@@ -372,7 +399,7 @@ class KernelLibrary:
         self._local = threading.local()
         self._s0 = {}
 
-    def _initial_state(self, loop: SampledLoop, r: np.ndarray) -> np.ndarray:
+    def _initial_state(self, loop, r: np.ndarray) -> np.ndarray:
         """``loop``'s fold state at ``t = 0`` for the set-points ``r`` (it depends on them only), cached."""
         key = r.tobytes()
         s0 = self._s0.get(key)
@@ -393,13 +420,16 @@ class CostKernel(KernelLibrary):
     Parameters
     ----------
     loop : SampledLoop
-        The sampled closed loop.
+        The sampled closed loop (:class:`toolkit.loop.graph.SampledLoop`).
+    block_of : callable
+        ``length -> casadi.Function``, ``loop``'s SX block of ``length`` steps
+        (:func:`toolkit.loop.problem.loop_blocks`).
     block : int
         Steps per kernel block (the result does not depend on it).
     cache : path, optional
-        The compile cache (default :func:`toolkit.loop.compile.cache_dir`).
+        The compile cache (default :func:`toolkit.codegen.compile.cache_dir`).
     compiler : str, optional
-        The C compiler (default :func:`toolkit.loop.compile.find_compiler`).
+        The C compiler (default :func:`toolkit.codegen.compile.find_compiler`).
 
     Raises
     ------
@@ -409,9 +439,9 @@ class CostKernel(KernelLibrary):
         No C compiler, or compiling failed (after a :class:`CompilerWarning`).
     """
 
-    def __init__(self, loop: SampledLoop, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):
+    def __init__(self, loop, block_of, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):
         self.loop = loop
-        src, self.layout = kernel_source(loop, block)
+        src, self.layout = kernel_source(loop, block_of, block)
         super().__init__(src, "the population cost", cache, compiler)
 
     def __call__(self, G, r, wJ, *, workers: int = 1, terms: bool = False):

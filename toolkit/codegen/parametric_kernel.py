@@ -4,8 +4,8 @@
 model's cost over the (candidate, model) pairs. This module emits C of its
 own from the same SX block (:meth:`ParametricLoop.block_function
 <toolkit.loop.parametric.ParametricLoop.block_function>`, read instruction by
-instruction by :func:`toolkit.loop.kernel.emit_block`), as
-:mod:`toolkit.loop.kernel` does for one model, with the same three changes that
+instruction by :func:`toolkit.codegen.kernel.emit_block`), as
+:mod:`toolkit.codegen.kernel` does for one model, with the same three changes that
 change no arithmetic:
 
 * the lanes of a vector are candidates of **one** model: that model's ``P``
@@ -13,7 +13,7 @@ change no arithmetic:
   run-time integers, so each lane reads its delayed inputs at the same
   offset and a read is one vector load (lanes over (candidate, model) pairs
   would need a gather per read, lags differing from lane to lane);
-* the block is short (:data:`~toolkit.loop.kernel.KERNEL_BLOCK` steps, at
+* the block is short (:data:`~toolkit.codegen.kernel.KERNEL_BLOCK` steps, at
   most the parametric loop's own block, so every gathered read still predates
   its block) and called in a loop;
 * each input's two one-sided delay lines are linear buffers appended to in
@@ -46,7 +46,6 @@ import numpy as np
 
 from .kernel import (KERNEL_BLOCK, PRELUDE, KernelLibrary, UnsupportedGraph, block_weights, buffer_layout,
                      call_block, check_emittable, emit_block, in_threads, size_functions, total_cost)
-from .sampling import PLUS
 
 __all__ = ["ParametricKernel", "UnsupportedGraph", "parametric_kernel_source"]
 
@@ -149,6 +148,7 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK, patterns=()) -> tu
     nb, tail, wts = block_weights(frame.weights, loop.L, loop.n_blocks, Lk)
     # delay line m = 2 j + (0 for u+, 1 for u-), the order of the block's u_new; each keeps W_j inputs
     Hm = [loop.window[j] for j in range(n) for _ in range(2)]
+    line = {key: m for m, key in enumerate(frame.hist_layout)}   # (j, sign) -> m, in that order
     ns, NS, NG, NP = len(Hm), frame.n_state, 3 * n, loop.n_params
     lags = loop.lag_positions
     S, offs = buffer_layout(Hm, Lk)
@@ -174,7 +174,7 @@ def parametric_kernel_source(loop, block: int = KERNEL_BLOCK, patterns=()) -> tu
                 return f"s[{nz}]"
             if i == 1:
                 j, sign, off, e = dl[nz]
-                m = 2 * j + (0 if sign == PLUS else 1)
+                m = line[j, sign]
                 return f"h{m}[{off}]" if e is None else f"h{m}[{off} - d{e}]"
             return {2: f"pv[{nz}]", 3: f"g[{nz}]", 4: f"bc(r[{nz}])", 5: f"bc(w[{nz}])"}[i]
 
@@ -259,16 +259,16 @@ class ParametricKernel(KernelLibrary):
     block : int
         Steps per kernel block (at most ``loop.L``; the result does not depend on it).
     cache : path, optional
-        The compile cache (default :func:`toolkit.loop.compile.cache_dir`).
+        The compile cache (default :func:`toolkit.codegen.compile.cache_dir`).
     compiler : str, optional
-        The C compiler (default :func:`toolkit.loop.compile.find_compiler`).
+        The C compiler (default :func:`toolkit.codegen.compile.find_compiler`).
 
     Raises
     ------
     UnsupportedGraph
         The block uses an SX operation the kernel does not emit.
     RuntimeError
-        No C compiler, or compiling failed (after a :class:`~toolkit.loop.compile.CompilerWarning`).
+        No C compiler, or compiling failed (after a :class:`~toolkit.codegen.compile.CompilerWarning`).
     """
 
     def __init__(self, loop, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):

@@ -31,7 +31,7 @@ Every instruction is the SX VM's IEEE operation on the same operands
 is the same expression graph as ``G.forward(1)`` with that direction's seeds
 (its operations do not depend on the other directions), and a value depends on
 its graph, not on the order of evaluation, so every output is the VM's, bit for
-bit (checked by ``tests/loop/test_external.py``).
+bit (checked by ``tests/codegen/test_external.py``).
 
 CasADi's External serves a tangent of ``N`` directions with its library's
 ``fwd<N>_...`` only for ``N`` a power of two (else a serial map of ``fwd1``),
@@ -40,7 +40,7 @@ Hessian's six directions reach each block call as one call of four and one of
 two.
 
 The interpreter and the signatures' tables are a short C source per block
-(compiled once per machine by :func:`toolkit.loop.compile.build_library`);
+(compiled once per machine by :func:`toolkit.codegen.compile.build_library`);
 the programs are handed to the loaded library at run time, and cached on disk
 next to it (keyed by the serialized block).
 """
@@ -373,7 +373,7 @@ class BlockLibrary:
         The SX block. Its name becomes the External's, and CasADi's AD names
         the derivatives after it (``adj1_<name>``, ``fwd<N>_<name>``, ...).
     cache, compiler
-        As for :func:`toolkit.loop.compile.build_library`.
+        As for :func:`toolkit.codegen.compile.build_library`.
 
     Attributes
     ----------
