@@ -1,10 +1,11 @@
 """The code generator (after the plants, before the loop): C from CasADi SX functions, compiled with a
 disk cache and loaded.
 
-The stage works on CasADi functions and on the layout numbers its callers pass
-in; it imports only CasADi and numpy, nothing of :mod:`toolkit.loop` or later
-stages (a kernel that needs a loop's blocks of another length is handed a
-``block_of(length)`` callable).
+The stage works on CasADi SX functions (read through one walk of their
+instructions, :mod:`.sx`) and on what its callers pass in: a kernel reads a
+loop through its layout attributes only, and is handed its blocks of another
+length as a ``block_of(length)`` callable. It imports only CasADi and numpy,
+nothing of :mod:`toolkit.loop` or a later stage.
 
 * :func:`build_library`, :func:`compile_functions`: C source (or CasADi's
   generated C of functions) to a shared library, cached on disk by content
@@ -18,8 +19,8 @@ stages (a kernel that needs a loop's blocks of another length is handed a
   and the adjoint block run by one interpreter (:mod:`.adjoint`).
 * :class:`BlockLibrary`: a block and its derivatives as a CasADi External run
   by a compiled interpreter, for the polish's exact Hessian (:mod:`.external`).
-* :class:`UnsupportedGraph`: a function uses an SX operation none of them
-  emits (the caller falls back to CasADi).
+* :class:`UnsupportedGraph`: a function uses an SX operation the code
+  generator does not emit (:mod:`.sx`; the caller falls back to CasADi).
 
 Every emitted operation is the SX instruction's own IEEE operation, so the
 values are CasADi's, bit for bit.
@@ -28,8 +29,9 @@ values are CasADi's, bit for bit.
 from .adjoint import GradientKernel
 from .compile import CompilerWarning, build_library, cache_dir, compile_functions, cpu_tag, find_compiler
 from .external import BlockLibrary
-from .kernel import CostKernel, UnsupportedGraph
+from .kernel import CostKernel
 from .parametric_kernel import ParametricKernel
+from .sx import UnsupportedGraph
 
 __all__ = ["BlockLibrary", "CompilerWarning", "CostKernel", "GradientKernel", "ParametricKernel", "UnsupportedGraph",
            "build_library", "cache_dir", "compile_functions", "cpu_tag", "find_compiler"]

@@ -14,9 +14,10 @@ place:
 * the forward pass as C (:func:`emit_chunked`) of a short block of at most
   :data:`FORWARD_BLOCK` steps, which gcc compiles in a fraction of a second;
 * the adjoint block as data: one row ``(op, out, a, b)`` per SX instruction
-  (:func:`adjoint_program`), run by one small interpreter
-  (:data:`ADJOINT_SOURCE`) that is the same C for every plant and is compiled
-  once per machine.
+  (:func:`adjoint_program`, reading the block through the code generator's one
+  walk, :func:`toolkit.codegen.sx.instructions`), run by one small interpreter
+  (:data:`ADJOINT_SOURCE`, its arithmetic from the same table as the emitted
+  C) that is the same C for every plant and is compiled once per machine.
 
 The arithmetic is the MX chain's, in its order:
 
@@ -45,7 +46,8 @@ import casadi as ca
 import numpy as np
 
 from .compile import ADJOINT_CFLAGS, GRADIENT_CFLAGS, UNIT_SEPARATOR, build_library, find_compiler
-from .kernel import UnsupportedGraph, _check_dense, check_block, emit_chunked, streams, total_cost
+from .kernel import check_block, emit_chunked, streams, total_cost
+from .sx import BINARY, UNARY, c_expr, instructions, jump_table, narrow
 
 __all__ = ["GradientKernel", "adjoint_program"]
 
@@ -57,16 +59,14 @@ UNITS = 2
 # The adjoint's instructions as data: (op, out, a, b) per SX instruction, run by ADJOINT_SOURCE.
 (IN_S, IN_H, IN_G, IN_R, IN_W, IN_AS, IN_AP, CONST, ADD, SUB, MUL, DIV, SQ, NEG, TWICE, ASSIGN,
  OUT_S, OUT_H, OUT_G, END) = range(20)
-_ARITH = {ca.OP_ADD: ADD, ca.OP_SUB: SUB, ca.OP_MUL: MUL, ca.OP_DIV: DIV,
-          ca.OP_SQ: SQ, ca.OP_NEG: NEG, ca.OP_TWICE: TWICE, ca.OP_ASSIGN: ASSIGN}
-_BINARY_OPS = {ADD, SUB, MUL, DIV}
-# What each op does, in C, on the fields o, a, b of its instruction: the C that
+#: The SX arithmetic (:data:`~toolkit.codegen.sx.BINARY`, then :data:`~toolkit.codegen.sx.UNARY`) -> its code.
+_ARITH = dict(zip([*BINARY, *UNARY], (ADD, SUB, MUL, DIV, SQ, NEG, TWICE, ASSIGN)))
+# What each op does, in C, on the fields o, a, b of its instruction: for the arithmetic, the C that
 # toolkit.codegen.kernel.emit_chunked emits for that SX instruction (the same IEEE operation on the
-# same operands), so the values are the emitted code's.
+# same operands, from the one table of toolkit.codegen.sx), so the values are the emitted code's.
 _C = {IN_S: "v[o] = s[a]", IN_H: "v[o] = hp[a][b]", IN_G: "v[o] = g[a]", IN_R: "v[o] = r[a]",
       IN_W: "v[o] = w[a]", IN_AS: "v[o] = as[a]", IN_AP: "v[o] = 0.0 + ap[a][b]", CONST: "v[o] = K[a]",
-      ADD: "v[o] = v[a] + v[b]", SUB: "v[o] = v[a] - v[b]", MUL: "v[o] = v[a] * v[b]", DIV: "v[o] = v[a] / v[b]",
-      SQ: "v[o] = v[a] * v[a]", NEG: "v[o] = -v[a]", TWICE: "v[o] = v[a] + v[a]", ASSIGN: "v[o] = v[a]",
+      **{code: "v[o] = " + c_expr(op, "v[a]", "v[b]") for op, code in _ARITH.items()},
       OUT_S: "aso[o] = v[a]", OUT_H: "ah[b][o] = v[a]", OUT_G: "ag[o] = v[a]"}
 #: Ops run two at a time (one dispatch for two consecutive instructions): code PAIR0 + 7 x first + second.
 _PAIRED = (ADD, SUB, MUL, SQ, TWICE, NEG, DIV)
@@ -80,12 +80,11 @@ def _interpreter(name: str, index: str) -> str:
         for f, k in (("o", 1), ("a", 2), ("b", 3)):
             stmt = stmt.replace(f"[{f}]", f"[c[{at + k}]]")
         return stmt + ";"
-    labels = [f"L{k}" for k in range(PAIR0 + len(_PAIRED) ** 2)]
     lines = [f"void {name}(const {index} *restrict c, const double *restrict K, const double *restrict s,",
              "    double *const *restrict hp, const double *restrict g, const double *restrict r, const double *restrict w,",
              "    const double *restrict as, double *const *restrict ap, double *restrict aso, double *const *restrict ah,",
              "    double *restrict ag, double *restrict v) {",
-             "  static const void *const T[] = {" + ", ".join(f"&&{x}" for x in labels) + "};",
+             jump_table("T", PAIR0 + len(_PAIRED) ** 2),
              "  goto *T[c[0]];"]
     for op in _C:
         lines.append(f"  L{op}: {body(op, 0)} c += 4; goto *T[c[0]];")
@@ -121,7 +120,7 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
 
     Returns
     -------
-    (ndarray of int32, shape (n, 4); ndarray of float)
+    (ndarray of uint16 or int32, shape (n, 4); ndarray of float)
         ``(op, out, a, b)`` per instruction, in ``adj``'s order, and the constants.
 
     Raises
@@ -129,16 +128,13 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
     UnsupportedGraph
         An SX operation the interpreter does not run.
     """
-    _check_dense(adj)
     rows, consts = [], []
-    for k in range(adj.n_instructions()):
-        op = adj.instruction_id(k)
+    for op, o, ins in instructions(adj):
         if op == ca.OP_CONST:
-            rows.append((CONST, adj.instruction_output(k)[0], len(consts), 0))
-            consts.append(adj.instruction_constant(k))
+            rows.append((CONST, o, len(consts), 0))
+            consts.append(ins)
         elif op == ca.OP_INPUT:
-            o = adj.instruction_output(k)[0]
-            i, nz = adj.instruction_input(k)
+            i, nz = ins
             if i == 1:
                 rows.append((IN_H, o, *stream[nz]))
             elif i == 8:  # the adjoint of a new input: 0 + what the later blocks accumulated there
@@ -149,8 +145,7 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
             else:
                 raise ValueError(f"the adjoint block reads input {i}")
         elif op == ca.OP_OUTPUT:
-            a = adj.instruction_input(k)[0]
-            i, nz = adj.instruction_output(k)
+            (a,), (i, nz) = ins, o
             if i == 0:
                 rows.append((OUT_S, nz, a, 0))
             elif i == 1:  # a history sample's adjoint, added to the accumulated one by the driver
@@ -158,11 +153,8 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
                 rows.append((OUT_H, off, a, m))
             elif i == 2:
                 rows.append((OUT_G, nz, a, 0))
-        elif op in _ARITH:
-            code, ins = _ARITH[op], adj.instruction_input(k)
-            rows.append((code, adj.instruction_output(k)[0], ins[0], ins[1] if code in _BINARY_OPS else 0))
         else:
-            raise UnsupportedGraph(f"SX operation {op} is not run by the adjoint's interpreter")
+            rows.append((_ARITH[op], o, ins[0], ins[1] if len(ins) == 2 else 0))
     rows.append((END, 0, 0, 0))
     code = np.array(rows, dtype=np.int64).reshape(-1, 4)
     # pairs of consecutive arithmetic instructions: the first's op becomes the pair's, the second's is skipped
@@ -177,8 +169,7 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
         else:
             k += 1
     code[:, 0] = ops
-    dtype = np.uint16 if code.max() < 2 ** 16 else np.int32
-    return np.ascontiguousarray(code.astype(dtype)), np.array(consts, dtype=float)
+    return narrow(code), np.array(consts, dtype=float)
 
 
 def gradient_source(loop, block_of) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:

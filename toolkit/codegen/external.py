@@ -26,8 +26,10 @@ once (a dispatch per instruction, as on CasADi's VM, costs about as much as the
 arithmetic it dispatches); the work slots are reassigned accordingly, and the
 fields are 16-bit where they fit.
 
-Every instruction is the SX VM's IEEE operation on the same operands
-(``-ffp-contract=off``: no fused multiply-add). A direction of ``G.forward(N)``
+Every instruction is the SX VM's IEEE operation on the same operands, in the
+C of the code generator's one table (:mod:`toolkit.codegen.sx`; twice ``x`` as
+``x + x``, the VM's ``2. * x`` exactly), compiled with ``-ffp-contract=off``
+(no fused multiply-add). A direction of ``G.forward(N)``
 is the same expression graph as ``G.forward(1)`` with that direction's seeds
 (its operations do not depend on the other directions), and a value depends on
 its graph, not on the order of evaluation, so every output is the VM's, bit for
@@ -58,7 +60,7 @@ import casadi as ca
 import numpy as np
 
 from .compile import KERNEL_CFLAGS, build_library
-from .kernel import UnsupportedGraph, _check_dense
+from .sx import BINARY, UNARY, UnsupportedGraph, c_expr, check_dense, instructions, jump_table, narrow
 
 __all__ = ["BlockLibrary", "library_source", "program", "LANES", "DIRECTIONS", "MAX_DIRECTIONS"]
 
@@ -71,27 +73,28 @@ FORMAT = 3
 (S_CONST, S_IN, S_ADD, S_SUB, S_MUL, S_DIV, S_SQ, S_NEG, S_TWICE, S_ASSIGN,
  V_IN, V_ADD, V_SUB, V_MUL, V_DIV, VS_ADD, VS_SUB, VS_MUL, VS_DIV, SV_ADD, SV_SUB, SV_MUL, SV_DIV,
  V_SQ, V_NEG, V_TWICE, V_ASSIGN, S_OUT, V_OUT, END) = range(30)
-_BIN = {ca.OP_ADD: 0, ca.OP_SUB: 1, ca.OP_MUL: 2, ca.OP_DIV: 3}
-_UN = {ca.OP_SQ: 0, ca.OP_NEG: 1, ca.OP_TWICE: 2, ca.OP_ASSIGN: 3}
+#: The SX arithmetic -> its code's offset from S_ADD, V_ADD, VS_ADD, SV_ADD (two operands) or S_SQ, V_SQ (one).
+_BIN = {op: k for k, op in enumerate(BINARY)}
+_UN = {op: k for k, op in enumerate(UNARY)}
 
-# Each code's C, on the fields o, a, b of one instruction of a run (the SX VM's operation, casadi_math,
-# lane-wise for vectors). v: the scalar slots, T: the vector slots, nl: the valid lanes of this pass, c0 its
-# first lane; sin/sout: the lane strides of the inputs/outputs.
+
+def _arith(out: str, a: str, b: str, table: dict, first: int) -> dict:
+    """The codes ``first + k`` of ``table``'s operations (``a``, ``b`` the operands): ``out = expr;``."""
+    return {first + k: f"{out}[o] = {c_expr(op, f'{a}[a]', f'{b}[b]')};" for op, k in table.items()}
+
+
+# Each code's C, on the fields o, a, b of one instruction of a run (the SX VM's operation, in the
+# code generator's one table of toolkit.codegen.sx, lane-wise for vectors). v: the scalar slots, T: the
+# vector slots, nl: the valid lanes of this pass, c0 its first lane; sin/sout: the lane strides of the
+# inputs/outputs.
 _C = {
     S_CONST: "v[o] = K[a];",
     S_IN: "v[o] = arg[a] ? arg[a][b] : 0;",
-    S_ADD: "v[o] = v[a] + v[b];", S_SUB: "v[o] = v[a] - v[b];",
-    S_MUL: "v[o] = v[a] * v[b];", S_DIV: "v[o] = v[a] / v[b];",
-    S_SQ: "v[o] = v[a] * v[a];", S_NEG: "v[o] = -v[a];", S_TWICE: "v[o] = 2. * v[a];", S_ASSIGN: "v[o] = v[a];",
+    **_arith("v", "v", "v", _BIN, S_ADD), **_arith("v", "v", "v", _UN, S_SQ),
     V_IN: ("const double *x = arg[a]; cint st = sin[a]; V t; for (int l = 0; l < LANES; ++l) "
            "t[l] = (x && l < nl) ? x[b + (c0 + l) * st] : 0; T[o] = t;"),
-    V_ADD: "T[o] = T[a] + T[b];", V_SUB: "T[o] = T[a] - T[b];",
-    V_MUL: "T[o] = T[a] * T[b];", V_DIV: "T[o] = T[a] / T[b];",
-    VS_ADD: "T[o] = T[a] + v[b];", VS_SUB: "T[o] = T[a] - v[b];",
-    VS_MUL: "T[o] = T[a] * v[b];", VS_DIV: "T[o] = T[a] / v[b];",
-    SV_ADD: "T[o] = v[a] + T[b];", SV_SUB: "T[o] = v[a] - T[b];",
-    SV_MUL: "T[o] = v[a] * T[b];", SV_DIV: "T[o] = v[a] / T[b];",
-    V_SQ: "T[o] = T[a] * T[a];", V_NEG: "T[o] = -T[a];", V_TWICE: "T[o] = 2. * T[a];", V_ASSIGN: "T[o] = T[a];",
+    **_arith("T", "T", "T", _BIN, V_ADD), **_arith("T", "T", "v", _BIN, VS_ADD), **_arith("T", "v", "T", _BIN, SV_ADD),
+    **_arith("T", "T", "T", _UN, V_SQ),
     S_OUT: "double *x = res[o]; if (x) { cint st = sout[o]; for (int l = 0; l < nl; ++l) x[b + (c0 + l) * st] = v[a]; }",
     V_OUT: ("double *x = res[o]; if (x) { cint st = sout[o]; "
             "for (int l = 0; l < nl; ++l) x[b + (c0 + l) * st] = T[a][l]; }"),
@@ -105,7 +108,7 @@ def _runner(name: str, index: str) -> list[str]:
         "  const double *restrict K = pr->K; const cint *sin = pr->sin, *sout = pr->sout;",
         "  double *restrict v = w;",
         "  V *restrict T = (V *) (((uintptr_t) (w + pr->nv) + sizeof(V) - 1) & ~(uintptr_t) (sizeof(V) - 1));",
-        "  static const void *const J[] = {" + ", ".join(f"&&L{k}" for k in range(END + 1)) + "};",
+        jump_table("J", END + 1),
         "  for (int c0 = 0; c0 < (nd > 0 ? nd : 1); c0 += LANES) {",
         "    int nl = nd <= 0 ? 1 : (nd - c0 < LANES ? nd - c0 : LANES);",
         f"    const {index} *c = (const {index} *) pr->code;",
@@ -159,41 +162,36 @@ def _nodes(F: ca.Function, seeds):
     work slots, which it reuses); ``a``, ``b`` the fields that are not slots (an
     input's index and nonzero, a constant's index, an output's index and nonzero).
     """
-    _check_dense(F)
     seeds = set(seeds)
     last = {}     # slot -> the node that wrote it last
     vec = []      # node -> does it hold a per-lane value?
     nodes, consts = [], []
-    iid, iin, iout = F.instruction_id, F.instruction_input, F.instruction_output   # looked up once
-    for k in range(F.n_instructions()):
-        op = iid(k)
+    for op, o, ins in instructions(F):
         if op == ca.OP_CONST:
             nodes.append((S_CONST, (), len(consts), 0))
-            consts.append(F.instruction_constant(k))
+            consts.append(ins)
             vec.append(False)
         elif op == ca.OP_INPUT:
-            i, nz = iin(k)
+            i, nz = ins
             vec.append(i in seeds)
             nodes.append((V_IN if vec[-1] else S_IN, (), i, nz))
         elif op == ca.OP_OUTPUT:
-            d = last[iin(k)[0]]
-            i, nz = iout(k)
+            d = last[ins[0]]
+            i, nz = o
             nodes.append((V_OUT if vec[d] else S_OUT, (d,), i, nz))
             vec.append(False)
             continue
         elif op in _BIN:
-            a, b = (last[x] for x in iin(k)[:2])
+            a, b = (last[x] for x in ins)
             va, vb = vec[a], vec[b]
             nodes.append(((V_ADD if va and vb else VS_ADD if va else SV_ADD if vb else S_ADD) + _BIN[op],
                           (a, b), 0, 0))
             vec.append(va or vb)
-        elif op in _UN:
-            a = last[iin(k)[0]]
+        else:
+            a = last[ins[0]]
             nodes.append(((V_SQ if vec[a] else S_SQ) + _UN[op], (a,), 0, 0))
             vec.append(vec[a])
-        else:
-            raise UnsupportedGraph(f"SX operation {op} is not run by the block's interpreter")
-        last[iout(k)[0]] = len(nodes) - 1
+        last[o] = len(nodes) - 1
     return nodes, vec, np.array(consts, dtype=float)
 
 
@@ -279,11 +277,7 @@ def program(F: ca.Function, seeds=()) -> tuple[np.ndarray, np.ndarray, int, int]
                     ready.setdefault(nodes[u][0], []).append(u)
         done += len(run)
     out.append(np.array([END, 0], dtype=np.int64))
-    code = np.concatenate(out)
-    if code.max() >= 2 ** 31:
-        raise UnsupportedGraph("the block's program does not fit 32-bit fields")
-    return (np.ascontiguousarray(code.astype(np.uint16 if code.max() < 2 ** 16 else np.int32)), K,
-            max(1, top[0]), top[1])
+    return narrow(np.concatenate(out)), K, max(1, top[0]), top[1]
 
 
 def _sparsity(sp: ca.Sparsity) -> list[int]:
@@ -394,7 +388,7 @@ class BlockLibrary:
     def __init__(self, block: ca.Function, *, cache=None, compiler=None):
         src, fns, bases = library_source(block)
         for f in fns:   # before compiling: UnsupportedGraph falls back without a compile
-            _check_dense(f)
+            check_dense(f)
         lib, self.how = build_library(src, KERNEL_CFLAGS, cache=cache, compiler=compiler,
                                       what="the polish's block and its derivatives")
         if lib is None:

@@ -38,61 +38,30 @@ import casadi as ca
 import numpy as np
 
 from .compile import KERNEL_CFLAGS, build_library
+from .sx import UnsupportedGraph, c_expr, instructions, literal
 
 __all__ = ["CostKernel", "KERNEL_BLOCK", "UnsupportedGraph"]
 
 #: Steps per block of the kernel: short enough to stay in the instruction cache.
 KERNEL_BLOCK = 8
 
-#: Binary SX operations and their C (``a``, ``b`` the operands).
-_BINARY = {ca.OP_ADD: "{0} + {1}", ca.OP_SUB: "{0} - {1}", ca.OP_MUL: "{0} * {1}", ca.OP_DIV: "{0} / {1}"}
-#: Unary SX operations that are exact IEEE operations.
-_UNARY = {ca.OP_SQ: "{0} * {0}", ca.OP_NEG: "-{0}", ca.OP_TWICE: "{0} + {0}", ca.OP_ASSIGN: "{0}"}
-
-
-class UnsupportedGraph(ValueError):
-    """The SX block uses an operation the kernel does not emit (the caller falls back to CasADi)."""
-
-
-def _literal(x: float) -> str:
-    return float(x).hex()  # exact, whatever the compiler's decimal conversion
-
-
-def _check_dense(f: ca.Function) -> None:
-    for i in range(f.n_in()):
-        if not (f.sparsity_in(i).is_dense() or f.sparsity_in(i).nnz() == 0):
-            raise UnsupportedGraph(f"input {i} of {f.name()} is sparse")
-    for i in range(f.n_out()):
-        if not f.sparsity_out(i).is_dense():
-            raise UnsupportedGraph(f"output {i} of {f.name()} is sparse")
-
-
 def _statements(f: ca.Function, reads, writes, var):
     """``(reads, writes, C statement)`` per SX instruction of ``f``: work slots read and written."""
-    for k in range(f.n_instructions()):
-        op = f.instruction_id(k)
+    for op, o, ins in instructions(f):
         if op == ca.OP_CONST:
-            o = f.instruction_output(k)[0]
-            yield (), (o,), f"{var(o)} = bc({_literal(f.instruction_constant(k))});"
+            yield (), (o,), f"{var(o)} = bc({literal(ins)});"
         elif op == ca.OP_INPUT:
-            o = f.instruction_output(k)[0]
-            yield (), (o,), f"{var(o)} = {reads(*f.instruction_input(k))};"
+            yield (), (o,), f"{var(o)} = {reads(*ins)};"
         elif op == ca.OP_OUTPUT:
-            a = f.instruction_input(k)[0]
-            dst = writes(*f.instruction_output(k))
-            yield (a,), (), (f"{dst} = {var(a)};" if dst else "")
-        elif op in _BINARY or op in _UNARY:
-            ins, o = f.instruction_input(k), f.instruction_output(k)[0]
-            ins = tuple(ins[:2 if op in _BINARY else 1])
-            yield ins, (o,), f"{var(o)} = {(_BINARY.get(op) or _UNARY[op]).format(*map(var, ins))};"
+            dst = writes(*o)
+            yield ins, (), (f"{dst} = {var(ins[0])};" if dst else "")
         else:
-            raise UnsupportedGraph(f"SX operation {op} is not emitted by the kernel")
+            yield ins, (o,), f"{var(o)} = {c_expr(op, *map(var, ins))};"
 
 
 def check_emittable(f: ca.Function) -> None:
     """Raise :class:`UnsupportedGraph` unless :func:`emit_block` can write ``f`` (dense, known operations)."""
-    _check_dense(f)
-    for _ in _statements(f, lambda i, nz: "", lambda i, nz: "", str):
+    for _ in instructions(f):
         pass
 
 
@@ -103,7 +72,6 @@ def emit_block(f: ca.Function, reads, writes) -> list[str]:
     nonzero ``nz`` and the C lvalue of output ``i``, nonzero ``nz`` (an empty
     string drops that output).
     """
-    _check_dense(f)
     body = [f"  {c}" for _, _, c in _statements(f, reads, writes, lambda i: f"a{i}") if c]
     nw = f.sz_w()
     decl = [f"  V {', '.join(f'a{i}' for i in range(a, min(nw, a + 16)))};" for a in range(0, nw, 16)]
@@ -127,7 +95,6 @@ def emit_chunked(f: ca.Function, name: str, params: str, args: str, reads, write
         The pieces' prototypes, each piece's definition, and ``name`` itself
         (static, calling the pieces in order).
     """
-    _check_dense(f)
     stmts = list(_statements(f, reads, writes, lambda i: f"a{i}"))
     protos, pieces, names = [], [], []
     for c0 in range(0, len(stmts), chunk):
