@@ -60,7 +60,7 @@ import casadi as ca
 import numpy as np
 
 from .compile import KERNEL_CFLAGS, build_library
-from .sx import BINARY, UNARY, UnsupportedGraph, c_expr, check_dense, instructions, jump_table, narrow
+from .sx import BINARY, UNARY, c_expr, check_dense, instructions, jump_table, narrow
 
 __all__ = ["BlockLibrary", "library_source", "program", "LANES", "DIRECTIONS", "MAX_DIRECTIONS"]
 
