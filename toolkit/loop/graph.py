@@ -249,7 +249,7 @@ class SampledLoop:
 
         ``block`` is the function chained (default :meth:`block_function`'s, as
         SX); another implementation of it with the same signature and values,
-        such as :class:`toolkit.loop.external.BlockLibrary`'s, gives the same graph.
+        such as :class:`toolkit.codegen.external.BlockLibrary`'s, gives the same graph.
         """
         n = self.n
         g = ca.MX.sym("gains", 3 * n)

@@ -51,7 +51,7 @@ import casadi as ca
 import numpy as np
 
 from ..codegen import ParametricKernel, UnsupportedGraph, compile_functions
-from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop, pid_step
+from .graph import MAX_BLOCK, MIN_BLOCK, SampledLoop
 from .sampling import MINUS, PLUS
 from .block import BlockElement, loop_block
 
@@ -136,7 +136,7 @@ class ParametricLoop:
     -----
     :attr:`params` holds one row per model; the functions take one model's
     row as their ``P`` input. Two sets with equal :attr:`structure` generate
-    the same C, so :func:`~toolkit.loop.compile.compile_functions` compiles it
+    the same C, so :func:`~toolkit.codegen.compile.compile_functions` compiles it
     once and finds it in its disk cache afterwards.
 
     An element whose lags over the set, less one, are all at least the block
@@ -419,7 +419,7 @@ class ParametricLoop:
           group inside its adjoint.
 
         ``block`` replaces :meth:`block_function` (a function of its signature and values: the
-        polish's compiled External, :class:`toolkit.loop.external.BlockLibrary`).
+        polish's compiled External, :class:`toolkit.codegen.external.BlockLibrary`).
         """
         if store not in ("buffer", "window", "groups"):
             raise ValueError(f"store must be 'buffer', 'window' or 'groups', got {store!r}")
@@ -492,7 +492,7 @@ _LIB_LOCK = threading.Lock()
 class ParametricCost:
     """The cost of a set of models, evaluated with one compiled library for the whole set.
 
-    The costs run in the set's SIMD kernel (:class:`~toolkit.loop.parametric_kernel.ParametricKernel`,
+    The costs run in the set's SIMD kernel (:class:`~toolkit.codegen.parametric_kernel.ParametricKernel`,
     CasADi's bits), else (the ``"vm"`` backend, an SX operation the kernel does not
     emit, no C compiler) in CasADi's cost mapped over the (candidate, model)
     pairs; the gradients in CasADi's compiled reverse mode.
@@ -583,7 +583,7 @@ class ParametricCost:
         return hit[0]
 
     def kernel(self) -> ParametricKernel | None:
-        """The set's SIMD cost kernel (:mod:`toolkit.loop.parametric_kernel`), or None where CasADi's cost runs.
+        """The set's SIMD cost kernel (:mod:`toolkit.codegen.parametric_kernel`), or None where CasADi's cost runs.
 
         None on the ``"vm"`` backend, for a block with an SX operation the
         kernel does not emit, and without a working C compiler (then the
