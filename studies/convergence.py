@@ -192,7 +192,7 @@ def table(units: list[dict], n: int, runs: int | None = None) -> dict:
 def stability(units: list[dict], n: int) -> dict:
     """Sampled spectral radius of every run's best gains after ``n`` evaluations."""
     from toolkit import sampled_spectral_radius
-    from toolkit.loop.stability import STABILITY_TOL
+    from toolkit.stability import STABILITY_TOL
 
     out, cache = {}, {}
     for u in units:

@@ -10,7 +10,7 @@ PKG = Path(toolkit.__file__).parent
 
 #: Pipeline order. A module may import its own stage and earlier ones only. The references
 #: (``testing``) check the sampled loop; the benchmark and the CLI use everything.
-RANK = {"plants": 0, "loop": 1, "testing": 1.5, "optimize": 2, "analysis": 3, "study": 4, "report": 5,
+RANK = {"plants": 0, "loop": 1, "stability": 1.2, "testing": 1.5, "optimize": 2, "analysis": 3, "study": 4, "report": 5,
         "bench": 5.5, "cli": 6}
 
 

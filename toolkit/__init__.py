@@ -4,7 +4,8 @@ The pipeline, one subpackage per stage, each importing only the stages before it
 
 ========================  ==============================================================
 :mod:`toolkit.plants`     plant model, catalogue, TOML files, pairing, the paper's numbers
-:mod:`toolkit.loop`       sampled closed loop, compiled cost (:class:`Problem`), stability
+:mod:`toolkit.loop`       sampled closed loop, compiled cost (:class:`Problem`)
+:mod:`toolkit.stability`  closed-loop stability: sampled radius, Nyquist count, the guard
 :mod:`toolkit.optimize`   GA, ES, CA, DE, CMA-ES, :class:`StableCost`, :func:`polish`, :func:`tune`
 :mod:`toolkit.analysis`   robustness, statistics, classical tuning rules (ZN, BLT)
 :mod:`toolkit.study`      the study runner and its result store
@@ -26,7 +27,8 @@ from .plants import (PAPER_PLANTS, Element, ModelSet, PairingAdvice, Plant, Plan
                      load_plant, niederlinski, pairing_advice, plant_names, plant_to_toml, read_plant_file,
                      verification)
 from .loop import (AGGREGATES, GAIN_BOUNDS, LimitError, LimitWarning, Problem, RobustProblem, Simulation,
-                   default_step, is_stable, nyquist_stable, sampled_spectral_radius)
+                   default_step)
+from .stability import is_stable, nyquist_stable, sampled_spectral_radius, stable_on_all
 from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
                        RefineResult, ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, refine_robust, tune)
 from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, validate_robust,
@@ -39,8 +41,10 @@ __all__ = [
     "verification", "Verification", "read_plant_file", "plant_to_toml", "pairing_advice", "PairingAdvice",
     "niederlinski", "ModelSet",
     # the cost
-    "GAIN_BOUNDS", "LimitError", "LimitWarning", "Problem", "Simulation", "default_step", "is_stable", "nyquist_stable",
-    "sampled_spectral_radius", "RobustProblem", "AGGREGATES",
+    "GAIN_BOUNDS", "LimitError", "LimitWarning", "Problem", "Simulation", "default_step", "RobustProblem",
+    "AGGREGATES",
+    # stability
+    "is_stable", "nyquist_stable", "sampled_spectral_radius", "stable_on_all",
     # optimizers
     "ga", "es", "ca", "de", "cmaes", "OPTIMIZERS", "PAPER_ALGORITHMS", "DEFAULT_BUDGET", "StableCost",
     "STABILITY_MODES", "polish", "ipopt_info", "linear_solvers", "tune", "TuneResult", "refine_robust", "RefineResult",

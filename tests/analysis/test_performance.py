@@ -11,7 +11,7 @@ import pytest
 from toolkit import Problem, load_plant
 from toolkit.analysis.performance import (cost_parts, frequency_response, input_disturbance, load_problem,
                                           load_response, step_metrics)
-from toolkit.loop.stability import return_difference
+from toolkit.stability import return_difference
 from toolkit.plants import paper
 
 

@@ -11,7 +11,7 @@ from toolkit.analysis.classical import blt, ultimate_gain
 from toolkit.loop.graph import SampledLoop
 from toolkit.analysis.robustness import (effective_return_ratio, loop_margins, luyben_lcm, perturbed_plant,
                                  corner_costs, sampled_cost, worst_case_cost)
-from toolkit.loop.stability import return_difference
+from toolkit.stability import return_difference
 
 
 def _siso(gain=2.0, lag=5.0, delay=1.0, horizon=50.0):
@@ -164,7 +164,7 @@ def test_stable_worst_case_of_no_stable_corner_is_nan():
 
 def test_det_sign_flip_corner_is_unstable(paper_gains):
     """Gains of the diagonal down 20 %, off-diagonal up 20 %: det G(0) changes sign (Niederlinski)."""
-    from toolkit.loop.stability import nyquist_stable
+    from toolkit.stability import nyquist_stable
     pl = toolkit.load_plant("WB")
     pp = perturbed_plant(pl, {(0, 0, "gain"): 0.8, (1, 1, "gain"): 0.8, (0, 1, "gain"): 1.2, (1, 0, "gain"): 1.2})
     assert np.sign(np.linalg.det(pp.dcgain())) != np.sign(np.linalg.det(pl.dcgain()))

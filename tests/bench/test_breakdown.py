@@ -65,7 +65,7 @@ def test_bad_arguments_are_one_line_and_exit_2(capsys):
 
 def test_guard_replay_times_both_versions_on_the_recorded_verdicts():
     from toolkit.bench.breakdown import format_guard_replay, guard_replay_rows, load_reference_stability
-    ref = load_reference_stability(ROOT / "toolkit" / "loop" / "stability.py")
+    ref = load_reference_stability(ROOT / "toolkit" / "stability")
     (r,) = guard_replay_rows(ref, ["WW"], ("ga",), budget=200, repeats=1)
     assert r["plant"] == "WW" and r["calls"] == sum(r["by_step"].values()) > 0
     assert r["mismatches"] == 0 and r["reference"] > 0 and r["current"] > 0

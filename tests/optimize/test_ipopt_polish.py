@@ -267,7 +267,7 @@ OLMR_STABLE = [-0.878693, 0.000117, 3.384623, -0.773806, -0.018389, -0.059701, 2
 
 
 def test_require_stable_keeps_the_polish_stable():
-    from toolkit.loop.stability import is_stable
+    from toolkit.stability import is_stable
     p = toolkit.Problem("OLMR", step=0.05)
     J0 = p.cost(OLMR_STABLE)
     assert is_stable(p, OLMR_STABLE)
@@ -395,7 +395,7 @@ def model_gradients_vm(rp, x):
 
 
 def test_robust_polish_worst_case_is_the_epigraph_kkt_point(wb_models):
-    from toolkit.loop.stability import is_stable
+    from toolkit.stability import is_stable
     ms, x_nom = wb_models
     rp = toolkit.RobustProblem(ms)
     J0 = rp.model_costs(x_nom)

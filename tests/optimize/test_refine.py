@@ -71,7 +71,7 @@ def test_retune_on_the_refined_set_and_the_final_check(wb_set, refined):
     assert first["J_set"] == pytest.approx(refined.problem.cost(refined.x), rel=1e-12)
     assert first["stable_on_all"] and refined.stable_on_all
     assert refined.fun == pytest.approx(refined.problem.cost(refined.x), rel=1e-15)
-    assert refined.stable_on_all == refined.problem.stable_on_all(refined.x)
+    assert refined.stable_on_all == toolkit.stable_on_all(refined.problem, refined.x)
     # rounds=1: one retune, then one more search that checks it (and adds nothing: no retune left)
     assert len(refined.rounds) == 2 and refined.rounds[1]["round"] == 1 and "J_set" not in refined.rounds[1]
     assert refined.rounds[1]["set_size"] == refined.problem.K
@@ -100,7 +100,7 @@ def test_a_retune_that_cannot_stabilize_the_refined_set_stops(wb_set):
     assert first["unstable"] > 0 and not first["added"][0]["stable"]
     assert len(rr.rounds) == 1 and not first["stable_on_all"] and not rr.stable_on_all and not rr.converged
     assert "no controller found stable on every model" in rr.message
-    assert rr.problem.stable_on_all(rr.x) is False
+    assert toolkit.stable_on_all(rr.problem, rr.x) is False
 
 
 def test_rounds_zero_searches_once_and_changes_nothing(wb_set):
@@ -145,6 +145,6 @@ def test_tune_with_refine_records_the_rounds(wb_set):
     np.testing.assert_array_equal(r.x, rr.x)
     np.testing.assert_array_equal(r.model_J, rr.problem.model_costs(r.x))
     assert r.fun == rr.fun and r.worst_J == float(np.max(r.model_J)) and r.fun_nominal == r.model_J[0]
-    assert r.stable == rr.problem.stable_on_all(r.x)
+    assert r.stable == toolkit.stable_on_all(rr.problem, r.x)
     # without refine the field is None; the first tuning's own fields are those of the set given
     assert toolkit.tune(wb_set, "cmaes", budget=20, seed=0, x0=WB_OPT, polish=False).refine is None

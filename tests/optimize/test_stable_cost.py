@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import toolkit
-from toolkit.loop.stability import is_stable, sampled_spectral_radius
+from toolkit.stability import is_stable, sampled_spectral_radius
 from toolkit.optimize.stable_cost import UNSTABLE_COST, StableCost
 
 #: Vinante-Luyben gains where a GA on the plain cost ended (seed of study unit VL/ga/4, budget
@@ -129,14 +129,15 @@ def _no_tables(*args, **kwargs):
 def test_the_guard_builds_its_tables_before_the_run(monkeypatch):
     """StableCost prepares the verdicts' shared tables at construction (its setup_seconds): the
     run's verdicts, a full Nyquist count among them, build none of them."""
-    from toolkit.loop import stability
+    from toolkit.stability import contour, tables
+    import toolkit.stability as stability_api
     problem = toolkit.Problem("VL")
-    stability._STACK_CACHE.clear()
-    stability._BY_ID.clear()
+    contour._STACK_CACHE.clear()
+    tables._BY_ID.clear()
     g = StableCost(problem)
     assert g.setup_seconds > 0 and g.timings()["guard"]["setup_seconds"] == g.setup_seconds
     for name in ("_contour", "_principal_minors", "_contour_pieces", "_stored_tables"):
-        monkeypatch.setattr(stability, name, _no_tables)
+        monkeypatch.setattr(contour, name, _no_tables)
     J = g(np.array([VL_STABLE]))
     assert g.checks == 1 and g.verdicts.stats()["by_step"]["nyquist"]["count"] == 1 and g.best == J[0]
 
@@ -144,13 +145,14 @@ def test_the_guard_builds_its_tables_before_the_run(monkeypatch):
 def test_prepare_covers_every_model_and_a_refused_rate():
     """A robust problem's guard asks every model: prepare builds each model's tables; a decay rate
     beyond the plant's poles (which nyquist_decay refuses) prepares no contour and does not raise."""
-    from toolkit.loop import stability
+    from toolkit.stability import contour, tables
+    import toolkit.stability as stability_api
     rp = toolkit.RobustProblem(toolkit.ModelSet.box("WB", 0.1, sample="lhs", n=3, seed=1), step=0.1)
-    stability._STACK_CACHE.clear()
-    stability._BY_ID.clear()
-    stability.prepare(rp)
-    for loop in rp._stability_loops:
-        assert (stability._memo(loop.plant)["token"], 0.0, 0.0) in stability._STACK_CACHE
+    contour._STACK_CACHE.clear()
+    tables._BY_ID.clear()
+    stability_api.prepare(rp)
+    for loop in rp.stability_loops:
+        assert (tables._memo(loop.plant)["token"], 0.0, 0.0) in contour._STACK_CACHE
     loop = toolkit.Problem("WB").loop
-    stability.prepare(loop, decay=1e6)
-    assert (stability._memo(loop.plant)["token"], 0.0, 1e6) not in stability._STACK_CACHE
+    stability_api.prepare(loop, decay=1e6)
+    assert (tables._memo(loop.plant)["token"], 0.0, 1e6) not in contour._STACK_CACHE

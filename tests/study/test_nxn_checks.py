@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from toolkit.loop.stability import sampled_spectral_radius
+from toolkit.stability import sampled_spectral_radius
 from toolkit.study import nxn_checks
 from toolkit.study.runner import cached_problem
 

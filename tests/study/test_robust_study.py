@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from toolkit.stability import stable_on_all
 from toolkit.study import Runner
 from toolkit.study.robust_study import (SCHEMA, load_robust_records, run_robust_study, study_seeds, unit_file)
 from toolkit.study.store import atomic_write_json
@@ -114,7 +115,7 @@ def test_guard_models_outside_the_cost():
     wb = load_plant("WB")
     rp = RobustProblem(ModelSet.box(wb, 0.05, sample="lhs", n=2, seed=11), backend="vm",
                        guard_models=ModelSet.box(wb, 0.05, sample="corners", n=3, seed=11))
-    assert rec["stable_on_all"] is rp.stable_on_all(rec["gains"]) is True
+    assert rec["stable_on_all"] is stable_on_all(rp, rec["gains"]) is True
 
 
 def test_validation_records(study):

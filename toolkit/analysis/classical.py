@@ -15,7 +15,7 @@ from scipy.optimize import brentq
 
 from ..plants.model import Element, Plant
 from .robustness import luyben_lcm
-from ..loop.stability import frequency_grid, nyquist_stable
+from ..stability import frequency_grid, nyquist_stable
 
 __all__ = ["ultimate_gain", "ziegler_nichols", "blt", "ZN_GAIN_DIVISOR", "ZN_PERIOD_DIVISOR"]
 
@@ -120,7 +120,7 @@ def blt(plant: Plant, pairing=None, target_db: float | None = None, F_max: float
     ``[1, F_max]`` geometrically for the first point with ``L_cm`` below the
     target and refined with ``brentq``. If ZN already meets the target,
     ``F = 1``. ``w_max`` caps the frequency grid of ``L_cm`` and of the
-    stability verdict (default :func:`~toolkit.loop.stability.default_w_max`).
+    stability verdict (default :func:`~toolkit.stability.default_w_max`).
 
     Parameters
     ----------

@@ -81,7 +81,7 @@ def analyze(problem, gains, worst_case: str = "sample", n: int = 32, seed: int =
     Analysis
         See :class:`Analysis`.
     """
-    from ..loop.stability import closed_loop_stable
+    from ..stability import closed_loop_stable
     from .robustness import loop_margins, luyben_lcm, worst_case_cost
     g = problem.check_gains(gains)
     st = closed_loop_stable(problem, g)

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from ..loop.problem import Problem
-from ..loop.stability import controller_response, frequency_grid, plant_response
+from ..stability import controller_response, frequency_grid, plant_response
 from ..plants.model import Element, Plant
 
 __all__ = ["SETTLE_BAND", "cost_parts", "step_metrics", "disturbance_plant", "input_disturbance",
@@ -223,7 +223,7 @@ def frequency_response(plant: Plant, gains, w=None, derivative_filter: float = 0
         ``3 n`` PID gains.
     w : array, optional
         Angular frequencies (rad per plant time unit); default 400 log-spaced points over the
-        plant's :func:`toolkit.loop.stability.frequency_grid` range.
+        plant's :func:`toolkit.stability.frequency_grid` range.
     derivative_filter : float
         Derivative filter time constant (0: ideal derivative).
 

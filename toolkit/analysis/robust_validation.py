@@ -40,7 +40,7 @@ import time
 import numpy as np
 
 from ..loop.graph import SampledLoop
-from ..loop.stability import is_stable
+from ..stability import is_stable
 from ..plants.model_set import ModelSet, drawn_index, parameter_key
 from .robustness import sampled_cost
 

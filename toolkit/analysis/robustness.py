@@ -6,7 +6,7 @@
 * :func:`worst_case_cost` -- the cost ``J`` of fixed gains when every gain
   and delay of the plant is off by ``+-rel``.
 
-Conventions as in :mod:`toolkit.loop.stability`: the plant passed to the
+Conventions as in :mod:`toolkit.stability`: the plant passed to the
 frequency-domain functions is square and already paired (loop ``i`` = output
 ``i`` driven by input ``i``), gains are ``(Kp1, Ki1, Kd1, Kp2, ...)``.
 """
@@ -25,7 +25,7 @@ from ..loop.graph import SampledLoop
 from ..loop.sampling import split_delay
 from ..plants.model import Plant
 from ..plants.model_set import perturbed, random_corners
-from ..loop.stability import (controller_response, frequency_grid, one_step_function, plant_response,
+from ..stability import (controller_response, frequency_grid, one_step_function, plant_response,
                          return_difference)
 
 __all__ = ["luyben_lcm", "loop_margins", "effective_return_ratio", "worst_case_cost",
@@ -52,7 +52,7 @@ def luyben_lcm(plant: Plant, gains, derivative_filter: float = 0.0, w=None) -> t
         ``Tf`` of ``Kd s / (Tf s + 1)``.
     w : array_like, optional
         Frequencies (rad per plant time unit); default
-        :func:`~toolkit.loop.stability.frequency_grid`. The grid maximum is refined
+        :func:`~toolkit.stability.frequency_grid`. The grid maximum is refined
         by a bounded scalar search between its neighbours.
 
     Returns
@@ -124,7 +124,7 @@ def loop_margins(plant: Plant, gains, derivative_filter: float = 0.0, w=None) ->
 
     For loop ``i`` the return ratio ``l_i(j w)`` of
     :func:`effective_return_ratio` is scanned on ``w`` (default
-    :func:`~toolkit.loop.stability.frequency_grid`) and its crossings are
+    :func:`~toolkit.stability.frequency_grid`) and its crossings are
     refined with ``brentq``:
 
     * phase crossovers: ``Im l_i = 0`` with ``Re l_i < 0``; the gain margin
@@ -310,7 +310,7 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
         fresh ``Problem(..., backend="vm")`` per corner (much more expensive
         to build; the fold's number).
     check_stability : bool
-        Also run :func:`~toolkit.loop.stability.nyquist_stable` on every corner
+        Also run :func:`~toolkit.stability.nyquist_stable` on every corner
         (one verdict each, comparable in time to the ``"fold"`` cost): an
         unstable corner can still have a finite (huge) J over the finite
         horizon.
@@ -389,7 +389,7 @@ def worst_case_cost(problem, gains, rel: float = 0.2, mode: str = "corners", n: 
         paired = pp.paired(problem.pairing)
         flip[k] = np.sign(np.linalg.det(paired.dcgain())) != sign0
         if check_stability:
-            from ..loop.stability import nyquist_stable
+            from ..stability import nyquist_stable
             stable[k] = nyquist_stable(paired, g, Tf)["stable"]
         if evaluator == "kernel":
             loops.append(SampledLoop(paired, h, problem.horizon, Tf))

@@ -76,7 +76,7 @@ def breakdown_rows(plants=None, algorithms=DEFAULT_ALGORITHMS, budget: int | Non
         ``stable``, and seconds: ``total`` (the unit, problem build excluded), ``ea``,
         ``cost`` (with ``evaluations``), ``guard`` (with ``verdicts``, ``unstable`` and
         ``by_step``: ``{step: {"count", "seconds"}}``), ``guard_setup`` (the tables the verdicts
-        share, built before the EA: :func:`toolkit.loop.stability.prepare`), ``other`` (the optimizer),
+        share, built before the EA: :func:`toolkit.stability.prepare`), ``other`` (the optimizer),
         ``polish`` (with ``polish_verdicts``), ``checks``; and ``cost_share``,
         ``guard_share`` of the EA's wall time.
     """
@@ -151,21 +151,40 @@ def format_breakdown(rows) -> str:
 
 
 def load_reference_stability(path):
-    """Another version of :mod:`toolkit.loop.stability` (a file, e.g. ``git show
-    main:toolkit/loop/stability.py``), imported beside the current one in this process.
+    """Another version of the guard, imported beside the current one in this process.
 
     Parameters
     ----------
     path : str or Path
+        A copy of the :mod:`toolkit.stability` package (a folder, e.g. from ``git worktree add``), or
+        a single-module version from before the stage was a package (a file, e.g. ``git show
+        <commit>:toolkit/loop/stability.py``).
 
     Returns
     -------
     module
-        ``toolkit.loop._stability_reference``: its relative imports resolve in :mod:`toolkit.loop`,
-        so it sees the same plants and loops as the current module.
+        One with the guard's ``_verdict(loop, gains, decay)``: the package's
+        :mod:`~toolkit.stability.verdict` (the package imported as ``toolkit._stability_reference``,
+        so its relative imports resolve in :mod:`toolkit`), or the file as
+        ``toolkit.loop._stability_reference`` (its relative imports resolve in :mod:`toolkit.loop`,
+        its disk tables and compiled pass in their modules of :mod:`toolkit.stability`). Either sees
+        the same plants and loops as the current version, with caches of its own.
     """
+    path = Path(path)
+    if path.is_dir():
+        name = "toolkit._stability_reference"
+        spec = importlib.util.spec_from_file_location(name, path / "__init__.py",
+                                                      submodule_search_locations=[str(path)])
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+        return importlib.import_module(name + ".verdict")
+    from ..stability import contour_kernel, table_store
+    # the single module imported these as its siblings in toolkit.loop
+    sys.modules.setdefault("toolkit.loop.contour_kernel", contour_kernel)
+    sys.modules.setdefault("toolkit.loop.table_store", table_store)
     name = "toolkit.loop._stability_reference"
-    spec = importlib.util.spec_from_file_location(name, Path(path))
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
@@ -177,7 +196,7 @@ def guard_replay_rows(reference, plants=REPLAY_PLANTS, algorithms=DEFAULT_ALGORI
     """CPU time of the guard's verdicts, reference version against current, on the guard's own workload.
 
     Each plant's EA runs (:func:`toolkit.tune`, ``stability="require"``, no polish, the study's seed of
-    run 0, one BLAS thread) record every verdict (:func:`~toolkit.loop.stability.verdict_log` with
+    run 0, one BLAS thread) record every verdict (:func:`~toolkit.stability.verdict_log` with
     ``record=True``); each recorded call is then replayed through the reference's and the current
     ``_verdict``, alternately, ``repeats`` times each, and the least CPU time (``time.process_time``)
     of each call is summed: a busy machine inflates some repeats, seldom all of them.
@@ -208,11 +227,11 @@ def guard_replay_rows(reference, plants=REPLAY_PLANTS, algorithms=DEFAULT_ALGORI
     """
     from threadpoolctl import threadpool_limits
 
-    from ..loop import stability
     from ..optimize.common import DEFAULT_BUDGET
     from ..optimize.tuning import tune
     from ..study.runner import cached_problem
     from ..study.tuning_study import unit_seed
+    from ..stability import verdict as stability
 
     steps = study_steps()
     budget = DEFAULT_BUDGET if budget is None else int(budget)
@@ -325,8 +344,9 @@ def main(argv=None) -> int:
     ap.add_argument("--algorithms", default=",".join(DEFAULT_ALGORITHMS), help="comma-separated (default ga,es)")
     ap.add_argument("--budget", type=_positive, default=None, help="evaluations per EA run (default 8000)")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--replay", metavar="STABILITY_PY",
-                    help="instead: replay the guard's verdicts through this version of toolkit/loop/stability.py "
+    ap.add_argument("--replay", metavar="STABILITY",
+                    help="instead: replay the guard's verdicts through this version of the toolkit/stability/ "
+                         "package (a folder; or a file: the single module toolkit/loop/stability.py of before) "
                          "and the current one (default plants WB,OLMR,TY)")
     ap.add_argument("--records", nargs="+", metavar="DIR",
                     help="instead: the guard's seconds against the cost's per plant, summed over the unit records "
@@ -344,7 +364,7 @@ def main(argv=None) -> int:
         return 0
     if args.replay:
         plants, algorithms = _checked(ap, args)
-        if not Path(args.replay).is_file():
+        if not (Path(args.replay).is_file() or (Path(args.replay) / "__init__.py").is_file()):
             ap.error(f"--replay: no file {args.replay!r}")
         rows = guard_replay_rows(load_reference_stability(args.replay), plants or REPLAY_PLANTS, algorithms,
                                  budget=args.budget)

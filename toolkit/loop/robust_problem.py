@@ -5,7 +5,7 @@ with the same step, horizon, weights, set-points, pairing and derivative
 filter as the nominal plant; the cost of a gain vector is the worst
 (``aggregate="max"``) or the mean (``"mean"``) of the models' costs, and the
 gains count as stabilizing only if they stabilize every model
-(:meth:`RobustProblem.stable_on_all`, which :func:`toolkit.is_stable` and the
+(:func:`toolkit.stability.stable_on_all` over :attr:`RobustProblem.stability_loops`, which :func:`toolkit.is_stable` and the
 optimizers' stability guard call).
 
 The models are evaluated by one compiled library for the whole set
@@ -66,7 +66,7 @@ class RobustProblem:
     workers : int, optional
         Threads for :meth:`cost_batch`; default the number of CPUs.
     guard_models : ModelSet, optional
-        Models whose stability :meth:`stable_on_all` also requires, outside the cost (around the same
+        Models whose stability :func:`toolkit.stability.stable_on_all` also requires, outside the cost (around the same
         nominal plant and pairing; its nominal is not checked twice). Stability is usually lost first at
         the box's corners, while the cost is better taken over its interior, which a validation
         sample draws: ``ModelSet.box(..., sample="corners", n=16)`` here beside a Latin-hypercube
@@ -84,6 +84,8 @@ class RobustProblem:
     guard_models : ModelSet or None
     guard_loops : tuple of SampledLoop
         The sampled loops of ``guard_models`` but its nominal (empty without one).
+    stability_loops : tuple of SampledLoop
+        ``loops + guard_loops``: every loop the stability guard asks (:meth:`holds_on_all`).
     evaluator : str
         ``"parametric"`` (one library for the set) or ``"per-model: <why>"``.
 
@@ -120,8 +122,8 @@ class RobustProblem:
         self.loops = (nom.loop,) + loops_of(models.plants[1:])
         self.guard_models = guard_models
         self.guard_loops = () if guard_models is None else loops_of(guard_models.plants[1:])
-        # what stable_on_all visits (its hot path): the set's models, then the guard's
-        self._stability_loops = self.loops + self.guard_loops
+        # what holds_on_all visits (the guard's hot path): the set's models, then the guard's
+        self.stability_loops = self.loops + self.guard_loops
         try:
             self._set_loop = ParametricLoop(self.loops)
             self.evaluator = "parametric"
@@ -134,7 +136,7 @@ class RobustProblem:
     def _reset(self):
         self._problems = None
         self._set_cost = None
-        self._order = list(range(len(self._stability_loops)))
+        self._order = list(range(len(self.stability_loops)))
 
     def __getstate__(self):
         d = self.__dict__.copy()
@@ -339,18 +341,28 @@ class RobustProblem:
         return self._model_problems()[model].simulate(gains)
 
     # ------------------------------------------------------------------ stability on every model
-    def stable_on_all(self, gains, decay: float = 0.0) -> bool:
-        """Whether ``gains`` stabilize every model and every guard model (each verdict as
-        :func:`toolkit.is_stable`).
+    def holds_on_all(self, accepts) -> bool:
+        """Whether ``accepts(loop)`` holds on every model's and every guard model's sampled loop
+        (:attr:`stability_loops`); :func:`toolkit.stability.stable_on_all` asks :func:`toolkit.is_stable`.
 
+        Parameters
+        ----------
+        accepts : callable
+            ``accepts(loop) -> bool`` for a :class:`~toolkit.loop.graph.SampledLoop`.
+
+        Returns
+        -------
+        bool
+
+        Notes
+        -----
         Models are visited last-failure first (a model that rejected an earlier
         point is asked first next time), so a rejection usually costs one
-        verdict; the order depends only on the sequence of calls, so a seeded
+        call; the order depends only on the sequence of calls, so a seeded
         run stays reproducible.
         """
-        from .stability import is_stable
         for pos, k in enumerate(self._order):
-            if not is_stable(self._stability_loops[k], gains, decay):
+            if not accepts(self.stability_loops[k]):
                 if pos:
                     self._order.insert(0, self._order.pop(pos))
                 return False

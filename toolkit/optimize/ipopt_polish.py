@@ -608,10 +608,10 @@ def polish(problem, x0, *, max_iter: int = 200, tol: float = 1e-10, scale=None,
     require_stable : bool
         Never return an unstable point from a stable start (module notes,
         "Safeguards"); ``stable`` in the result is then the verdict of ``x``
-        (:func:`toolkit.loop.stability.is_stable`), else None.
+        (:func:`toolkit.stability.is_stable`), else None.
     decay : float
         With ``require_stable``: the decay rate every mode must reach (see
-        :func:`toolkit.loop.stability.is_stable`); 0 is plain stability.
+        :func:`toolkit.stability.is_stable`); 0 is plain stability.
     linear_solver : str, optional
         Ipopt's linear solver (``"mumps"``, ``"spral"``, or HSL's ``"ma27"``,
         ``"ma57"``, ... where ``libhsl`` is installed, see ``hsllib``). None:
@@ -770,7 +770,7 @@ _POLISH_PARAMS = inspect.signature(polish).parameters
 
 def _keep_stable(problem, x0, J0, res, decay: float = 0.0) -> bool:
     """Make ``res`` stable when ``x0`` is (see "Safeguards"); return the verdict of ``res.x``."""
-    from ..loop.stability import is_stable
+    from ..stability import is_stable
     x1 = np.asarray(res.x, dtype=float)
     if is_stable(problem, x1, decay):
         return True

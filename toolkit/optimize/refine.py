@@ -156,7 +156,7 @@ def _check(problem, x, rounds, n_search, add, tol, search, stability):
 
 def _search(problem, x, kind, n, seed, decay):
     """``(search set, J per drawn model, verdict per drawn model)``: the controller on a search sample."""
-    from ..loop.stability import is_stable
+    from ..stability import is_stable
     from ..plants.model_set import ModelSet
     ms = problem.models
     search = ModelSet.box(ms.nominal, ms.sizes, list(ms.sizes), sample=kind, n=n, seed=seed, pairing=ms.pairing)
@@ -184,6 +184,7 @@ def refine_rounds(problem, x, retune, *, rounds: int = REFINE_ROUNDS, n_search: 
     :func:`toolkit.tune`, which in turn calls it for ``tune(..., refine=)``) checks the arguments the
     same way and documents them; this is the algorithm of the module notes.
     """
+    from ..stability import stable_on_all
     t0 = time.perf_counter()
     x = _check(problem, x, rounds, n_search, add, tol, search, stability)
     decay = 1.0 / problem.horizon if stability == "settle" else 0.0
@@ -225,7 +226,7 @@ def refine_rounds(problem, x, retune, *, rounds: int = REFINE_ROUNDS, n_search: 
         for tag, g in (("retuned", x_new), ("previous", x)):
             J_all = rp.model_costs(g)
             agg = float(rp.cost(g))
-            cands.append((not rp.stable_on_all(g, decay), agg if math.isfinite(agg) else math.inf, tag, g, J_all))
+            cands.append((not stable_on_all(rp, g, decay), agg if math.isfinite(agg) else math.inf, tag, g, J_all))
         bad, agg, tag, g, J_all = min(cands, key=lambda c: (c[0], c[1], c[2] != "retuned"))
         x = np.array(g, dtype=float)
         entry.update(J_set=agg, J_nominal=float(J_all[0]), stable_on_all=not bad, kept=tag, retune=info,
@@ -233,7 +234,7 @@ def refine_rounds(problem, x, retune, *, rounds: int = REFINE_ROUNDS, n_search: 
         if bad:
             failed = True
             break
-    stable = bool(rp.stable_on_all(x, decay))
+    stable = bool(stable_on_all(rp, x, decay))
     if converged:
         msg = f"converged after {len(log) - 1} retune(s): the last search found nothing worse than the set"
     elif failed:

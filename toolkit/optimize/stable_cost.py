@@ -9,7 +9,7 @@ to the design problem (README, "Performance and design measurements").
 
 :class:`StableCost` wraps :meth:`Problem.cost_batch <toolkit.Problem.cost_batch>`
 and makes unstable gains infeasible -- lazily, because a stability verdict
-(:func:`toolkit.loop.stability.is_stable`) costs as much as many cost
+(:func:`toolkit.stability.is_stable`) costs as much as many cost
 evaluations. Only a point that would become the best so far is
 checked: within each batch the candidates are visited in increasing J while
 ``J`` is below the lowest J seen at a stable point; unstable ones get the
@@ -52,7 +52,7 @@ import time
 
 import numpy as np
 
-from ..loop.stability import VerdictLog, is_stable, prepare, verdict_log
+from ..stability import VerdictLog, is_stable, prepare, verdict_log
 
 __all__ = ["StableCost", "UNSTABLE_COST", "STABILITY_MODES", "guarded_cost"]
 
@@ -85,7 +85,7 @@ class StableCost:
     decay : float
         With ``decay > 0`` (1 / plant time unit) a point counts as stable only if every
         closed-loop mode decays at least as fast as ``exp(-decay t)``
-        (:func:`toolkit.loop.stability.nyquist_decay`); ``1 / T`` asks that the loop settle
+        (:func:`toolkit.stability.nyquist_decay`); ``1 / T`` asks that the loop settle
         within the horizon the cost is measured over.
 
     Attributes
@@ -100,10 +100,10 @@ class StableCost:
         Points penalized unchecked because ``J > PRESUMED_UNSTABLE``.
     cost_seconds, evaluations : float, int
         Wall time spent in ``problem.cost_batch`` and the points it evaluated.
-    verdicts : toolkit.loop.stability.VerdictLog
+    verdicts : toolkit.stability.VerdictLog
         The verdicts by the step that decided them, with their seconds.
     setup_seconds : float
-        Seconds of :func:`toolkit.loop.stability.prepare` at construction: the tables and library the
+        Seconds of :func:`toolkit.stability.prepare` at construction: the tables and library the
         verdicts share, which the first verdict would otherwise build.
 
     Notes
@@ -179,8 +179,8 @@ class StableCost:
 
     def timings(self) -> dict:
         """Where the guarded cost's time went: ``{"cost": {"seconds", "evaluations"}, "guard": ...}``,
-        ``guard`` the :meth:`VerdictLog.stats <toolkit.loop.stability.VerdictLog.stats>` of its verdicts
-        and ``setup_seconds``, the tables built before the run (:func:`toolkit.loop.stability.prepare`)."""
+        ``guard`` the :meth:`VerdictLog.stats <toolkit.stability.VerdictLog.stats>` of its verdicts
+        and ``setup_seconds``, the tables built before the run (:func:`toolkit.stability.prepare`)."""
         return {"cost": {"seconds": float(self.cost_seconds), "evaluations": int(self.evaluations)},
                 "guard": {**self.verdicts.stats(), "setup_seconds": float(self.setup_seconds)}}
 

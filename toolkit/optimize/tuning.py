@@ -54,7 +54,7 @@ class TuneResult(OptimizeResult):
         nominal tuning's, which ``total`` includes).
     breakdown : dict
         Where the time went (seconds; verdicts as
-        :meth:`VerdictLog.stats <toolkit.loop.stability.VerdictLog.stats>`): ``ea``
+        :meth:`VerdictLog.stats <toolkit.stability.VerdictLog.stats>`): ``ea``
         (``seconds``, ``cost`` ``{"seconds", "evaluations"}``, ``guard`` the verdicts of the
         stability guard, None without it, ``other_seconds`` the optimizer itself),
         ``polish`` (``seconds``, ``verdicts``: the polish's own stability verdicts) and
@@ -164,7 +164,7 @@ def tune(problem, method: str = "ca", *, budget: int | None = None, seed=0, poli
         for a plain Problem, an optimizer that takes no start), ``refine`` for a plain
         Problem or a set without a box, or a bad ``refine`` option.
     """
-    from ..loop.stability import is_stable, verdict_log
+    from ..stability import is_stable, verdict_log
     from . import OPTIMIZERS
     from .common import DEFAULT_BUDGET, check_budget
     from .ipopt_polish import check_polish_options
@@ -286,12 +286,12 @@ def _check_refine(problem, refine) -> dict | None:
 
 def _refine(problem, out, opts, **tune_kw) -> None:
     """Refine ``out``'s controller (:func:`toolkit.refine_robust`) and put the refined one in ``out``."""
-    from ..loop.stability import is_stable
+    from ..stability import is_stable, stable_on_all
     rr = refine_robust(problem, out.x, **opts, **tune_kw)
     rp = rr.problem
     Jk = rp.model_costs(rr.x)
     k = int(np.argmax(Jk))
-    stable = bool(rp.stable_on_all(rr.x))
+    stable = bool(stable_on_all(rp, rr.x))
     out.update(x=rr.x, fun=rr.fun, stable=stable,
                settled=bool(is_stable(rp, rr.x, 1.0 / rp.horizon)) if stable else False,
                models=int(rp.K), model_J=Jk, worst_model=k, worst_model_label=rp.models.model_label(k),

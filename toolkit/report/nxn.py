@@ -341,7 +341,7 @@ def _stability_table(keys, entries, checks) -> str:
     note = None
     if capped:
         note = ("Nyquist contour radius capped (see the text) for " + ", ".join(tex_escape(k) for k in capped) + ".")
-    cap = ("Closed-loop stability (\\texttt{toolkit.loop.stability.closed\\_loop\\_stable}) of every unit's polished "
+    cap = ("Closed-loop stability (\\texttt{toolkit.stability.closed\\_loop\\_stable}) of every unit's polished "
            "controller, the BLT reference and, where the polished optimum is unstable, the EA point it was polished "
            "from: spectral radius $\\rho$ of "
            "the sampled loop at the study step, the time constant $h/\\ln\\rho$ of its slowest mode (in the plant's "
@@ -448,7 +448,7 @@ def _suffixes(keys) -> dict:
 def _plant_facts(pl, e, c, a) -> dict:
     """What the section says about one plant, as plain numbers, flags and lists."""
     from ..loop.problem import default_step
-    from ..loop.stability import dynamic_time_scale
+    from ..stability import dynamic_time_scale
     h0 = default_step(pl)
     lo, hi = e["bounds"]
     gopt = np.asarray(e["optimum"]["gains"], float)

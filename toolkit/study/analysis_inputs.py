@@ -139,7 +139,7 @@ def inputs_unit(spec: dict, threads: int = 1) -> dict:
     dict
         ``stable`` (``{algorithm: bool}``), ``J`` or ``flips`` and ``corners``; and ``seconds``.
     """
-    from ..loop.stability import nyquist_stable
+    from ..stability import nyquist_stable
     t0 = time.perf_counter()
     kind, p = spec["kind"], spec["plant"]
     if kind == "det_flips":

@@ -64,7 +64,7 @@ def statistics_unit(spec: dict, threads: int = 1) -> dict:
     dict
         The unit's record.
     """
-    from ..loop.stability import nyquist_stable
+    from ..stability import nyquist_stable
     from ..optimize import OPTIMIZERS
     t0 = time.perf_counter()
     problem = cached_problem(spec["plant"], workers=threads)

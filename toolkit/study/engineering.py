@@ -101,7 +101,7 @@ def controllers_unit(spec: dict, threads: int = 1) -> dict:
         ``controllers`` (``{label: gains}``), ``stable`` (``{label: Nyquist verdict}``) and ``seconds``.
     """
     from ..analysis.classical import blt, ziegler_nichols
-    from ..loop.stability import nyquist_stable
+    from ..stability import nyquist_stable
     from ..plants.registry import load_plant
     t0 = time.perf_counter()
     p = spec["plant"]

@@ -9,12 +9,12 @@ and the report only reads them (:func:`read_checks`):
 * Accuracy of the study step: :func:`toolkit.analysis.step_accuracy.convergence_rows` at
   each plant's polished optimum (J at ``h``, ``h/2``, ``h/4`` and the Richardson
   limit, CasADi VM).
-* Stability: :func:`toolkit.loop.stability.closed_loop_stable` (sampled-loop
+* Stability: :func:`toolkit.stability.closed_loop_stable` (sampled-loop
   spectral radius and continuous-time Nyquist count) of every unit's polished
   controller (controllers equal to a relative :data:`SAME_GAINS` share one
   check), the BLT reference and, when the polished optimum is unstable, the EA
   point it was polished from. The Nyquist grid of
-  :func:`toolkit.loop.stability.frequency_grid` runs to ``1e3 / t_min`` in steps
+  :func:`toolkit.stability.frequency_grid` runs to ``1e3 / t_min`` in steps
   set by the delays; on Alatiqi's A1 (a 0.01 min delay) that is 13 million
   frequencies of a 4x4 determinant. When the default grid would exceed
   :data:`MAX_NYQUIST_POINTS` the same two tests are run with the Nyquist contour's
@@ -68,16 +68,16 @@ BLT_MAX_POINTS = 50_000
 SAME_GAINS = 1e-6
 CHECKS_FILE = "checks.json"
 CHECKS_SCHEMA = "nxn-checks-1"
-_N_LOG = 3000  # log-spaced points of toolkit.loop.stability.frequency_grid
+_N_LOG = 3000  # log-spaced points of toolkit.stability.frequency_grid
 
 
 
 def grid_size(plant) -> tuple[int, float, float]:
-    """``(points, w_max, theta)`` of :func:`toolkit.loop.stability.frequency_grid`'s default grid, counted
+    """``(points, w_max, theta)`` of :func:`toolkit.stability.frequency_grid`'s default grid, counted
     without building it."""
-    from ..loop.stability import _delay_rate, default_w_max
+    from ..stability import delay_rate, default_w_max
     w_max = default_w_max(plant)
-    theta = _delay_rate(plant)
+    theta = delay_rate(plant)
     lin = 0
     if theta > 0 and w_max > 1.0 / theta:
         lin = int(math.ceil((w_max - 1.0 / theta) / (math.pi / (8.0 * theta))))
@@ -94,14 +94,14 @@ def nyquist_cap(plant, max_points: int = MAX_NYQUIST_POINTS) -> float | None:
 
 
 def stability(problem, gains, max_points: int = MAX_NYQUIST_POINTS, spectral_radius: float | None = None) -> dict:
-    """:func:`toolkit.loop.stability.closed_loop_stable` as plain numbers, with the Nyquist grid capped
+    """:func:`toolkit.stability.closed_loop_stable` as plain numbers, with the Nyquist grid capped
     (see the module notes) when the plant's default grid exceeds ``max_points``.
 
-    ``spectral_radius``, when given, is :func:`~toolkit.loop.stability.sampled_spectral_radius` of
+    ``spectral_radius``, when given, is :func:`~toolkit.stability.sampled_spectral_radius` of
     these gains already computed (a unit record's, by the same function on one BLAS thread: the
     same bits), and is not computed again: a dense eigenvalue problem of order 800-1400 on the
     n x n plants, the largest part of a check."""
-    from ..loop.stability import STABILITY_TOL, nyquist_stable, sampled_spectral_radius
+    from ..stability import STABILITY_TOL, nyquist_stable, sampled_spectral_radius
     g = problem.check_gains(gains)
     plant = problem.loop.plant
     W = nyquist_cap(plant, max_points)

@@ -192,7 +192,7 @@ def nominal_unit(spec: dict, threads: int = 1) -> dict:
     dict
         ``gains, J, stable, settled, source``, the seeds and settings.
     """
-    from ..loop.stability import is_stable
+    from ..stability import is_stable
     from ..optimize.tuning import tune
     t0 = time.perf_counter()
     problem = _problem(spec, threads)
@@ -303,6 +303,7 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
     """
     from ..loop.robust_problem import RobustProblem
     from ..plants.model_set import ModelSet
+    from ..stability import stable_on_all
     t0 = time.perf_counter()
     nominal = _problem(spec, threads)
     decays = {"settle": 1.0 / nominal.horizon, "stable": 0.0}
@@ -322,13 +323,13 @@ def robust_unit(spec: dict, threads: int = 1) -> dict:
             x, J, info = _robust_optimize(rp0, spec["x0"], spec["budget"], spec["seed"], decay,
                                           spec.get("polish_options"))
             rp = rp0
-            if refine and math.isfinite(J) and rp0.stable_on_all(x, decay):
+            if refine and math.isfinite(J) and stable_on_all(rp0, x, decay):
                 rr = _refine(rp0, x, refine, spec["seed"], guard, decay, spec.get("polish_options"))
                 info["refine"] = {"rounds": rr.rounds, "added": rr.added, "seeds": rr.seeds,
                                   "converged": bool(rr.converged), "message": rr.message,
                                   "J_set_initial": J, "wall_time": float(rr.wall_time)}
                 x, J, rp = rr.x, float(rr.fun), rr.problem
-            ok = bool(math.isfinite(J) and rp.stable_on_all(x, decay))
+            ok = bool(math.isfinite(J) and stable_on_all(rp, x, decay))
             Jk = rp.model_costs(x)
             k = int(np.argmax(Jk))
             att = {"size": float(size), "guard": guard, "decay": decay, "gains": x.tolist(), "J_set": J,
@@ -393,7 +394,7 @@ def validation_unit(spec: dict, threads: int = 1) -> dict:
     """
     from ..analysis.controller import analyze
     from ..analysis.robust_validation import validate_robust
-    from ..loop.stability import is_stable
+    from ..stability import is_stable
     t0 = time.perf_counter()
     problem = _problem(spec, threads)
     g = np.asarray(spec["gains"], dtype=float)

@@ -26,7 +26,7 @@ Stability
 (the finite-horizon cost alone prefers slowly unstable gains on VL and OLMR);
 ``"settle"`` asks more: every closed-loop mode must decay at least as fast as
 ``exp(-t / T)`` (time constant at most the horizon; shifted Nyquist count,
-:func:`toolkit.loop.stability.nyquist_decay`), for plants where the finite-horizon
+:func:`toolkit.stability.nyquist_decay`), for plants where the finite-horizon
 optimum over merely stable gains sits on the stability boundary (OLMR);
 ``"ignore"`` is the paper's plain cost. Either way every record carries the
 verdicts of its EA and polished gains (``stable_ea``, ``stable``: Nyquist with
@@ -417,7 +417,7 @@ def tuning_record(spec: dict, problem, res, threads: int) -> dict:
     """
     import time
 
-    from ..loop.stability import sampled_spectral_radius
+    from ..stability import sampled_spectral_radius
     x_ea, x_fin, pol = np.asarray(res.x_ea, dtype=float), np.asarray(res.x, dtype=float), res.polish
     t0 = time.perf_counter()
     rho = float(sampled_spectral_radius(problem, x_fin))
@@ -468,7 +468,7 @@ def unit_breakdown(res, spectral_radius_seconds: float = 0.0) -> dict:
     ----------
     res : TuneResult
     spectral_radius_seconds : float
-        Wall time of the record's :func:`~toolkit.loop.stability.sampled_spectral_radius`.
+        Wall time of the record's :func:`~toolkit.stability.sampled_spectral_radius`.
 
     Returns
     -------

@@ -1,8 +1,8 @@
 """Gain-independent tables of the stability guard, kept on disk between processes.
 
-The Nyquist count of :func:`toolkit.loop.stability.is_stable` reads, on every verdict, the plant's
+The Nyquist count of :func:`toolkit.stability.is_stable` reads, on every verdict, the plant's
 principal minors on the contour and a few arrays derived from the contour's samples
-(:func:`~toolkit.loop.stability._stacked_contour`). They depend on the plant only, yet take a
+(:func:`~toolkit.stability.contour._stacked_contour`). They depend on the plant only, yet take a
 quarter of a second on the larger catalogue plants (TY: 129,078 samples, a 3 x 3 determinant and
 the plant's response at each), which every new process (a study's worker, a benchmark) paid on its
 first verdict. They are stored next to the compiled libraries (``<cache>/tables/<key>.npz``,
@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..loop.compile import _cpu_tag, cache_dir
+
 __all__ = ["table_key", "load_tables", "save_tables"]
 
 _log = logging.getLogger(__name__)
@@ -35,7 +37,6 @@ FORMAT = "guard tables 1"
 
 
 def _cpu() -> str:
-    from .compile import _cpu_tag
     return _cpu_tag(("-march=native",))
 
 
@@ -73,7 +74,6 @@ def table_key(what: str, plant, *numbers, source: str | Path) -> str:
 
 
 def _path(key: str) -> Path:
-    from .compile import cache_dir
     return cache_dir() / "tables" / f"{key}.npz"
 
 

@@ -5,7 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from toolkit.loop import stability, table_store
+from toolkit.stability import contour, nyquist, tables
+from toolkit.stability import table_store
 from toolkit.plants.registry import load_plant
 
 
@@ -14,18 +15,18 @@ def cache(tmp_path, monkeypatch):
     """A private cache folder, every table stored however fast it was computed, and no in-memory
     stacked contours of an earlier test."""
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
-    monkeypatch.setattr(stability, "STORE_SECONDS", 0.0)
-    stability._STACK_CACHE.clear()
-    stability._BY_ID.clear()
+    monkeypatch.setattr(contour, "STORE_SECONDS", 0.0)
+    contour._STACK_CACHE.clear()
+    tables._BY_ID.clear()
     yield tmp_path
-    stability._STACK_CACHE.clear()
-    stability._BY_ID.clear()
+    contour._STACK_CACHE.clear()
+    tables._BY_ID.clear()
 
 
 def _fresh_stack(plant, Tf, shift):
-    stability._STACK_CACHE.clear()
-    stability._BY_ID.clear()
-    return stability._stacked_contour(plant, Tf, shift)
+    contour._STACK_CACHE.clear()
+    tables._BY_ID.clear()
+    return contour._stacked_contour(plant, Tf, shift)
 
 
 def _arrays(stack):
@@ -52,16 +53,16 @@ def test_stored_tables_are_the_computed_bits(cache, key, monkeypatch):
     g = np.tile([0.5, 0.02, 0.1], plant.shape[0]) * np.sign(np.repeat([plant[i, i].gain
                                                                          for i in range(plant.shape[0])], 3))
     for Tf, shift in ((0.0, 0.0), (0.1, 0.0), (0.0, 1.0 / plant.horizon)):
-        stability._memo(plant)                       # (the plant's memo is rebuilt below too)
+        tables._memo(plant)                       # (the plant's memo is rebuilt below too)
         first = _fresh_stack(plant, Tf, shift)
-        w_first = stability._winding(plant, g, Tf, shift)
+        w_first = nyquist._winding(plant, g, Tf, shift)
         files = sorted(p.name for p in (cache / "tables").iterdir())
         with monkeypatch.context() as m:
-            m.setattr(stability, "_principal_minors", _no_compute)
-            m.setattr(stability, "_contour", _no_compute)
+            m.setattr(contour, "_principal_minors", _no_compute)
+            m.setattr(contour, "_contour", _no_compute)
             again = _fresh_stack(plant, Tf, shift)
         assert again is not first and _same(_arrays(first), _arrays(again)), (key, Tf, shift)
-        assert repr(stability._winding(plant, g, Tf, shift)) == repr(w_first)
+        assert repr(nyquist._winding(plant, g, Tf, shift)) == repr(w_first)
         assert sorted(p.name for p in (cache / "tables").iterdir()) == files
     # the minors do not depend on the filter: one file per plant and shift
     assert len(list((cache / "tables").iterdir())) == 2
@@ -99,7 +100,7 @@ def test_tables_of_another_grid_are_not_used(cache):
     """A stored file whose grid digest is not the contour's (other code computed it) is ignored."""
     plant = load_plant("WB")
     first = _fresh_stack(plant, 0.0, 0.0)
-    key = stability._tables_key(plant, 0.0)
+    key = contour._tables_key(plant, 0.0)
     z = table_store.load_tables(key)
     z["grid"] = np.zeros_like(z["grid"])
     z["minors"] = z["minors"] * 2.0
@@ -117,13 +118,13 @@ def test_an_unwritable_cache_leaves_the_tables_in_memory(tmp_path, monkeypatch):
     assert table_store.load_tables("abc") is None
     stack = _fresh_stack(plant, 0.0, 0.0)
     assert stack[4].shape[1] == stack[5][-1]
-    stability._STACK_CACHE.clear()
-    stability._BY_ID.clear()
+    contour._STACK_CACHE.clear()
+    tables._BY_ID.clear()
 
 
 def test_tables_computed_faster_than_the_threshold_stay_in_memory(cache, monkeypatch):
     """Below STORE_SECONDS of computing (a robust set's many small model plants) nothing is written."""
-    monkeypatch.setattr(stability, "STORE_SECONDS", 1e9)
+    monkeypatch.setattr(contour, "STORE_SECONDS", 1e9)
     _fresh_stack(load_plant("WB"), 0.0, 0.0)
     assert not (cache / "tables").exists()
 
@@ -135,29 +136,29 @@ def test_a_robust_sets_models_keep_their_tables_in_memory(monkeypatch):
     ms = toolkit.ModelSet.box("WB", 0.05, sample="lhs", n=20, seed=0)
     plants = [load_plant("WB"), *ms.plants]
     assert len({id(p) for p in plants}) > 17
-    stability._STACK_CACHE.clear()
+    contour._STACK_CACHE.clear()
     built = []
-    real = stability._assemble_stack
-    monkeypatch.setattr(stability, "_assemble_stack", lambda *a: built.append(1) or real(*a))
+    real = contour._assemble_stack
+    monkeypatch.setattr(contour, "_assemble_stack", lambda *a: built.append(1) or real(*a))
     for _ in range(3):
         for p in plants:
-            stability._stacked_contour(p, 0.0, 0.0)
+            contour._stacked_contour(p, 0.0, 0.0)
     assert len(built) == len(plants)
 
 
 def test_the_stack_cache_drops_the_least_recently_used_beyond_its_bytes(monkeypatch):
     """STACK_CACHE_BYTES bounds the memory: beyond it the oldest stacked contours go first."""
     plants = [load_plant(k) for k in ("WB", "VL", "WW")]
-    stability._STACK_CACHE.clear()
+    contour._STACK_CACHE.clear()
     sizes = []
     for p in plants:
-        sizes.append(stability._stack_entry(p, 0.0, 0.0)[1])
-    assert len(stability._STACK_CACHE) == 3
-    monkeypatch.setattr(stability, "STACK_CACHE_BYTES", sizes[1] + sizes[2])
-    stability._stacked_contour(plants[1], 0.0, 0.0)             # VL now the most recent
-    stability._stacked_contour(load_plant("OR"), 0.0, 0.0)
-    kept = {k[0] for k in stability._STACK_CACHE}
-    tokens = [stability._memo(p)["token"] for p in plants]
+        sizes.append(contour._stack_entry(p, 0.0, 0.0)[1])
+    assert len(contour._STACK_CACHE) == 3
+    monkeypatch.setattr(contour, "STACK_CACHE_BYTES", sizes[1] + sizes[2])
+    contour._stacked_contour(plants[1], 0.0, 0.0)             # VL now the most recent
+    contour._stacked_contour(load_plant("OR"), 0.0, 0.0)
+    kept = {k[0] for k in contour._STACK_CACHE}
+    tokens = [tables._memo(p)["token"] for p in plants]
     assert tokens[0] not in kept and tokens[1] in kept
-    assert sum(e[1] for e in stability._STACK_CACHE.values()) <= stability.STACK_CACHE_BYTES
-    stability._STACK_CACHE.clear()
+    assert sum(e[1] for e in contour._STACK_CACHE.values()) <= contour.STACK_CACHE_BYTES
+    contour._STACK_CACHE.clear()

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from toolkit.loop import contour_kernel, stability
+from toolkit.stability import contour, nyquist
+from toolkit.stability import contour_kernel
 from toolkit.loop.compile import build_library, find_compiler
 from toolkit.plants.registry import load_plant, plant_names
 
@@ -18,11 +19,11 @@ def _both(plant, g, Tf, shift):
     """``_contour_values`` compiled and in numpy, and the two windings."""
     out = {}
     for mode in ("auto", "numpy"):
-        stability.CONTOUR_PASS = mode
+        nyquist.CONTOUR_PASS = mode
         try:
-            out[mode] = (stability._contour_values(plant, g, Tf, shift), stability._winding(plant, g, Tf, shift))
+            out[mode] = (nyquist._contour_values(plant, g, Tf, shift), nyquist._winding(plant, g, Tf, shift))
         finally:
-            stability.CONTOUR_PASS = "auto"
+            nyquist.CONTOUR_PASS = "auto"
     return out["auto"], out["numpy"]
 
 
@@ -77,8 +78,8 @@ def test_compiled_pass_leaves_an_uncertain_range_to_numpy():
         pytest.skip("the library does not reproduce numpy's complex arithmetic on this machine")
     plant = load_plant("WB")
     g = np.tile([1e60, 1e58, 1e61], 2)
-    args = stability._contour_args(plant, 0.0, 0.0)
-    v, classified = contour_kernel.contour_pass(args, g, 4, stability._STEP_RANGE)
+    args = contour._contour_args(plant, 0.0, 0.0)
+    v, classified = contour_kernel.contour_pass(args, g, 4, nyquist._STEP_RANGE)
     assert classified is None
     (va, *ra), wa = (got := _both(plant, g, 0.0, 0.0))[0]
     (vb, *rb), wb = got[1]
@@ -108,13 +109,13 @@ def test_without_the_library_the_verdict_runs_in_numpy(monkeypatch):
     """No compiler (kernel() None): the same count, from the numpy pass."""
     plant = load_plant("OR")
     g = np.array([0.8, 0.05, 0.3, -0.2, -0.01, -0.1])
-    want = stability._winding(plant, g, 0.0)
+    want = nyquist._winding(plant, g, 0.0)
     monkeypatch.setitem(contour_kernel._STATE, "fn", None)
-    entry = stability._stack_entry(plant, 0.0, 0.0)
+    entry = contour._stack_entry(plant, 0.0, 0.0)
     saved, entry[2] = entry[2], False
     try:
-        assert contour_kernel.contour_pass((0,) * 7, g, 4, stability._STEP_RANGE) is None
-        assert repr(stability._winding(plant, g, 0.0)) == repr(want)
+        assert contour_kernel.contour_pass((0,) * 7, g, 4, nyquist._STEP_RANGE) is None
+        assert repr(nyquist._winding(plant, g, 0.0)) == repr(want)
         assert entry[2] is None
     finally:
         entry[2] = saved
@@ -124,7 +125,7 @@ def test_more_loops_than_the_pass_serves_stay_in_numpy():
     """kernel_args declines a contour with more than MAX_LOOPS loops (2**n - 1 minor rows)."""
     n = contour_kernel.MAX_LOOPS + 1
     s = 1j * np.linspace(0.1, 1.0, 8)
-    recip = stability._reciprocal_parts(s)
+    recip = contour._reciprocal_parts(s)
     assert contour_kernel.kernel_args(s, None, recip, np.zeros((2 ** n - 1, 8), complex), np.array([0, 8])) is None
     assert contour_kernel.kernel_args(s, None, recip, np.zeros((2 ** (n - 1) - 1, 8), complex),
                                       np.array([0, 8])) is not None

@@ -1,10 +1,10 @@
 """The Nyquist count's pass over the contour, compiled: ``F = det(I + G C)`` on every sample and
 the classification of its phase increments, in one loop over the samples.
 
-:func:`toolkit.loop.stability._winding` evaluates ``F`` on the contour's samples from the cached
-principal minors of ``G`` and the controller's rows (:func:`~toolkit.loop.stability._controller_rows`,
-:func:`~toolkit.loop.stability._det_from_minors`), then classifies each phase increment
-(:func:`~toolkit.loop.stability._small_steps`) and counts the crossings of the negative real axis.
+:func:`toolkit.stability.nyquist._winding` evaluates ``F`` on the contour's samples from the cached
+principal minors of ``G`` and the controller's rows (:func:`~toolkit.stability.contour._controller_rows`,
+:func:`~toolkit.stability.contour._det_from_minors`), then classifies each phase increment
+(:func:`~toolkit.stability.nyquist._small_steps`) and counts the crossings of the negative real axis.
 In numpy that is a dozen passes over arrays of up to 129,078 samples, each writing a temporary.
 :func:`contour_pass` does the same per sample, in registers, and returns ``F`` and, per piece of
 the contour, whether every increment is small and its crossings.
@@ -16,9 +16,9 @@ and its complex division (Smith's rule). That the library reproduces numpy here 
 before its first use a probe of its products and quotients is compared with numpy's
 bit for bit (:func:`kernel`), and on a mismatch (another numpy kernel, a CPU without FMA) the guard
 keeps its numpy pass. The classification needs no bit equality: outside the ``1e-9`` band of
-:func:`~toolkit.loop.stability._small_steps` the rounding of ``F[k+1] conj(F[k])`` cannot change
+:func:`~toolkit.stability.nyquist._small_steps` the rounding of ``F[k+1] conj(F[k])`` cannot change
 an increment's side of ``pi / 4``, and the increments in the band are returned for the division
-there, as before. ``|F|`` against :data:`~toolkit.loop.stability._STEP_RANGE` is decided only
+there, as before. ``|F|`` against :data:`~toolkit.stability.nyquist._STEP_RANGE` is decided only
 where it is certain (``max(|Re F|, |Im F|)`` bounds ``|F|`` within a factor ``sqrt 2``); otherwise
 :func:`contour_pass` returns ``F`` alone and the numpy classification runs on it.
 
@@ -35,6 +35,8 @@ import threading
 import warnings
 
 import numpy as np
+
+from ..loop.compile import build_library
 
 __all__ = ["contour_pass", "kernel", "kernel_args", "SOURCE", "CONTOUR_CFLAGS", "MAX_LOOPS"]
 
@@ -193,7 +195,6 @@ def kernel():
 
 
 def _load():
-    from .compile import build_library
     with warnings.catch_warnings():
         # without a compiler the guard's numpy pass gives the same verdicts: nothing to warn about
         warnings.simplefilter("ignore")
@@ -257,7 +258,7 @@ def contour_pass(args: tuple, g: np.ndarray, npieces: int, step_range: tuple):
     npieces : int
         The contour's pieces.
     step_range : (float, float)
-        :data:`toolkit.loop.stability._STEP_RANGE`.
+        :data:`toolkit.stability.nyquist._STEP_RANGE`.
 
     Returns
     -------
@@ -286,7 +287,7 @@ def contour_pass(args: tuple, g: np.ndarray, npieces: int, step_range: tuple):
 
 def kernel_args(s, d, recip, minors, bounds) -> tuple:
     """The gain-independent arguments of :func:`contour_pass` for a stacked contour
-    (:func:`toolkit.loop.stability._stacked_contour`), or None for more than :data:`MAX_LOOPS`
+    (:func:`toolkit.stability.contour._stacked_contour`), or None for more than :data:`MAX_LOOPS`
     loops: pointers to contiguous arrays, which the tuple's last item keeps alive."""
     a1, b1, a2, b2, scl = (np.ascontiguousarray(x, dtype=float) for x in recip[:5])
     m, _, scl_min = recip[5]

@@ -10,9 +10,7 @@ import toolkit
 from toolkit import Element, Plant
 from toolkit.analysis.classical import ultimate_gain
 from toolkit.loop.graph import SampledLoop
-from toolkit.loop.stability import (closed_loop_stable, neutral_check, nyquist_stable, one_step_function,
-                                return_difference, sampled_closed_loop_matrix,
-                                sampled_spectral_radius)
+from toolkit.stability import closed_loop_stable, neutral_check, nyquist_stable, one_step_function, return_difference, sampled_closed_loop_matrix, sampled_spectral_radius
 
 PAPER = ("WB", "VL", "WW", "OR")
 
@@ -161,7 +159,7 @@ def test_return_difference_matches_freqresp(problems, paper_gains):
 @pytest.mark.parametrize("scale", [1.0, 10.0, -1.0])
 @pytest.mark.parametrize("key", PAPER)
 def test_is_stable_is_the_nyquist_verdict(problems, paper_gains, key, scale):
-    from toolkit.loop.stability import is_stable
+    from toolkit.stability import is_stable
     g = paper_gains[key]["ca"] * scale
     assert is_stable(problems[key], g) == closed_loop_stable(problems[key], g)["stable"]
     if scale != 10.0:                                # 10x is stable on WW, unstable elsewhere
@@ -170,7 +168,7 @@ def test_is_stable_is_the_nyquist_verdict(problems, paper_gains, key, scale):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
 def test_closed_form_determinants_match_lapack(n):
-    from toolkit.loop.stability import _det_identity_plus
+    from toolkit.stability.frequency import _det_identity_plus
     rng = np.random.default_rng(n)
     M = rng.normal(size=(50, n, n)) + 1j * rng.normal(size=(50, n, n))
     np.testing.assert_allclose(_det_identity_plus(M), np.linalg.det(np.eye(n) + M), rtol=1e-12, atol=1e-12)
@@ -179,10 +177,11 @@ def test_closed_form_determinants_match_lapack(n):
 def test_contour_cache_does_not_change_the_verdict(problems, paper_gains):
     """The plant's response on the contour is cached per plant: a second call, and a call after
     clearing the cache, give the same count to the last bit."""
-    from toolkit.loop import stability as _stability
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
     plant, g = problems["OR"].loop.plant, paper_gains["OR"]["ga"]
     a = nyquist_stable(plant, g)
-    _stability._CONTOUR_CACHE.clear()
+    contour._CONTOUR_CACHE.clear()
     b = nyquist_stable(plant, g)
     c = nyquist_stable(plant, g)
     assert a["winding"] == b["winding"] == c["winding"] and np.array_equal(a["w"], c["w"])
@@ -190,7 +189,7 @@ def test_contour_cache_does_not_change_the_verdict(problems, paper_gains):
 
 def test_contour_radius_is_set_by_the_fastest_lag_not_the_shortest_delay():
     """Alatiqi's A1 has a 0.01 min delay; its fastest lag is ~4 min. The grid stays small."""
-    from toolkit.loop.stability import default_w_max, dynamic_time_scale, frequency_grid, time_scales
+    from toolkit.stability import default_w_max, dynamic_time_scale, frequency_grid, time_scales
     a1 = toolkit.load_plant("A1")
     assert time_scales(a1)[0] == pytest.approx(0.01)
     assert 1.0 < dynamic_time_scale(a1) < 10.0
@@ -207,7 +206,7 @@ def test_shifted_count_matches_the_sampled_slowest_mode(problems, paper_gains, k
     """nyquist_decay(sigma) says 'settled' iff sigma is below 1/tau, tau = -h/ln(rho) from the
     sampled loop (an independent computation), on either side of it by 10 %."""
     import math
-    from toolkit.loop.stability import is_stable, nyquist_decay
+    from toolkit.stability import is_stable, nyquist_decay
     p, g = problems[key], paper_gains[key]["ca"]
     tau = -p.step / math.log(sampled_spectral_radius(p, g))
     assert tau > p.horizon                       # these optima have a mode slower than T
@@ -218,7 +217,7 @@ def test_shifted_count_matches_the_sampled_slowest_mode(problems, paper_gains, k
 
 
 def test_shifted_count_refuses_a_rate_beyond_the_plant_poles(problems, paper_gains):
-    from toolkit.loop.stability import nyquist_decay
+    from toolkit.stability import nyquist_decay
     with pytest.raises(ValueError, match="slowest"):
         nyquist_decay(problems["VL"].loop.plant, paper_gains["VL"]["ca"], 1.0)
     with pytest.raises(ValueError, match="positive"):
@@ -230,7 +229,7 @@ def _reference_is_stable(problem, g, decay=0.0):
     """``is_stable`` as it was computed before the guard was made cheap: the roots of the neutral
     polynomial, the Nyquist count on the full contour, the sampled radius when unresolved."""
     import math
-    from toolkit.loop.stability import STABILITY_TOL, nyquist_decay
+    from toolkit.stability import STABILITY_TOL, nyquist_decay
     loop = problem.loop
     plant, Tf = loop.plant, loop.derivative_filter
     neu = neutral_check(plant, g, Tf)                  # abscissa=True: numpy.roots
@@ -257,7 +256,7 @@ def recorded_verdicts():
 def test_is_stable_matches_the_verdicts_recorded_before_the_cheap_guard(recorded_verdicts):
     """Gains from real EA runs on the catalogue plants: the verdicts stored when is_stable still
     took the roots of the neutral polynomial and the whole contour, for plain stability and decay 1/T."""
-    from toolkit.loop.stability import is_stable
+    from toolkit.stability import is_stable
     assert {"WB", "VL", "WW", "OR", "OLMR"} <= set(recorded_verdicts)
     for key, rec in recorded_verdicts.items():
         p = toolkit.Problem(key, step=rec["step"], backend="vm")
@@ -271,7 +270,7 @@ def test_is_stable_matches_the_verdicts_recorded_before_the_cheap_guard(recorded
 def test_is_stable_matches_the_old_computation_on_perturbed_gains(paper_gains, key):
     """Around a stabilizing controller (Kp and Kd scaled, including into the neutral-unstable
     region): the cheap verdict is the one of the roots and the full contour."""
-    from toolkit.loop.stability import is_stable
+    from toolkit.stability import is_stable
     p = toolkit.Problem(key, backend="vm")
     base = np.asarray(paper_gains[key]["ca"] if key in paper_gains else [], dtype=float)
     if base.size == 0:
@@ -288,7 +287,7 @@ def test_is_stable_matches_the_old_computation_on_perturbed_gains(paper_gains, k
 
 
 def test_zeros_inside_circle_against_the_roots():
-    from toolkit.loop.stability import zeros_inside_circle
+    from toolkit.stability import zeros_inside_circle
     rng = np.random.default_rng(0)
     for trial in range(60):
         deg = int(rng.integers(1, 300))
@@ -313,7 +312,7 @@ def test_zeros_inside_circle_against_the_roots():
 def test_perron_bounds_agree_with_eigvals():
     """Where the power-step bounds decide, the Perron root is on that side of 1 (numpy.linalg.eigvals),
     on dense, sparse (zero rows and columns, reducible) and near-critical nonnegative matrices."""
-    from toolkit.loop.stability import _perron_side
+    from toolkit.stability.neutral import _perron_side
     rng = np.random.default_rng(4)
     decided = 0
     for k in range(3000):
@@ -336,29 +335,31 @@ def test_perron_bounds_agree_with_eigvals():
 def test_real_sign_change_of_the_determinant_is_a_counted_zero(key):
     """A sign change of det(I + A z**P) on the real segment, before the coefficients: the winding count
     of the coefficients' polynomial finds a zero inside too (plain stability and a decay rate)."""
-    from toolkit.loop import stability as _stability
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
     from toolkit.plants.registry import load_plant
     pl = load_plant(key)
     rng = np.random.default_rng(8)
     found = 0
     for _ in range(40):
         g = rng.uniform(-1, 1, 3 * pl.shape[0]) * rng.choice([0.3, 2.0, 10.0, 40.0])
-        A, Th, improper = _stability._high_frequency_terms(pl, g, 0.0)
-        h0, P, deg = _stability._neutral_exponents(A, Th)
+        A, Th, improper = neutral._high_frequency_terms(pl, g, 0.0)
+        h0, P, deg = neutral._neutral_exponents(A, Th)
         if improper or not A.any() or h0 is None:
             continue
         for r in (1.0, math.exp(0.01 * h0)):
-            if _stability._real_det_zero_inside(A, P, r, deg):
+            if neutral._real_det_zero_inside(A, P, r, deg):
                 found += 1
-                c = _stability._neutral_coefficients(A, P, deg)
+                c = neutral._neutral_coefficients(A, P, deg)
                 c = c[: np.flatnonzero(c)[-1] + 1]
-                assert _stability.zeros_inside_circle(c, r) != 0, (g, r)
+                assert stability_api.zeros_inside_circle(c, r) != 0, (g, r)
     assert found > 10
 
 
 def test_real_segment_sign_change_is_a_zero_inside():
     """A sign change of the neutral polynomial on the real segment is a zero inside the circle."""
-    from toolkit.loop.stability import _real_zero_inside, zeros_inside_circle
+    from toolkit.stability import zeros_inside_circle
+    from toolkit.stability.neutral import _real_zero_inside
     rng = np.random.default_rng(6)
     found = 0
     for trial in range(300):
@@ -381,7 +382,7 @@ def test_real_segment_sign_change_is_a_zero_inside():
 def test_neutral_verdict_is_the_roots_verdict(key):
     """Random gains (the neutral operator depends on Kd only): the root-free verdict equals the
     sign of the roots' abscissa, for plain stability and for a decay rate."""
-    from toolkit.loop.stability import neutral_verdict
+    from toolkit.stability import neutral_verdict
     from toolkit.plants.registry import load_plant
     pl = load_plant(key)
     rng = np.random.default_rng(11)
@@ -399,24 +400,25 @@ def test_neutral_verdict_is_the_roots_verdict(key):
 
 
 def test_neutral_verdict_is_cached_on_the_derivative_gains():
-    from toolkit.loop import stability as _stability
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
     from toolkit.plants.registry import load_plant
     pl = load_plant("OLMR")
     g = np.array([1.0, 0.1, 0.5, 2.0, 0.2, 0.4, 0.5, 0.1, 0.3])
-    _stability._NEUTRAL_CACHE.clear()
-    a = _stability.neutral_verdict(pl, g)
-    size = len(_stability._NEUTRAL_CACHE)
+    neutral._NEUTRAL_CACHE.clear()
+    a = stability_api.neutral_verdict(pl, g)
+    size = len(neutral._NEUTRAL_CACHE)
     g2 = g.copy()
     g2[0::3] *= 3.0                                    # other Kp and Ki, the same Kd
     g2[1::3] *= -1.0
-    assert _stability.neutral_verdict(pl, g2) == a and len(_stability._NEUTRAL_CACHE) == size
+    assert stability_api.neutral_verdict(pl, g2) == a and len(neutral._NEUTRAL_CACHE) == size
     g2[2] *= 2.0
-    _stability.neutral_verdict(pl, g2)
-    assert len(_stability._NEUTRAL_CACHE) == size + 1
+    stability_api.neutral_verdict(pl, g2)
+    assert len(neutral._NEUTRAL_CACHE) == size + 1
 
 
 def test_real_axis_screen_finds_the_real_pole_and_nothing_else(problems, paper_gains):
-    from toolkit.loop.stability import real_axis_root
+    from toolkit.stability import real_axis_root
     for key in PAPER:
         plant = problems[key].loop.plant
         g = np.asarray(paper_gains[key]["ca"], dtype=float)
@@ -432,30 +434,31 @@ def test_real_axis_ends_are_the_screen_bits(Tf):
     """The plain-float ends of the screen are its numpy values on those samples, bit for bit (signed
     zeros, infinities and NaN included, 1 x 1 to 4 x 4), and a sign change between them is one the
     full screen finds."""
-    from toolkit.loop import stability as _stability
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
     from toolkit.plants.registry import load_plant
     rng = np.random.default_rng(2)
     plants = [load_plant(k) for k in ("WB", "OLMR", "A1")] + [_siso()]
     found = 0
     for plant in plants:
         n = plant.shape[0]
-        Gs, sig, inv, inv_d = _stability._real_axis_samples(plant, Tf)
+        Gs, sig, inv, inv_d = real_axis._real_axis_samples(plant, Tf)
         for k in range(300):
             g = rng.standard_normal(3 * n) * 10.0 ** rng.uniform(-4, 4, 3 * n)
             if k % 5 == 0:
                 g[rng.integers(3 * n)] = rng.choice([0.0, -0.0, 1e300, -1e300, 1e155])
-            F, scale = _stability._real_axis_values(Gs, sig, inv, inv_d, g)
+            F, scale = real_axis._real_axis_values(Gs, sig, inv, inv_d, g)
             ref = np.array([[F[0], scale[0]], [F[-1], scale[-1]]])
-            got = np.array(_stability._real_axis_end_values(plant, g, Tf))
+            got = np.array(real_axis._real_axis_end_values(plant, g, Tf))
             assert np.array_equal(got.view(np.int64), ref.view(np.int64)), (plant.name, g)
-            if _stability.real_axis_ends_differ(plant, g, Tf):
+            if stability_api.real_axis_ends_differ(plant, g, Tf):
                 found += 1
-                assert _stability.real_axis_root(plant, g, Tf)
+                assert stability_api.real_axis_root(plant, g, Tf)
     assert found > 100
 
 
 def test_verdict_log_counts_the_deciding_step(problems, paper_gains):
-    from toolkit.loop.stability import is_stable, verdict_log
+    from toolkit.stability import is_stable, verdict_log
     p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
     flip = g * np.repeat([-1.0, 1.0], 3)               # F(0+) and F(R) of opposite signs
     with verdict_log() as outer:
@@ -472,7 +475,7 @@ def test_verdict_log_counts_the_deciding_step(problems, paper_gains):
 
 
 def test_verdict_log_records_the_calls_when_asked(problems, paper_gains):
-    from toolkit.loop.stability import is_stable, verdict_log
+    from toolkit.stability import is_stable, verdict_log
     p, g = problems["WB"], np.asarray(paper_gains["WB"]["ca"], dtype=float)
     with verdict_log(record=True) as rec, verdict_log() as plain:
         is_stable(p, g)
@@ -487,16 +490,17 @@ def test_verdict_log_records_the_calls_when_asked(problems, paper_gains):
 def test_skipped_samples_leave_the_count_unchanged(problems, paper_gains):
     """On PI gains |F - 1| is small at high frequency: blocks are skipped, and the count is that of
     the full contour (nyquist_stable) to rounding."""
-    from toolkit.loop import stability as _stability
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
     for key in PAPER:
         plant = problems[key].loop.plant
         g = np.asarray(paper_gains[key]["ca"], dtype=float).copy()
         g[2::3] = 0.0
         full = nyquist_stable(plant, g)
-        winding, finite, unresolved = _stability._winding(plant, g, 0.0)
+        winding, finite, unresolved = nyquist._winding(plant, g, 0.0)
         assert abs(winding - full["winding"]) < 1e-9 and unresolved == full["unresolved"] and finite
-        keep = _stability._needed_samples(_stability._stacked_contour(plant, 0.0, 0.0)[6], g)
-        total = sum(t0.size for _, _, t0, _ in _stability._contour(plant, None, None, 0.0))
+        keep = nyquist._needed_samples(contour._stacked_contour(plant, 0.0, 0.0)[6], g)
+        total = sum(t0.size for _, _, t0, _ in contour._contour(plant, None, None, 0.0))
         assert keep is not None and keep.size < total
 
 
@@ -511,8 +515,9 @@ def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
     arithmetic) are bit for bit those of the plain formulas: controller_response (broadcast),
     the sum over principal minors in that order, and C(sigma + 0j) in complex arithmetic; signed
     zeros and Kd = -0 included."""
-    from toolkit.loop import stability as _stability
-    from toolkit.loop.stability import controller_response
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
+    from toolkit.stability import controller_response
     rng = np.random.default_rng(3)
     for key in PAPER:
         plant = problems[key].loop.plant
@@ -524,10 +529,10 @@ def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
         g[1] = 0.0
         gains.append(g)
         for g in gains:
-            for (_, to_s, t0, G0), (minors, sv, d) in zip(_stability._contour(plant, None, None, 0.0),
-                                                          _stability._principal_minors(plant, None, None, 0.0, Tf)):
+            for (_, to_s, t0, G0), (minors, sv, d) in zip(contour._contour(plant, None, None, 0.0),
+                                                          contour._principal_minors(plant, None, None, 0.0, Tf)):
                 c_ref = controller_response(g, to_s(t0), Tf)
-                c = _stability._controller_rows(g, sv, d, _stability._reciprocal_parts(sv))
+                c = contour._controller_rows(g, sv, d, contour._reciprocal_parts(sv))
                 assert np.array_equal(_bits(c.T), _bits(c_ref))
                 assert np.array_equal(np.signbit(_bits(c.T)), np.signbit(_bits(c_ref)))
                 # the sum over the principal minors as it was written before, on (samples, n)
@@ -536,10 +541,10 @@ def test_contour_values_are_the_reference_bits(problems, paper_gains, Tf):
                     low, rest = (mask & -mask).bit_length() - 1, mask & (mask - 1)
                     prods[mask] = c_ref[:, low] if rest == 0 else prods[rest] * c_ref[:, low]
                     F_ref += minors.T[:, mask - 1] * prods[mask]
-                assert np.array_equal(_bits(_stability._det_from_minors(minors, c)), _bits(F_ref))
+                assert np.array_equal(_bits(contour._det_from_minors(minors, c)), _bits(F_ref))
             # the screen's real C(sigma) against the complex formula
-            _stability.real_axis_root(plant, g, Tf)
-            Gs, sig, inv, inv_d = _stability._real_axis_samples(plant, Tf)
+            stability_api.real_axis_root(plant, g, Tf)
+            Gs, sig, inv, inv_d = real_axis._real_axis_samples(plant, Tf)
             k = g.reshape(-1, 3)
             c_real = (k[:, 0] + k[:, 1] * inv[:, None]) + (k[:, 2] * sig[:, None]) * inv_d[:, None]
             assert np.array_equal(c_real, controller_response(g, sig.astype(complex), Tf).real)
@@ -567,7 +572,7 @@ def test_incremental_refinement_is_the_full_recomputation(rate):
     """_arg_change recomputes only the bisected intervals' increments: the same samples, values,
     unresolved count and phase change, bit for bit, as recomputing all of them every pass (a chirp
     needs many passes; the fastest one exhausts them)."""
-    from toolkit.loop.stability import _arg_change
+    from toolkit.stability.nyquist import _arg_change
 
     def f(t):
         return np.exp(1j * rate * t ** 2) * (1.5 + np.cos(7 * t))
@@ -586,8 +591,9 @@ def test_one_pass_verdict_is_the_reference_verdict_around_the_paper_gains(proble
     a loop's sign flipped): is_stable gives the verdict of the straightforward computation (roots of
     the neutral polynomial, the Nyquist count on the whole contour), and its winding number is the
     whole contour's to rounding."""
-    from toolkit.loop import stability as _stability
-    from toolkit.loop.stability import is_stable
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
+    from toolkit.stability import is_stable
     p = problems[key]
     plant = p.loop.plant
     rng = np.random.default_rng(hash(key) % 2 ** 32)
@@ -600,8 +606,8 @@ def test_one_pass_verdict_is_the_reference_verdict_around_the_paper_gains(proble
         ref = _reference_is_stable(p, g)
         assert is_stable(p, g) is ref, (key, g)
         seen.add(ref)
-        if _stability.neutral_stable(plant, g) and not _stability.real_axis_root(plant, g):
-            winding, _, unresolved = _stability._winding(plant, g, 0.0)
+        if stability_api.neutral_stable(plant, g) and not stability_api.real_axis_root(plant, g):
+            winding, _, unresolved = nyquist._winding(plant, g, 0.0)
             full = nyquist_stable(plant, g)
             assert abs(winding - full["winding"]) < 1e-9 and unresolved == full["unresolved"]
     assert seen == {True, False}
@@ -610,7 +616,7 @@ def test_one_pass_verdict_is_the_reference_verdict_around_the_paper_gains(proble
 def test_small_increments_is_the_angle_test():
     """The cheap classification of the phase increments is numpy.angle's, on ratios at the threshold,
     on the axes, at signed zeros, infinities, NaN and subnormal real parts."""
-    from toolkit.loop.stability import _small_increments
+    from toolkit.stability.nyquist import _small_increments
     rng = np.random.default_rng(5)
     r = 10.0 ** rng.uniform(-300, 300, 4000)
     phase = np.concatenate([rng.uniform(-np.pi, np.pi, 2000), np.pi / 4 + rng.normal(0, 1e-15, 1000),
@@ -629,14 +635,15 @@ def test_telescoped_phase_change_is_the_sum_of_increments(problems, paper_gains)
     """Where every increment is small the winding is theta_last - theta_first plus the crossings of
     the negative real axis: the sum of the increments to rounding, also on loops that circle the
     origin (a Kp scaling beyond the stability boundary)."""
-    from toolkit.loop import stability as _stability
+    from toolkit.stability import contour, neutral, nyquist, real_axis
+    import toolkit.stability as stability_api
     plant = problems["WB"].loop.plant
     g0 = np.asarray(paper_gains["WB"]["ca"], dtype=float)
     counts = set()
     for k in (0.5, 1.0, 3.0, 6.0):
         g = g0.copy()
         g[[0, 3]] *= k
-        winding, _, unresolved = _stability._winding(plant, g, 0.0)
+        winding, _, unresolved = nyquist._winding(plant, g, 0.0)
         full = nyquist_stable(plant, g)
         assert unresolved == full["unresolved"] == 0 and abs(winding - full["winding"]) < 1e-9
         counts.add(int(round(winding)))
