@@ -129,15 +129,14 @@ def _no_tables(*args, **kwargs):
 def test_the_guard_builds_its_tables_before_the_run(monkeypatch):
     """StableCost prepares the verdicts' shared tables at construction (its setup_seconds): the
     run's verdicts, a full Nyquist count among them, build none of them."""
-    from toolkit.stability import contour, tables
-    import toolkit.stability as stability_api
+    from toolkit.stability import cache, contour, table_store
     problem = toolkit.Problem("VL")
-    contour._STACK_CACHE.clear()
-    tables._BY_ID.clear()
+    cache.clear()
     g = StableCost(problem)
     assert g.setup_seconds > 0 and g.timings()["guard"]["setup_seconds"] == g.setup_seconds
-    for name in ("_contour", "_principal_minors", "_contour_pieces", "_stored_tables"):
-        monkeypatch.setattr(contour, name, _no_tables)
+    # the contour's grid, G on it and the stored tables: what building the tables would ask first
+    for owner, name in ((contour, "frequency_grid"), (contour, "plant_response"), (table_store, "load_tables")):
+        monkeypatch.setattr(owner, name, _no_tables)
     J = g(np.array([VL_STABLE]))
     assert g.checks == 1 and g.verdicts.stats()["by_step"]["nyquist"]["count"] == 1 and g.best == J[0]
 
@@ -145,14 +144,12 @@ def test_the_guard_builds_its_tables_before_the_run(monkeypatch):
 def test_prepare_covers_every_model_and_a_refused_rate():
     """A robust problem's guard asks every model: prepare builds each model's tables; a decay rate
     beyond the plant's poles (which nyquist_decay refuses) prepares no contour and does not raise."""
-    from toolkit.stability import contour, tables
-    import toolkit.stability as stability_api
+    from toolkit.stability import cache, prepare
     rp = toolkit.RobustProblem(toolkit.ModelSet.box("WB", 0.1, sample="lhs", n=3, seed=1), step=0.1)
-    contour._STACK_CACHE.clear()
-    tables._BY_ID.clear()
-    stability_api.prepare(rp)
+    cache.clear()
+    prepare(rp)
     for loop in rp.stability_loops:
-        assert (tables._memo(loop.plant)["token"], 0.0, 0.0) in contour._STACK_CACHE
+        assert cache.peek(loop.plant, "stacked contour", (0.0, 0.0)) is not None
     loop = toolkit.Problem("WB").loop
-    stability_api.prepare(loop, decay=1e6)
-    assert (tables._memo(loop.plant)["token"], 0.0, 1e6) not in contour._STACK_CACHE
+    prepare(loop, decay=1e6)
+    assert cache.peek(loop.plant, "stacked contour", (0.0, 1e6)) is None

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from toolkit.stability import contour, nyquist
-from toolkit.stability import contour_kernel
 from toolkit.loop.compile import build_library, find_compiler
 from toolkit.plants.registry import load_plant, plant_names
+from toolkit.stability import STEP_RANGE, cache, contour_kernel, nyquist, winding_count
+# private: the compiled pass's F and classification, compared with numpy's (not public: the count is)
+from toolkit.stability.nyquist import _contour_values
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -21,7 +22,7 @@ def _both(plant, g, Tf, shift):
     for mode in ("auto", "numpy"):
         nyquist.CONTOUR_PASS = mode
         try:
-            out[mode] = (nyquist._contour_values(plant, g, Tf, shift), nyquist._winding(plant, g, Tf, shift))
+            out[mode] = (_contour_values(plant, g, Tf, shift), winding_count(plant, g, Tf, shift))
         finally:
             nyquist.CONTOUR_PASS = "auto"
     return out["auto"], out["numpy"]
@@ -78,8 +79,9 @@ def test_compiled_pass_leaves_an_uncertain_range_to_numpy():
         pytest.skip("the library does not reproduce numpy's complex arithmetic on this machine")
     plant = load_plant("WB")
     g = np.tile([1e60, 1e58, 1e61], 2)
-    args = contour._contour_args(plant, 0.0, 0.0)
-    v, classified = contour_kernel.contour_pass(args, g, 4, nyquist._STEP_RANGE)
+    # private: the compiled pass's arguments, to call it where |F| leaves STEP_RANGE
+    from toolkit.stability.contour import _contour_args
+    v, classified = contour_kernel.contour_pass(_contour_args(plant, 0.0, 0.0), g, 4, STEP_RANGE)
     assert classified is None
     (va, *ra), wa = (got := _both(plant, g, 0.0, 0.0))[0]
     (vb, *rb), wb = got[1]
@@ -94,38 +96,33 @@ def test_probe_rejects_a_library_that_is_not_numpys(tmp_path):
                                           "volatile double x = a.re * b.re, y = a.re * b.im; "
                                           "r.re = x - q; r.im = y + p;")
     assert plain != contour_kernel.SOURCE
-    import ctypes
     lib, _ = build_library(plain, contour_kernel.CONTOUR_CFLAGS, cache=tmp_path)
-    handle = ctypes.CDLL(str(lib))
-    contour_kernel._declare(handle)
-    assert contour_kernel._probe(handle) is False
+    assert contour_kernel.probe_library(lib) is False
     good, _ = build_library(contour_kernel.SOURCE, contour_kernel.CONTOUR_CFLAGS, cache=tmp_path)
-    handle = ctypes.CDLL(str(good))
-    contour_kernel._declare(handle)
-    assert contour_kernel._probe(handle) is True
+    assert contour_kernel.probe_library(good) is True
 
 
 def test_without_the_library_the_verdict_runs_in_numpy(monkeypatch):
     """No compiler (kernel() None): the same count, from the numpy pass."""
     plant = load_plant("OR")
     g = np.array([0.8, 0.05, 0.3, -0.2, -0.01, -0.1])
-    want = nyquist._winding(plant, g, 0.0)
-    monkeypatch.setitem(contour_kernel._STATE, "fn", None)
-    entry = contour._stack_entry(plant, 0.0, 0.0)
-    saved, entry[2] = entry[2], False
+    want = winding_count(plant, g)
+    monkeypatch.setattr(contour_kernel, "kernel", lambda: None)
+    cache.clear()                                   # the pass's arguments are asked again: none
     try:
-        assert contour_kernel.contour_pass((0,) * 7, g, 4, nyquist._STEP_RANGE) is None
-        assert repr(nyquist._winding(plant, g, 0.0)) == repr(want)
-        assert entry[2] is None
+        assert contour_kernel.contour_pass((0,) * 7, g, 4, STEP_RANGE) is None
+        assert repr(winding_count(plant, g)) == repr(want)
     finally:
-        entry[2] = saved
+        monkeypatch.undo()
+        cache.clear()
 
 
 def test_more_loops_than_the_pass_serves_stay_in_numpy():
     """kernel_args declines a contour with more than MAX_LOOPS loops (2**n - 1 minor rows)."""
     n = contour_kernel.MAX_LOOPS + 1
     s = 1j * np.linspace(0.1, 1.0, 8)
-    recip = contour._reciprocal_parts(s)
+    ones = np.ones(s.size)
+    recip = (ones, ones, ones, ones, ones, (0, None, 1.0))      # only their layout matters here
     assert contour_kernel.kernel_args(s, None, recip, np.zeros((2 ** n - 1, 8), complex), np.array([0, 8])) is None
     assert contour_kernel.kernel_args(s, None, recip, np.zeros((2 ** (n - 1) - 1, 8), complex),
                                       np.array([0, 8])) is not None

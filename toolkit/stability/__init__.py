@@ -11,9 +11,14 @@ Two independent tests of the same question, and the guard built on them:
 :mod:`~toolkit.stability.contour`          the contour's gain-independent tables (compiled pass:
                                            :mod:`~toolkit.stability.contour_kernel`, on disk:
                                            :mod:`~toolkit.stability.table_store`)
-:mod:`~toolkit.stability.tables`           the per-plant cache of those tables
+:mod:`~toolkit.stability.tables`           :data:`cache`, the one cache of every plant's tables
 :mod:`~toolkit.stability.verdict`          :func:`is_stable` (the guard), :func:`closed_loop_stable`
 =========================================  ==============================================================
+
+Every table a verdict computes once per plant (the contour's minors, the screen's samples, the
+one-step Jacobian, ...) is kept in :data:`cache`, a :class:`TableCache`: bounded (:data:`CACHE_BYTES`,
+:data:`CACHE_ENTRIES`), least recently used dropped first, thread-safe; ``cache.clear()`` empties it
+and ``cache.stats()`` gives its hits, misses, entries and bytes. What it keeps changes no verdict.
 
 Imports only :mod:`toolkit.plants` and :mod:`toolkit.loop`.
 
@@ -28,10 +33,12 @@ from .frequency import (controller_response, default_w_max, delay_rate, dynamic_
                         plant_response, return_difference, time_scales)
 from .neutral import (PERRON_STEPS, REAL_SEGMENT_MAX_DEGREE, REAL_SEGMENT_POINTS, WINDING_PASSES, neutral_check,
                       neutral_stable, neutral_verdict, zeros_inside_circle)
-from .nyquist import nyquist_decay, nyquist_stable
+from .nyquist import (STEP_RANGE, contour_samples, contour_values, nyquist_decay, nyquist_stable,
+                      winding_count)
 from .real_axis import REAL_AXIS_POINTS, real_axis_ends_differ, real_axis_root
 from .sampled import (DENSE_LIMIT, STABILITY_TOL, one_step_function, sampled_closed_loop_matrix,
                       sampled_spectral_radius)
+from .tables import CACHE_BYTES, CACHE_ENTRIES, TableCache, cache
 from .verdict import VerdictLog, closed_loop_stable, is_stable, prepare, stable_on_all, verdict_log
 
 __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_stable", "nyquist_decay",
@@ -40,4 +47,6 @@ __all__ = ["sampled_closed_loop_matrix", "sampled_spectral_radius", "nyquist_sta
            "dynamic_time_scale", "default_w_max", "delay_rate", "one_step_function", "DENSE_LIMIT",
            "STABILITY_TOL", "is_stable", "stable_on_all", "real_axis_root", "real_axis_ends_differ",
            "verdict_log", "VerdictLog", "WINDING_PASSES", "PERRON_STEPS", "REAL_SEGMENT_POINTS",
-           "REAL_SEGMENT_MAX_DEGREE", "REAL_AXIS_POINTS", "prepare"]
+           "REAL_SEGMENT_MAX_DEGREE", "REAL_AXIS_POINTS", "prepare",
+           "winding_count", "contour_samples", "contour_values", "STEP_RANGE",
+           "cache", "TableCache", "CACHE_BYTES", "CACHE_ENTRIES"]

@@ -8,19 +8,15 @@ Below :mod:`toolkit.stability.nyquist`, which counts the winding on these tables
 from __future__ import annotations
 
 import math
-import threading
 import time
-from collections import OrderedDict
 
 import numpy as np
 
 from ..plants.model import Plant
 from .frequency import frequency_grid, plant_response
-from .tables import _keep, _memo
+from .tables import cache
 
-__all__ = ["CONTOUR_BLOCK", "STACK_CACHE_BYTES", "STORE_SECONDS"]
-
-_CONTOUR_CACHE: dict = {}
+__all__ = ["CONTOUR_BLOCK", "STORE_SECONDS"]
 
 
 def _contour(plant: Plant, w_min, w_max, shift: float = 0.0, keep: bool = True) -> list:
@@ -35,15 +31,15 @@ def _contour(plant: Plant, w_min, w_max, shift: float = 0.0, keep: bool = True) 
     plant and grid (cached; ``keep=False`` computes it without keeping it, for a caller that keeps
     what it derives) and only ``C(s)`` is evaluated per verdict.
     """
-    key = (plant, w_min, w_max, shift)
-    out = _CONTOUR_CACHE.get(key)
-    if out is not None:
-        return out
-    pieces = _contour_pieces(plant, w_min, w_max, shift)
-    out = [(name, to_s, t0, plant_response(plant, to_s(t0))) for name, to_s, t0 in pieces]
+    key = (w_min, w_max, shift)
+
+    def build():
+        return [(name, to_s, t0, plant_response(plant, to_s(t0)))
+                for name, to_s, t0 in _contour_pieces(plant, w_min, w_max, shift)]
     if keep:
-        _keep(_CONTOUR_CACHE, key, out, 16)
-    return out
+        return cache.get(plant, "contour", key, build)
+    out = cache.peek(plant, "contour", key)
+    return build() if out is None else out
 
 
 def _contour_pieces(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
@@ -66,53 +62,39 @@ def _contour_pieces(plant: Plant, w_min, w_max, shift: float = 0.0) -> list:
     return pieces
 
 
-_MINORS_CACHE: dict = {}
-
-
 def _principal_minors(plant: Plant, w_min, w_max, shift: float, Tf: float = 0.0, contour=None) -> list:
     """Per contour piece (:func:`_contour`): ``(minors, s, d)`` with ``minors[k - 1] = det(G_SS)``
     for every nonempty subset ``S`` of the loops (bit ``i`` of ``k`` set: loop ``i`` in ``S``),
     shape ``(2**n - 1, len(t0))``, the piece's ``s`` and ``d = Tf s + 1``; gain-independent,
     cached with the contour. One contiguous row per minor: the verdict's sums run along rows. Given
     ``contour`` (:func:`_contour` of the same arguments), computed from it and not kept."""
-    key = (plant, w_min, w_max, shift, float(Tf))
-    out = None if contour is not None else _MINORS_CACHE.get(key)
-    if out is None:
-        n = plant.shape[0]
-        out = []
-        for _, to_s, t0, G0 in (contour if contour is not None else _contour(plant, w_min, w_max, shift)):
-            m = np.empty((2 ** n - 1, t0.size), dtype=complex)
-            for mask in range(1, 2 ** n):
-                idx = np.array([i for i in range(n) if mask >> i & 1])
-                if idx.size == 1:
-                    m[mask - 1] = G0[:, idx[0], idx[0]]
-                    continue
-                sub = G0[:, idx[:, None], idx]      # one gather (G_SS per sample), not two copies
-                with np.errstate(invalid="ignore", over="ignore"):
-                    m[mask - 1] = np.linalg.det(sub)
-            sv = np.atleast_1d(np.asarray(to_s(t0), dtype=complex))
-            # With Tf = 0, d = 1 + 0j and numpy's x / d (Smith's rule: (x.re + x.im * 0) * 1, ...)
-            # returns x itself, signed zeros included, whenever x = Kd s has Kd != 0 and no
-            # sample has a real part of -0 (the contour's never do): d = None then skips it.
-            plain = Tf == 0.0 and not np.any((sv.real == 0.0) & np.signbit(sv.real))
-            out.append((m, sv, None if plain else float(Tf) * sv + 1.0))
-        if contour is None:
-            _keep(_MINORS_CACHE, key, out, 16)
+    if contour is None:
+        return cache.get(plant, "minors", (w_min, w_max, shift, float(Tf)),
+                         lambda: _principal_minors(plant, w_min, w_max, shift, Tf,
+                                                   _contour(plant, w_min, w_max, shift)))
+    n = plant.shape[0]
+    out = []
+    for _, to_s, t0, G0 in contour:
+        m = np.empty((2 ** n - 1, t0.size), dtype=complex)
+        for mask in range(1, 2 ** n):
+            idx = np.array([i for i in range(n) if mask >> i & 1])
+            if idx.size == 1:
+                m[mask - 1] = G0[:, idx[0], idx[0]]
+                continue
+            sub = G0[:, idx[:, None], idx]      # one gather (G_SS per sample), not two copies
+            with np.errstate(invalid="ignore", over="ignore"):
+                m[mask - 1] = np.linalg.det(sub)
+        sv = np.atleast_1d(np.asarray(to_s(t0), dtype=complex))
+        # With Tf = 0, d = 1 + 0j and numpy's x / d (Smith's rule: (x.re + x.im * 0) * 1, ...)
+        # returns x itself, signed zeros included, whenever x = Kd s has Kd != 0 and no
+        # sample has a real part of -0 (the contour's never do): d = None then skips it.
+        plain = Tf == 0.0 and not np.any((sv.real == 0.0) & np.signbit(sv.real))
+        out.append((m, sv, None if plain else float(Tf) * sv + 1.0))
     return out
 
 
 #: Samples per block of a contour piece for :func:`_needed_samples`.
 CONTOUR_BLOCK = 32
-
-#: Bytes of stacked contours (:func:`_stacked_contour`) kept in memory, least recently used dropped first:
-#: a robust problem asks for the verdicts of tens of model plants in turn (33 in the robust study), each
-#: with tables of its own (about 1 MB on the paper's plants, 25 MB on TY).
-STACK_CACHE_BYTES = 256 * 2 ** 20
-
-#: ``(plant token, Tf, shift) -> [stack, bytes, contour-pass arguments or False before they are asked]``.
-_STACK_CACHE: OrderedDict = OrderedDict()
-
-_STACK_LOCK = threading.Lock()
 
 
 def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
@@ -134,23 +116,13 @@ def _stacked_contour(plant: Plant, Tf: float, shift: float) -> tuple:
 
 
 def _stack_entry(plant: Plant, Tf: float, shift: float) -> list:
-    """The entry of :data:`_STACK_CACHE` for the stacked contour of ``plant`` (built on a miss)."""
-    key = (_memo(plant)["token"], float(Tf), shift)
-    with _STACK_LOCK:
-        entry = _STACK_CACHE.get(key)
-        if entry is not None:
-            _STACK_CACHE.move_to_end(key)
-            return entry
-    out = _build_stack(plant, float(Tf), shift)
-    nbytes = sum(x.nbytes for x in (*out[:2], *out[3][:5], out[4], out[5], *out[6]))
-    nbytes += 0 if out[2] is None else out[2].nbytes
-    entry = [out, nbytes, False]
-    with _STACK_LOCK:
-        _STACK_CACHE[key] = entry
-        total = sum(e[1] for e in _STACK_CACHE.values())
-        while total > STACK_CACHE_BYTES and len(_STACK_CACHE) > 1:
-            total -= _STACK_CACHE.popitem(last=False)[1][1]
-    return entry
+    """``[stacked contour, contour-pass arguments or False before they are asked]`` of ``plant``, kept in
+    :data:`toolkit.stability.tables.cache` (built on a miss); the arguments are views of the stack's arrays."""
+    return cache.get(plant, "stacked contour", (float(Tf), shift), _new_stack_entry, plant, float(Tf), shift)
+
+
+def _new_stack_entry(plant: Plant, Tf: float, shift: float) -> list:
+    return [_build_stack(plant, Tf, shift), False]
 
 
 def _build_stack(plant: Plant, Tf: float, shift: float) -> tuple:
@@ -346,8 +318,8 @@ def _det_from_minors(minors: np.ndarray, c: np.ndarray) -> np.ndarray:
 def _contour_args(plant: Plant, Tf: float, shift: float):
     """The compiled pass's arguments for the stacked contour (kept with it), None without the library."""
     entry = _stack_entry(plant, Tf, shift)
-    if entry[2] is False:
+    if entry[1] is False:
         from .contour_kernel import kernel, kernel_args
         _, s, d, recip, minors, bounds, _, _ = entry[0]
-        entry[2] = kernel_args(s, d, recip, minors, bounds) if kernel() is not None else None
-    return entry[2]
+        entry[1] = kernel_args(s, d, recip, minors, bounds) if kernel() is not None else None
+    return entry[1]

@@ -1,7 +1,7 @@
 """The Nyquist count's pass over the contour, compiled: ``F = det(I + G C)`` on every sample and
 the classification of its phase increments, in one loop over the samples.
 
-:func:`toolkit.stability.nyquist._winding` evaluates ``F`` on the contour's samples from the cached
+:func:`toolkit.stability.nyquist.winding_count` evaluates ``F`` on the contour's samples from the cached
 principal minors of ``G`` and the controller's rows (:func:`~toolkit.stability.contour._controller_rows`,
 :func:`~toolkit.stability.contour._det_from_minors`), then classifies each phase increment
 (:func:`~toolkit.stability.nyquist._small_steps`) and counts the crossings of the negative real axis.
@@ -18,7 +18,7 @@ bit for bit (:func:`kernel`), and on a mismatch (another numpy kernel, a CPU wit
 keeps its numpy pass. The classification needs no bit equality: outside the ``1e-9`` band of
 :func:`~toolkit.stability.nyquist._small_steps` the rounding of ``F[k+1] conj(F[k])`` cannot change
 an increment's side of ``pi / 4``, and the increments in the band are returned for the division
-there, as before. ``|F|`` against :data:`~toolkit.stability.nyquist._STEP_RANGE` is decided only
+there, as before. ``|F|`` against :data:`~toolkit.stability.nyquist.STEP_RANGE` is decided only
 where it is certain (``max(|Re F|, |Im F|)`` bounds ``|F|`` within a factor ``sqrt 2``); otherwise
 :func:`contour_pass` returns ``F`` alone and the numpy classification runs on it.
 
@@ -38,7 +38,7 @@ import numpy as np
 
 from ..loop.compile import build_library
 
-__all__ = ["contour_pass", "kernel", "kernel_args", "SOURCE", "CONTOUR_CFLAGS", "MAX_LOOPS"]
+__all__ = ["contour_pass", "kernel", "kernel_args", "probe_library", "SOURCE", "CONTOUR_CFLAGS", "MAX_LOOPS"]
 
 #: Loops the compiled pass serves (its per-block arrays hold the 2**6 subset products); more run in numpy.
 MAX_LOOPS = 6
@@ -210,6 +210,24 @@ def _load():
     return handle.tk_contour if _probe(handle) else None
 
 
+def probe_library(path) -> bool:
+    """Does the library at ``path`` (built from :data:`SOURCE`, or a variant of it) reproduce numpy's
+    complex products and quotients bit for bit, as :func:`kernel` requires before it serves?
+
+    Parameters
+    ----------
+    path : str or Path
+        A shared library with the entry points of :data:`SOURCE`.
+
+    Returns
+    -------
+    bool
+    """
+    handle = ctypes.CDLL(str(path))
+    _declare(handle)
+    return _probe(handle)
+
+
 def _declare(handle) -> None:
     """The ctypes signatures of the library's entry points (``tk_cmul``, ``tk_cdiv``, ``tk_contour``)."""
     vp, cl = ctypes.c_void_p, ctypes.c_long
@@ -258,7 +276,7 @@ def contour_pass(args: tuple, g: np.ndarray, npieces: int, step_range: tuple):
     npieces : int
         The contour's pieces.
     step_range : (float, float)
-        :data:`toolkit.stability.nyquist._STEP_RANGE`.
+        :data:`toolkit.stability.nyquist.STEP_RANGE`.
 
     Returns
     -------

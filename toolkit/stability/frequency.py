@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..plants.model import Plant
-from .tables import MEMO_PLANTS, _keep
+from .tables import cache
 
 __all__ = ["time_scales", "dynamic_time_scale", "default_w_max", "delay_rate", "frequency_grid",
            "plant_response", "controller_response", "return_difference"]
@@ -90,28 +90,26 @@ def frequency_grid(plant: Plant, w_min: float | None = None, w_max: float | None
     return np.unique(np.concatenate(grids))
 
 
-_ELEMENT_GROUPS_CACHE: dict = {}
-
-
 def _element_groups(plant: Plant) -> list:
     """The plant's nonzero elements grouped by the lengths of their numerator and denominator:
     ``(rows, cols, gain, delay, num, den)`` per group, one row of ``num`` / ``den`` per element
     (cached per plant)."""
-    out = _ELEMENT_GROUPS_CACHE.get(plant)
-    if out is None:
-        groups: dict = {}
-        n, m = plant.shape
-        for i in range(n):
-            for j in range(m):
-                el = plant[i, j]
-                if not el.is_zero:
-                    groups.setdefault((len(el.num), len(el.den)), []).append((i, j, el))
-        out = [(np.array([i for i, _, _ in g]), np.array([j for _, j, _ in g]),
-                np.array([el.gain for _, _, el in g], dtype=float)[:, None],
-                np.array([el.delay for _, _, el in g], dtype=float)[:, None],
-                np.array([el.num for _, _, el in g], dtype=float), np.array([el.den for _, _, el in g], dtype=float))
-               for g in groups.values()]
-        _keep(_ELEMENT_GROUPS_CACHE, plant, out, MEMO_PLANTS)
+    return cache.get(plant, "element groups", (), _build_element_groups, plant)
+
+
+def _build_element_groups(plant: Plant) -> list:
+    groups: dict = {}
+    n, m = plant.shape
+    for i in range(n):
+        for j in range(m):
+            el = plant[i, j]
+            if not el.is_zero:
+                groups.setdefault((len(el.num), len(el.den)), []).append((i, j, el))
+    out = [(np.array([i for i, _, _ in g]), np.array([j for _, j, _ in g]),
+            np.array([el.gain for _, _, el in g], dtype=float)[:, None],
+            np.array([el.delay for _, _, el in g], dtype=float)[:, None],
+            np.array([el.num for _, _, el in g], dtype=float), np.array([el.den for _, _, el in g], dtype=float))
+           for g in groups.values()]
     return out
 
 

@@ -18,29 +18,22 @@ import numpy as np
 
 from ..plants.model import Plant
 from .frequency import _det_identity_plus
-from .tables import MEMO_PLANTS, _keep, _memo
+from .tables import cache
 
 __all__ = ["neutral_check", "neutral_stable", "neutral_verdict", "zeros_inside_circle", "WINDING_PASSES",
            "PERRON_STEPS", "REAL_SEGMENT_POINTS", "REAL_SEGMENT_MAX_DEGREE"]
-
-_HF_CACHE: dict = {}
 
 
 def _high_frequency_structure(plant: Plant) -> tuple:
     """Per row ``i`` of ``plant``: ``(j, relative degree, gain, num[0], den[0], delay)`` of its nonzero
     elements, as plain numbers (cached per plant) for :func:`_high_frequency_terms`."""
-    memo = _memo(plant)
-    out = memo.get("hf")
-    if out is not None:
-        return out
-    out = _HF_CACHE.get(plant)
-    if out is None:
-        n = plant.shape[0]
-        out = tuple(tuple((j, len(el.den) - len(el.num), el.gain, el.num[0], el.den[0], el.delay)
-                          for j in range(n) for el in (plant[i, j],) if not el.is_zero) for i in range(n))
-        _keep(_HF_CACHE, plant, out, MEMO_PLANTS)
-    memo["hf"] = out
-    return out
+    return cache.get(plant, "high-frequency structure", (), _build_high_frequency_structure, plant)
+
+
+def _build_high_frequency_structure(plant: Plant) -> tuple:
+    n = plant.shape[0]
+    return tuple(tuple((j, len(el.den) - len(el.num), el.gain, el.num[0], el.den[0], el.delay)
+                       for j in range(n) for el in (plant[i, j],) if not el.is_zero) for i in range(n))
 
 
 def _high_frequency_terms(plant: Plant, gains, derivative_filter: float):
@@ -90,8 +83,6 @@ def _lcm(a, b):
     return a * b // math.gcd(a, b)
 
 
-_EXPONENTS_CACHE: dict = {}
-
 
 def _neutral_exponents(A, Th):
     """``(h0, P, degree)`` of :func:`_neutral_polynomial` without its coefficients: the common base
@@ -99,21 +90,17 @@ def _neutral_exponents(A, Th):
     (``(None, None, None)`` for incommensurate delays). They depend on the delays and on which
     ``a_ij`` are nonzero only, so they are cached on those (the guard asks once per gain vector)."""
     nz = A != 0.0
-    key = (Th.tobytes(), nz.tobytes(), Th.shape)
-    hit = _EXPONENTS_CACHE.get(key)
-    if hit is None:
-        h0 = _common_base(Th[nz].tolist())
-        n = A.shape[0]
-        if h0 is None:
-            hit = (None, None, None)
-        else:
-            P = np.rint(np.where(nz, Th / h0, 0)).astype(int)
-            hit = (h0, P, int(sum(P[i][nz[i]].max() if nz[i].any() else 0 for i in range(n))))
-        _keep(_EXPONENTS_CACHE, key, hit, 256)
-    return hit
+    return cache.get(None, "exponents", (Th.tobytes(), nz.tobytes(), Th.shape), _build_exponents, Th, nz)
 
 
-_POWERS_CACHE: dict = {}
+def _build_exponents(Th, nz) -> tuple:
+    h0 = _common_base(Th[nz].tolist())
+    n = Th.shape[0]
+    if h0 is None:
+        return None, None, None
+    P = np.rint(np.where(nz, Th / h0, 0)).astype(int)
+    return h0, P, int(sum(P[i][nz[i]].max() if nz[i].any() else 0 for i in range(n)))
+
 
 
 def _neutral_coefficients(A, P, deg):
@@ -122,13 +109,12 @@ def _neutral_coefficients(A, P, deg):
     nz = A != 0.0
     n = A.shape[0]
     N = deg + 1
-    key = (P.tobytes(), P.shape, N)
-    zP = _POWERS_CACHE.get(key)
-    if zP is None:
+
+    def build():
         # z_k ** P_ij on the N-th roots of unity: gain-independent (the exponents are), cached
         z = np.exp(2j * math.pi * np.arange(N) / N)
-        zP = z[:, None, None] ** P[None]
-        _keep(_POWERS_CACHE, key, zP, 64)
+        return z[:, None, None] ** P[None]
+    zP = cache.get(None, "powers", (P.tobytes(), P.shape, N), build)
     M = np.where(nz[None], A[None] * zP, 0.0)
     vals = np.linalg.det(np.eye(n) + M)
     c = np.fft.fft(vals).real / N                   # ascending powers of z
@@ -281,8 +267,6 @@ REAL_SEGMENT_POINTS = 64
 #: Above this degree :func:`_real_zero_inside` is skipped (its matrix of powers would be large).
 REAL_SEGMENT_MAX_DEGREE = 1024
 
-_SEGMENT_CACHE: dict = {}
-
 
 def _real_zero_inside(c, radius: float) -> bool:
     """Whether the real polynomial ``sum_k c[k] z**k`` certainly changes sign on ``(-radius, radius)``.
@@ -312,22 +296,19 @@ def _real_zero_inside(c, radius: float) -> bool:
     d = c.size - 1
     if d > REAL_SEGMENT_MAX_DEGREE:
         return False
-    key = (d, float(radius))
-    V = _SEGMENT_CACHE.get(key)
-    if V is None:
+
+    def build():
         m = REAL_SEGMENT_POINTS
         z = float(radius) * np.cos(math.pi * (np.arange(m) + 0.5) / m)
         with np.errstate(under="ignore", over="ignore"):
-            V = np.power(z[:, None], np.arange(d + 1, dtype=float)[None, :])
-        _keep(_SEGMENT_CACHE, key, V, 16)
+            return np.power(z[:, None], np.arange(d + 1, dtype=float)[None, :])
+    V = cache.get(None, "real segment", (d, float(radius)), build)
     with np.errstate(over="ignore", invalid="ignore"):
         vals = V @ c
         bound = (np.abs(V) @ np.abs(c)) * (8 * (d + 2) * np.finfo(float).eps)
     positive = vals[np.abs(vals) > bound] > 0.0
     return bool(np.any(positive[1:] != positive[:-1]))
 
-
-_DET_SEGMENT_CACHE: dict = {}
 
 
 def _real_det_zero_inside(A, P, radius: float, degree: int) -> bool:
@@ -359,16 +340,12 @@ def _real_det_zero_inside(A, P, radius: float, degree: int) -> bool:
     the coefficients' polynomial on the disk (each coefficient within about ``1e-13 S`` after the
     FFT and the trimming below ``1e-13`` of the largest, ``|c_k| <= S``), so both have that sign there.
     """
-    key = (P.tobytes(), P.shape, float(radius))
-    Z = _DET_SEGMENT_CACHE.get(key)
-    if Z is None:
+    def build():
         m = REAL_SEGMENT_POINTS
         z = float(radius) * np.cos(math.pi * (np.arange(m) + 0.5) / m)
         with np.errstate(under="ignore", over="ignore"):
-            Z = (z[:, None, None] ** P[None].astype(float),
-                 float(radius) ** P.astype(float))
-        _keep(_DET_SEGMENT_CACHE, key, Z, 64)
-    powers, rP = Z
+            return z[:, None, None] ** P[None].astype(float), float(radius) ** P.astype(float)
+    powers, rP = cache.get(None, "determinant segment", (P.tobytes(), P.shape, float(radius)), build)
     absA = np.abs(A)
     with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         vals = _det_identity_plus(A[None] * powers)
@@ -379,11 +356,15 @@ def _real_det_zero_inside(A, P, radius: float, degree: int) -> bool:
     return bool(np.any(vals > threshold) and np.any(vals < -threshold))
 
 
-_NEUTRAL_CACHE: dict = {}
-
 
 def _neutral_verdict(plant, A, Th, improper, max_degree, decay):
-    """``(stable, how, details)`` of the neutral chains against ``Re s < -decay`` (see :func:`neutral_stable`)."""
+    """``(stable, how)`` of the neutral chains against ``Re s < -decay`` (see :func:`neutral_stable`)."""
+    stable, how, _ = _neutral_details(plant, A, Th, improper, max_degree, decay)
+    return bool(stable), how
+
+
+def _neutral_details(plant, A, Th, improper, max_degree, decay):
+    """``(stable, how, details)`` of :func:`_neutral_verdict`."""
     if improper:
         return False, "improper", {}
     if not np.any(A != 0.0):
@@ -483,14 +464,9 @@ def neutral_verdict(plant: Plant, gains, derivative_filter: float = 0.0, decay: 
         segment inside the circle, :func:`_real_zero_inside`), ``"winding"``, ``"roots"``.
     """
     A, Th, improper = _high_frequency_terms(plant, gains, derivative_filter)
-    key = (_memo(plant)["token"], float(derivative_filter), A.tobytes(), bool(improper), float(decay),
-           int(max_degree))
-    hit = _NEUTRAL_CACHE.get(key)
-    if hit is None:
-        stable, how, _ = _neutral_verdict(plant, A, Th, improper, max_degree, float(decay))
-        hit = (bool(stable), how)
-        _keep(_NEUTRAL_CACHE, key, hit, 4096)
-    return hit
+    key = (float(derivative_filter), A.tobytes(), bool(improper), float(decay), int(max_degree))
+    return cache.get(plant, "neutral verdict", key, _neutral_verdict, plant, A, Th, improper, int(max_degree),
+                     float(decay))
 
 
 def neutral_check(plant: Plant, gains, derivative_filter: float = 0.0, max_degree: int = 20000,

@@ -2,7 +2,7 @@
 to ``F(s) = det(I + G(s) C(s))`` (see :func:`nyquist_stable` for the contour and the count), and the
 count on a shifted contour for a decay rate (:func:`nyquist_decay`).
 
-:func:`_winding` is the guard's count: one pass over the stacked contour
+:func:`winding_count` is the guard's count: one pass over the stacked contour
 (:mod:`toolkit.stability.contour`), compiled where the library reproduces numpy's bits
 (:mod:`toolkit.stability.contour_kernel`).
 """
@@ -17,9 +17,9 @@ from ..plants.model import Plant
 from .contour import _contour, _contour_args, _controller_rows, _det_from_minors, _stacked_contour
 from .frequency import return_difference
 from .neutral import neutral_check, neutral_stable
-from .tables import _keep
 
-__all__ = ["nyquist_stable", "nyquist_decay", "CONTOUR_PASS"]
+__all__ = ["nyquist_stable", "nyquist_decay", "winding_count", "contour_samples", "contour_values", "CONTOUR_PASS",
+           "STEP_RANGE"]
 
 def _arg_change(f, t, dmax=math.pi / 4, max_pass=40, v=None):
     """Net change of ``arg f(t)`` along increasing/decreasing ``t``, adaptively refined.
@@ -324,29 +324,21 @@ def _small_increments(q) -> np.ndarray:
     return ok
 
 
-_ENDS_CACHE: dict = {}
-
-
 def _piece_ends(bounds) -> np.ndarray:
-    """Indices of the pieces' first samples, then of their last ones (cached on ``bounds``)."""
-    key = bounds.tobytes()
-    out = _ENDS_CACHE.get(key)
-    if out is None:
-        out = np.concatenate([bounds[:-1], bounds[1:] - 1])
-        _keep(_ENDS_CACHE, key, out, 64)
-    return out
+    """Indices of the pieces' first samples, then of their last ones."""
+    return np.concatenate([bounds[:-1], bounds[1:] - 1])
 
 
 #: :func:`_small_steps` classifies without dividing when every ``|F|`` on the contour is within these.
-_STEP_RANGE = (1e-100, 1e100)
+STEP_RANGE = (1e-100, 1e100)
 
 
 def _small_steps(v) -> tuple:
     """``(_small_increments(v[1:] / v[:-1]), in_range)``, mostly without the complex division;
-    ``in_range``: every ``|v|`` lies in :data:`_STEP_RANGE` (so every ``v`` is finite).
+    ``in_range``: every ``|v|`` lies in :data:`STEP_RANGE` (so every ``v`` is finite).
 
     ``w = v[1:] conj(v[:-1])`` has the argument of the ratio and, with every ``|v|`` in
-    :data:`_STEP_RANGE`, normal parts whose rounding (a few ulps of ``|w|``) moves its angle by
+    :data:`STEP_RANGE`, normal parts whose rounding (a few ulps of ``|w|``) moves its angle by
     about ``1e-15``; the ratio computed by division is as close, and neither over- nor underflows.
     So outside the ``1e-9`` band of :func:`_small_increments`, ``w``'s side of ``pi / 4`` is the
     ratio's; in the band (and wherever ``|v|`` leaves the range) the ratio is divided and classified
@@ -354,7 +346,7 @@ def _small_steps(v) -> tuple:
     """
     with np.errstate(invalid="ignore", over="ignore"):
         a = np.abs(v)
-        if not (a.min() >= _STEP_RANGE[0] and a.max() <= _STEP_RANGE[1]):
+        if not (a.min() >= STEP_RANGE[0] and a.max() <= STEP_RANGE[1]):
             with np.errstate(divide="ignore"):
                 return _small_increments(v[1:] / v[:-1]), False
         w = v[1:] * np.conj(v[:-1])
@@ -367,7 +359,7 @@ def _small_steps(v) -> tuple:
     return ok, True
 
 
-#: Which pass evaluates ``F`` on the contour for :func:`_winding`: ``"auto"`` the compiled one
+#: Which pass evaluates ``F`` on the contour for :func:`winding_count`: ``"auto"`` the compiled one
 #: (:mod:`toolkit.stability.contour_kernel`) where it reproduces numpy's bits, else numpy; ``"numpy"``
 #: always numpy. The same values and verdicts either way.
 CONTOUR_PASS = "auto"
@@ -377,14 +369,14 @@ def _contour_values(plant: Plant, g, Tf: float, shift: float) -> tuple:
     """``(F, telescoped, turns, in_range)`` on the stacked contour (:func:`_stacked_contour`) at gains
     ``g``: ``F = det(I + G C)`` on every sample; per piece whether its phase increments are all at
     most ``pi/4`` (the junctions' left out) and its signed crossings of the negative real axis
-    (``+1`` downwards); whether every ``|F|`` lies in :data:`_STEP_RANGE`. Compiled
+    (``+1`` downwards); whether every ``|F|`` lies in :data:`STEP_RANGE`. Compiled
     (:func:`toolkit.stability.contour_kernel.contour_pass`) or in numpy (:data:`CONTOUR_PASS`), the same bits."""
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
     if CONTOUR_PASS == "auto":
         args = _contour_args(plant, Tf, shift)
         if args is not None:
             from .contour_kernel import contour_pass
-            v, classified = contour_pass(args, g, len(maps), _STEP_RANGE)
+            v, classified = contour_pass(args, g, len(maps), STEP_RANGE)
             if classified is None:
                 return (v, *_classified(v, bounds))
             large, turns, band = classified
@@ -427,10 +419,75 @@ def _classified(v, bounds) -> tuple:
     return telescoped, turns, in_range
 
 
-def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, bool, int]:
-    """The closed-loop right-half-plane (``Re s > -shift``) pole count of :func:`nyquist_stable`
-    (:func:`nyquist_decay`) before rounding: ``(winding, finite, unresolved)``.
+def contour_samples(plant: Plant, derivative_filter: float = 0.0, decay: float = 0.0) -> tuple:
+    """The samples of the Nyquist contour that :func:`winding_count` evaluates ``F`` on.
 
+    Parameters
+    ----------
+    plant : Plant
+        Square, paired plant.
+    derivative_filter : float
+        ``Tf`` (0: ideal derivative).
+    decay : float
+        0: the contour of :func:`nyquist_stable`; ``> 0``: the shifted one of :func:`nyquist_decay`.
+
+    Returns
+    -------
+    tuple
+        ``(s, bounds)``: the complex samples of every piece end to end and the index of each
+        piece's first sample, then the total (read-only views of the cached tables).
+    """
+    _, s, _, _, _, bounds, _, _ = _stacked_contour(plant, float(derivative_filter), float(decay))
+    return _read_only(s), _read_only(bounds)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+def contour_values(plant: Plant, gains, derivative_filter: float = 0.0, decay: float = 0.0) -> np.ndarray:
+    """``F = det(I + G C)`` on :func:`contour_samples`, as the guard computes it.
+
+    Parameters
+    ----------
+    plant, gains, derivative_filter, decay
+        As :func:`winding_count`.
+
+    Returns
+    -------
+    ndarray of complex
+        From the plant's principal minors on the contour (cached) and the controller's rows; the
+        compiled pass and numpy's (:data:`CONTOUR_PASS`) give the same bits.
+    """
+    g = np.asarray(gains, dtype=float).ravel()
+    return _contour_values(plant, g, float(derivative_filter), float(decay))[0]
+
+
+def winding_count(plant: Plant, gains, derivative_filter: float = 0.0, decay: float = 0.0) -> tuple:
+    """The guard's Nyquist count: the closed-loop poles in ``Re s > -decay`` before rounding.
+
+    Parameters
+    ----------
+    plant : Plant
+        Square, paired plant.
+    gains : array_like, shape (3n,)
+        Finite decentralized PID gains.
+    derivative_filter : float
+        ``Tf`` (0: ideal derivative).
+    decay : float
+        0: the count of :func:`nyquist_stable`; ``> 0``: of :func:`nyquist_decay` (a rate it accepts).
+
+    Returns
+    -------
+    tuple
+        ``(winding, finite, unresolved)``: the unrounded count (that of :func:`nyquist_stable` or
+        :func:`nyquist_decay` to rounding), whether ``F`` is finite on the axis, and the intervals
+        the refinement could not resolve (nonzero: the count is unreliable).
+
+    Notes
+    -----
     The same contour, refinement and count; ``F`` on the initial samples comes from the cached
     principal minors of ``G`` (:func:`_principal_minors`), on refined samples from
     :func:`return_difference`. The initial samples of all pieces are evaluated in one pass
@@ -449,6 +506,8 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
     without an ``arctan2`` per sample: the same number up to rounding, and the count, an integer
     up to rounding on a contour whose increments are all resolved, rounds the same.
     """
+    g = np.asarray(gains, dtype=float).ravel()
+    Tf, shift = float(derivative_filter), float(decay)
     t, s, d, recip, minors, bounds, blocks, maps = _stacked_contour(plant, Tf, shift)
     # The telescoped pieces are counted on every sample: the samples a skipped block leaves out
     # (_needed_samples) lie in the disk |F - 1| <= sin(pi/8), so their increments are small and they
@@ -475,7 +534,7 @@ def _winding(plant: Plant, g, Tf: float, shift: float = 0.0) -> tuple[float, boo
                 inc = np.angle(vp[1:] / vp[:-1])
             change, _, vp, unresolved = _refine(F, tp, vp, inc)
             pieces.append((change, vp, unresolved))
-    # F finite on the first piece's samples: every |F| within _STEP_RANGE says so for a telescoped one
+    # F finite on the first piece's samples: every |F| within STEP_RANGE says so for a telescoped one
     finite = True if (in_range and telescoped[0]) else bool(np.all(np.isfinite(pieces[0][1])))
     unresolved = sum(p[2] for p in pieces)
     if shift:

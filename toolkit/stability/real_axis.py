@@ -11,11 +11,10 @@ import numpy as np
 
 from ..plants.model import Plant
 from .frequency import _det_identity_plus, frequency_grid, plant_response
-from .tables import MEMO_PLANTS, _keep, _memo
+from .tables import cache
 
 __all__ = ["REAL_AXIS_POINTS", "real_axis_root", "real_axis_ends_differ"]
 
-_REAL_AXIS_CACHE: dict = {}
 
 #: Points of the positive real axis (log spaced over the Nyquist contour's ``eps .. R``) that
 #: :func:`real_axis_root` samples.
@@ -25,21 +24,15 @@ REAL_AXIS_POINTS = 200
 def _real_axis_samples(plant: Plant, derivative_filter: float) -> tuple:
     """``(G(sigma).real, sigma, 1 / sigma, 1 / (Tf sigma + 1))`` on the :data:`REAL_AXIS_POINTS`
     samples of :func:`real_axis_root` (gain-independent, cached per plant and ``Tf``)."""
-    memo, mkey = _memo(plant), ("real axis", float(derivative_filter))
-    hit = memo.get(mkey)
-    if hit is not None:
-        return hit
-    key = (plant, float(derivative_filter))
-    hit = _REAL_AXIS_CACHE.get(key)
-    if hit is None:
-        w = frequency_grid(plant)
-        sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
-        # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
-        hit = (plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig,
-               1.0 / (float(derivative_filter) * sig + 1.0))
-        _keep(_REAL_AXIS_CACHE, key, hit, MEMO_PLANTS)
-    memo[mkey] = hit
-    return hit
+    Tf = float(derivative_filter)
+    return cache.get(plant, "real-axis samples", (Tf,), _build_real_axis_samples, plant, Tf)
+
+
+def _build_real_axis_samples(plant: Plant, Tf: float) -> tuple:
+    w = frequency_grid(plant)
+    sig = np.geomspace(float(w[0]), float(w[-1]), REAL_AXIS_POINTS)
+    # G(sigma) and the reciprocals numpy's complex division of C(sigma) multiplies by
+    return plant_response(plant, sig.astype(complex)).real, sig, 1.0 / sig, 1.0 / (Tf * sig + 1.0)
 
 
 def _real_axis_values(Gs, sig, inv, inv_d, gains) -> tuple:
@@ -90,19 +83,17 @@ def real_axis_root(plant: Plant, gains, derivative_filter: float = 0.0) -> bool:
 def _real_axis_ends(plant: Plant, derivative_filter: float) -> tuple:
     """The first and last samples of :func:`real_axis_root`, for :func:`real_axis_ends_differ`:
     ``(True, ((G rows, sigma, 1 / sigma, 1 / (Tf sigma + 1)), ...))`` in plain floats up to 3 x 3,
-    ``(False, (Gs, sig, inv, inv_d))`` on those two samples above (kept per plant object and ``Tf``,
-    :func:`_memo`)."""
-    memo, mkey = _memo(plant), ("real ends", float(derivative_filter))
-    hit = memo.get(mkey)
-    if hit is None:
-        Gs, sig, inv, inv_d = _real_axis_samples(plant, derivative_filter)
-        if plant.shape[0] <= 3:
-            hit = (True, tuple((Gs[k].tolist(), float(sig[k]), float(inv[k]), float(inv_d[k])) for k in (0, -1)))
-        else:
-            ends = np.array([0, sig.size - 1])
-            hit = (False, (Gs[ends], sig[ends], inv[ends], inv_d[ends]))
-        memo[mkey] = hit
-    return hit
+    ``(False, (Gs, sig, inv, inv_d))`` on those two samples above (kept per plant and ``Tf``)."""
+    Tf = float(derivative_filter)
+    return cache.get(plant, "real-axis ends", (Tf,), _build_real_axis_ends, plant, Tf)
+
+
+def _build_real_axis_ends(plant: Plant, Tf: float) -> tuple:
+    Gs, sig, inv, inv_d = _real_axis_samples(plant, Tf)
+    if plant.shape[0] <= 3:
+        return True, tuple((Gs[k].tolist(), float(sig[k]), float(inv[k]), float(inv_d[k])) for k in (0, -1))
+    ends = np.array([0, sig.size - 1])
+    return False, (Gs[ends], sig[ends], inv[ends], inv_d[ends])
 
 
 def _real_axis_end_values(plant: Plant, gains, derivative_filter: float) -> list:

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..loop.graph import SampledLoop
-from .tables import _keep
+from .tables import cache
 
 __all__ = ["DENSE_LIMIT", "STABILITY_TOL", "one_step_function", "sampled_closed_loop_matrix",
            "sampled_spectral_radius"]
@@ -32,8 +32,6 @@ def _loop_of(problem_or_loop) -> SampledLoop:
     loop = problem_or_loop if isinstance(problem_or_loop, SampledLoop) else problem_or_loop.loop
     return SampledLoop(loop.plant, loop.h, loop.horizon, loop.derivative_filter, block=1)
 
-
-_ONE_STEP_CACHE: dict = {}
 
 
 def one_step_function(loop: SampledLoop) -> ca.Function:
@@ -62,16 +60,14 @@ def one_step_function(loop: SampledLoop) -> ca.Function:
 
 
 def _jacobian_function(loop: SampledLoop) -> ca.Function:
-    key = (loop.plant, loop.h, loop.derivative_filter)
-    f = _ONE_STEP_CACHE.get(key)
-    if f is None:
+    """``gains -> d z_next / d z`` of :func:`one_step_function` (cached per plant, step and filter)."""
+    def build():
         F = one_step_function(loop)
         z = ca.SX.sym("z", F.size1_in(0))
         g = ca.SX.sym("gains", F.size1_in(1))
         zn = F(z, g, ca.DM.zeros(loop.n), ca.DM([0, 0, 0, 0, 1]))
-        f = ca.Function("one_step_jac", [g], [ca.jacobian(zn, z)])
-        _keep(_ONE_STEP_CACHE, key, f, 32)
-    return f
+        return ca.Function("one_step_jac", [g], [ca.jacobian(zn, z)])
+    return cache.get(loop.plant, "one-step jacobian", (loop.h, loop.derivative_filter), build)
 
 
 def _dynamic_indices(loop: SampledLoop, gains) -> np.ndarray:

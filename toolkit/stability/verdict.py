@@ -21,7 +21,7 @@ from ..loop.robust_problem import RobustProblem
 from . import nyquist
 from .contour import _contour_args, _stacked_contour
 from .neutral import neutral_stable
-from .nyquist import _nyquist_decay_plant_check, _winding, nyquist_stable
+from .nyquist import _nyquist_decay_plant_check, winding_count, nyquist_stable
 from .real_axis import _real_axis_ends, real_axis_ends_differ, real_axis_root
 from .sampled import STABILITY_TOL, sampled_spectral_radius
 
@@ -144,7 +144,7 @@ def _verdict(problem_or_loop, gains, decay: float) -> tuple[bool, str]:
     # The sign change on all the screen's samples decides about 1 in 100 of the gains that get this
     # far and costs a sixth of a count: it comes after a resolved count (which counts the real
     # zero it would find, so says unstable too) and before the fallback.
-    winding, finite, unresolved = _winding(plant, g, Tf, decay)
+    winding, finite, unresolved = winding_count(plant, g, Tf, decay)
     if unresolved == 0 and math.isfinite(winding):
         return bool(int(round(winding)) == 0 and finite), "nyquist"
     if real_axis_root(plant, g, Tf):
