@@ -1,12 +1,12 @@
 """Gain-independent tables of the stability guard, kept on disk between processes.
 
-The Nyquist count of :func:`toolkit.loop.stability.is_stable` reads, on every verdict, the plant's
+The Nyquist count of :func:`toolkit.stability.is_stable` reads, on every verdict, the plant's
 principal minors on the contour and a few arrays derived from the contour's samples
-(:func:`~toolkit.loop.stability._stacked_contour`). They depend on the plant only, yet take a
+(:func:`~toolkit.stability.contour._stacked_contour`). They depend on the plant only, yet take a
 quarter of a second on the larger catalogue plants (TY: 129,078 samples, a 3 x 3 determinant and
 the plant's response at each), which every new process (a study's worker, a benchmark) paid on its
 first verdict. They are stored next to the compiled libraries (``<cache>/tables/<key>.npz``,
-:func:`toolkit.loop.compile.cache_dir`) and loaded instead.
+:func:`toolkit.codegen.cache_dir`) and loaded instead.
 
 The key hashes everything the tables' bits depend on: the plant's elements (their numbers as
 exact hexadecimal floats), the contour's shift, the source of the module that
@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..codegen import cache_dir, cpu_tag
+
 __all__ = ["table_key", "load_tables", "save_tables"]
 
 _log = logging.getLogger(__name__)
@@ -35,8 +37,7 @@ FORMAT = "guard tables 1"
 
 
 def _cpu() -> str:
-    from ..codegen import cpu_tag as _cpu_tag
-    return _cpu_tag(("-march=native",))
+    return cpu_tag(("-march=native",))
 
 
 def table_key(what: str, plant, *numbers, source: str | Path) -> str:
@@ -73,7 +74,6 @@ def table_key(what: str, plant, *numbers, source: str | Path) -> str:
 
 
 def _path(key: str) -> Path:
-    from ..codegen import cache_dir
     return cache_dir() / "tables" / f"{key}.npz"
 
 
