@@ -1,15 +1,23 @@
 """Multiloop (decentralized) PID tuning for delayed multivariable plants.
 
-The pipeline, one subpackage per stage, each importing only the stages before it:
+The pipeline, one subpackage per stage, each importing only the stages before it. The library:
 
 ========================  ==============================================================
 :mod:`toolkit.plants`     plant model, catalogue, TOML files, pairing, the paper's numbers
-:mod:`toolkit.loop`       sampled closed loop, compiled cost (:class:`Problem`)
-:mod:`toolkit.stability`  closed-loop stability: sampled radius, Nyquist count, the guard
+:mod:`toolkit.codegen`    C code generator: CasADi functions to compiled, cached kernels
+:mod:`toolkit.loop`       sampled closed loop, its one loop block, the cost (:class:`Problem`)
+:mod:`toolkit.stability`  closed-loop stability: sampled radius, neutral test, Nyquist count
 :mod:`toolkit.optimize`   GA, ES, CA, DE, CMA-ES, :class:`StableCost`, :func:`polish`, :func:`tune`
-:mod:`toolkit.analysis`   robustness, statistics, classical tuning rules (ZN, BLT)
-:mod:`toolkit.study`      the study runner and its result store
+:mod:`toolkit.analysis`   robustness, metrics, statistics, classical tuning rules (ZN, BLT)
+========================  ==============================================================
+
+The application built on it (the paper's study and its report):
+
+========================  ==============================================================
+:mod:`toolkit.study`      the studies, their runner and their result store
 :mod:`toolkit.report`     the report's tables, macros and figures, from study stores
+:mod:`toolkit.bench`      benchmarks that print measured ratios against a baseline
+:mod:`toolkit.cli`        ``python -m toolkit``
 ========================  ==============================================================
 
 Everything a user needs is re-exported here::
@@ -32,8 +40,7 @@ from .stability import is_stable, nyquist_stable, sampled_spectral_radius, stabl
 from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
                        RefineResult, ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, refine_robust, tune)
 from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, validate_robust,
-                       worst_case_cost, ziegler_nichols)
-from .analysis import (best_at, best_by_median, best_known, convergence_speed, cost_parts, disturbance_plant,
+                       worst_case_cost, ziegler_nichols, best_at, best_by_median, best_known, convergence_speed, cost_parts, disturbance_plant,
                        distribution, evaluations_to, frequency_response, holm, input_disturbance, load_problem,
                        load_response, mann_whitney, most_effective, pairwise_tests, plant_statistics, step_metrics,
                        study_statistics, success_rate)

@@ -1,8 +1,9 @@
-"""Stage 1, the sampled closed loop: exact sampling of each element, the CasADi graph of the loop,
-the compile cache and :class:`Problem` (the cost J and its gradient); its stability is the next
-stage, :mod:`toolkit.stability`.
+"""Stage 1, the sampled closed loop: exact sampling of each element, the one builder of the loop
+block (:mod:`toolkit.loop.block`), the CasADi graph of the loop and :class:`Problem` (the cost J and
+its gradient, compiled by :mod:`toolkit.codegen`); its stability is the next stage,
+:mod:`toolkit.stability`.
 
-Imports only :mod:`toolkit.plants`.
+Imports only :mod:`toolkit.plants` and :mod:`toolkit.codegen`.
 """
 
 from .limits import LimitError, LimitWarning
