@@ -38,11 +38,7 @@ def test_format_prints_a_line_per_unit_and_the_largest_ratio(rows):
 
 
 def test_the_nxn_plants_run_at_the_study_steps():
-    sys.path.insert(0, str(ROOT / "studies"))
-    try:
-        import nxn
-    finally:
-        sys.path.remove(str(ROOT / "studies"))
+    from toolkit.cli.studies import nxn
     assert study_steps() == nxn.STUDY_STEPS
 
 

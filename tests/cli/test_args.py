@@ -1,12 +1,10 @@
 """The study scripts' shared argument parsing (toolkit.cli.args)."""
 
 import argparse
-import math
-import signal
 
 import pytest
 
-from toolkit.cli.args import Parser, clock, names, nonneg_int, positive_int, raise_interrupt
+from toolkit.cli.args import Parser, names, nonneg_int, positive_int
 
 ALLOWED = {"wb": "WB", "wood-berry": "WB", "vl": "VL"}
 
@@ -30,13 +28,6 @@ def test_integers(fn, good, bad):
             fn(t)
 
 
-def test_clock():
-    assert clock(0) == "0:00"
-    assert clock(61.4) == "1:01"
-    assert clock(3600 + 125) == "1:02:05"
-    assert clock(None) == "?" and clock(math.nan) == "?" and clock(math.inf) == "?"
-
-
 def test_parser_error_is_one_line_exit_2(capsys):
     ap = Parser(prog="study.py")
     ap.add_argument("--runs", type=positive_int)
@@ -45,42 +36,6 @@ def test_parser_error_is_one_line_exit_2(capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("study.py: error: argument --runs")
-
-
-def test_raise_interrupt():
-    with pytest.raises(KeyboardInterrupt, match=str(int(signal.SIGTERM))):
-        raise_interrupt(signal.SIGTERM, None)
-
-
-def test_run_with_progress_counts_and_times(capsys):
-    from types import SimpleNamespace
-
-    from toolkit.cli.args import run_with_progress
-
-    def run(progress):
-        for k, skipped in enumerate([True, False, False], start=1):
-            progress(SimpleNamespace(done=k, total=3, plant="WB", algorithm="ga", run=k - 1, J=14.64,
-                                     best=14.64, elapsed=1.0, remaining=2.0, skipped=skipped))
-
-    rc, wall, state = run_with_progress(3, run)
-    out = capsys.readouterr().out
-    assert rc == 0 and wall >= 0 and state == {"computed": 2, "skipped": 1}
-    assert out.count("\n") == 4 and "[1/3] WB ga run 0: already done" in out
-    assert "for 2 computed and 1 already finished units" in out
-
-
-def test_run_with_progress_interrupted_says_how_to_resume(capsys):
-    from toolkit.cli.args import run_with_progress
-    before = signal.getsignal(signal.SIGTERM)
-
-    def run(progress):
-        raise_interrupt(signal.SIGTERM, None)
-
-    rc, _, state = run_with_progress(5, run)
-    err = capsys.readouterr().err
-    assert rc == 130 and state == {"computed": 0, "skipped": 0}
-    assert "0 of 5 units finished and kept; run the same command again to resume" in err
-    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_stability_flags(capsys):
@@ -111,11 +66,7 @@ def test_polish_flags(capsys):
 
 
 # ------------------------------------------------------------------ the shared checks
-from pathlib import Path  # noqa: E402
-
 from toolkit.cli import args as cli_args  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("fn, good, bad", [
@@ -175,11 +126,8 @@ def test_one_line_warnings(capsys):
 
 
 def _study(name):
-    import importlib.util
-    spec = importlib.util.spec_from_file_location(f"{name}_study_args", ROOT / "studies" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    import importlib
+    return importlib.import_module(f"toolkit.cli.studies.{name}")
 
 
 @pytest.mark.parametrize("script", ["reproduce", "analysis", "nxn", "convergence"])

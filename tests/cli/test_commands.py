@@ -499,3 +499,32 @@ def test_tune_robust_options_property(robust, perturb, models, aggregate, seed, 
     lines = [line for line in err.strip().splitlines() if not line.startswith("note: ")]
     assert rc == 2 and len(lines) == 1 and lines[0].startswith("error: "), (argv, rc, err)
     assert "Traceback" not in err and seconds < 5, (argv, seconds)
+
+
+@pytest.mark.parametrize("name", ["reproduce", "analysis", "robust", "nxn", "convergence"])
+def test_study_command_runs_the_study_module(name, monkeypatch):
+    """``python -m toolkit study NAME args`` is the study's own ``main(args)``, exit status included."""
+    import importlib
+    mod = importlib.import_module(f"toolkit.cli.studies.{name}")
+    seen = []
+    monkeypatch.setattr(mod, "main", lambda argv=None: seen.append(argv) or 7)
+    assert main(["study", name, "--quick", "--seed", "-1"]) == 7
+    assert seen == [["--quick", "--seed", "-1"]]
+
+
+def test_study_command_unknown_or_missing_name(capsys):
+    assert main(["study", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown study 'nope'" in err and "reproduce, analysis" in err
+    assert main(["study"]) == 2 and "NAME is one of" in capsys.readouterr().err
+    assert main(["study", "--help"]) == 0 and "reproduce" in capsys.readouterr().out
+
+
+def test_study_command_and_script_share_the_checks():
+    """The script and the command run the same parser: the same one-line error, status 2."""
+    root = Path(__file__).resolve().parents[2]
+    runs = [subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=120)
+            for cmd in ([sys.executable, "-m", "toolkit", "study", "nxn", "--budget", "0"],
+                        [sys.executable, str(root / "studies" / "nxn.py"), "--budget", "0"])]
+    assert [r.returncode for r in runs] == [2, 2]
+    assert runs[0].stderr == runs[1].stderr and "argument --budget: expected a positive integer" in runs[0].stderr

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import contextlib
-import importlib.util
+import importlib
 import io
 import json
 import re
@@ -53,10 +53,7 @@ KEY = "hand-3x3"  # from the file name "hand 3x3.toml" (no key in the file)
 
 
 def _nxn():
-    spec = importlib.util.spec_from_file_location("nxn_study", ROOT / "studies" / "nxn.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return importlib.import_module("toolkit.cli.studies.nxn")
 
 
 def _run(argv) -> tuple[int, str, str]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from toolkit.report.records import as_float, rel_pct, run_statistics, slowest_tau
+from toolkit.report.records import cost_float, rel_pct, run_statistics, slowest_tau
 
 
 def _rec(alg, run, J, Jp, stable=True, stable_ea=True, plant="WB"):
@@ -14,7 +14,7 @@ def _rec(alg, run, J, Jp, stable=True, stable_ea=True, plant="WB"):
 
 
 def test_numbers():
-    assert as_float(None) == math.inf and as_float(2) == 2.0
+    assert cost_float(None) == math.inf and cost_float(2) == 2.0 and cost_float("x") == math.inf
     assert rel_pct(11.0, 10.0) == 10.0 and rel_pct(1.0, None) is None and rel_pct(1.0, 0.0) is None
     assert slowest_tau(1.0, 0.1) is None and abs(slowest_tau(math.exp(-0.1), 0.1) - 1.0) < 1e-12
 

@@ -19,10 +19,11 @@ def start_study(tmp_path):
         script = tmp_path / f"run-{len(procs)}.py"
         script.write_text(textwrap.dedent(f"""
             import sys, time
-            from toolkit.study import run_study
+            from toolkit.study import Runner, run_study
             if __name__ == "__main__":
-                run_study(sys.argv[1], ["WW"], ["ga"], runs=12, budget=60, seed0=3, jobs={jobs},
-                          polish_options={{"max_iter": 3}}, progress=lambda p: time.sleep(0.3))
+                with Runner(jobs={jobs}) as runner:
+                    run_study(sys.argv[1], ["WW"], ["ga"], runs=12, budget=60, seed0=3, runner=runner,
+                              polish_options={{"max_iter": 3}}, progress=lambda p: time.sleep(0.3))
         """))
         proc = subprocess.Popen([sys.executable, str(script), str(out)], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)

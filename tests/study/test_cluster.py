@@ -16,7 +16,7 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from toolkit.study import load_results, run_study  # noqa: E402
+from toolkit.study import Runner, load_results, run_study  # noqa: E402
 from toolkit.study.cluster import ClusterError, cluster_executor, worker_count  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -36,7 +36,8 @@ def _strip(recs):
 def local_records(tmp_path_factory):
     """The study on the local process pool of 2 workers (the reference)."""
     out = tmp_path_factory.mktemp("local") / "res"
-    run_study(out, jobs=2, **STUDY)
+    with Runner(jobs=2) as runner:
+        run_study(out, runner=runner, **STUDY)
     return _strip(load_results(out))
 
 
@@ -53,7 +54,8 @@ def test_records_identical_to_local_pool(executor, local_records, tmp_path):
         events.append(p)
         held.append(len(executor._client.futures))
 
-    recs = run_study(tmp_path / "res", executor=executor, jobs=worker_count(executor), progress=progress, **STUDY)
+    recs = run_study(tmp_path / "res", runner=Runner(executor, worker_count(executor)), progress=progress,
+                     **STUDY)
     assert _strip(recs) == local_records == _strip(load_results(tmp_path / "res"))
     assert all(r["threads"] == 1 for r in recs)  # a --nthreads 1 worker: one thread per unit
     # every unit names its worker, and the per-worker counts add up
@@ -64,7 +66,7 @@ def test_records_identical_to_local_pool(executor, local_records, tmp_path):
     assert held[-1] < len(events)
     # a re-run resumes: nothing is submitted
     again = []
-    run_study(tmp_path / "res", executor=executor, progress=again.append, **STUDY)
+    run_study(tmp_path / "res", runner=Runner(executor), progress=again.append, **STUDY)
     assert all(e.skipped and e.worker is None for e in again)
 
 
@@ -81,7 +83,7 @@ def test_killed_worker_unit_reruns_elsewhere(executor, local_records, tmp_path):
             os.kill(pids[busy[0]], signal.SIGKILL)
             killed.append(busy[0])
 
-    recs = run_study(tmp_path / "res", executor=executor, progress=progress, **STUDY)
+    recs = run_study(tmp_path / "res", runner=Runner(executor), progress=progress, **STUDY)
     assert killed, "no worker was busy to be killed"
     assert _strip(recs) == local_records
     deadline = time.time() + 60  # the nanny restores the worker for the next test

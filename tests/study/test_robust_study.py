@@ -33,7 +33,7 @@ def study(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("robust")
     out, seen = tmp / "out", []
     with Runner(jobs=1) as runner:
-        recs = run_robust_study(runner, out, ["WB"], {"WB": 0.05}, seed0=3,
+        recs = run_robust_study(out, ["WB"], {"WB": 0.05}, seed0=3, runner=runner,
                                 nominal_results=[str(_tuning_records(tmp / "results"))], **TINY,
                                 progress=lambda p: seen.append((p.unit.key, p.skipped)))
     return out, recs["WB"], seen
@@ -134,15 +134,15 @@ def test_resume_computes_nothing_and_a_changed_setting_recomputes(study, tmp_pat
     seen = []
     results = _tuning_records(tmp_path / "results")
     with Runner(jobs=1) as runner:
-        again = run_robust_study(runner, out, ["WB"], {"WB": 0.05}, seed0=3, nominal_results=[str(results)], **TINY,
-                                 progress=lambda p: seen.append(p.skipped))
+        again = run_robust_study(out, ["WB"], {"WB": 0.05}, seed0=3, runner=runner, nominal_results=[str(results)],
+                                 **TINY, progress=lambda p: seen.append(p.skipped))
     assert all(seen) and len(seen) == 4
     assert again["WB"]["robust"]["gains"] == recs["robust"]["gains"]
     assert set(load_robust_records(out)["WB"]) == set(recs)
     # another validation size of the sample: only the validation units are recomputed
     seen.clear()
     with Runner(jobs=1) as runner:
-        run_robust_study(runner, out, ["WB"], {"WB": 0.05}, seed0=3, nominal_results=[str(results)],
+        run_robust_study(out, ["WB"], {"WB": 0.05}, seed0=3, runner=runner, nominal_results=[str(results)],
                          **{**TINY, "validation_models": 3}, progress=lambda p: seen.append((p.unit.key[1], p.skipped)))
     assert seen == [("nominal", True), ("robust", True), ("validation-nominal", False), ("validation-robust", False)]
 

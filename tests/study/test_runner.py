@@ -14,7 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from toolkit.study import FileStore, KeyedStore, MemoryStore, Runner, Unit, read_unit, run_units, worker_threads
+from toolkit.study.runner import (FileStore, KeyedStore, MemoryStore, Phase, Runner, Unit, counting, run_phase, run_units,
+                                  worker_threads)
+from toolkit.study.store import read_unit
 from toolkit.study.runner import ORPHAN_POLL
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -78,7 +80,7 @@ def test_stores_and_their_codecs(tmp_path):
 
 def test_passed_executor_is_used_and_left_open(tmp_path):
     with cf.ThreadPoolExecutor(2) as ex:
-        recs = run_units(_units(tmp_path, [1, 2, 3]), executor=ex, jobs=2)
+        recs = run_units(_units(tmp_path, [1, 2, 3]), runner=Runner(ex, 2))
         assert ex.submit(int, 7).result() == 7
     assert [r["y"] for r in recs] == [1, 4, 9]
     # the thread decision: the CPU count of the machine over the workers sharing it
@@ -103,6 +105,26 @@ def test_a_passed_runner_keeps_its_pool_from_phase_to_phase(tmp_path):
         ran = {r["pid"] for r in first + second}
         assert os.getpid() not in ran and ran <= set(pool._processes)  # the one pool's workers ran both
     assert runner._own is None
+
+
+def test_a_phase_is_data_run_by_the_runner_it_is_handed(tmp_path):
+    """A :class:`Phase` names its store, unit and locations; the runner it is handed runs it,
+    except a local phase, which runs in this process whatever the runner's pool."""
+    phase = Phase("squares", FileStore(), square, location=lambda key, spec: tmp_path / f"{key[1]}.json",
+                  matches=lambda rec, spec: rec["x"] == spec["x"])
+    specs = {("u", x): {"x": x} for x in (1, 2)}
+    assert [r["y"] for r in run_phase(phase, specs)] == [1, 4]
+    assert read_unit(tmp_path / "2.json")["y"] == 4
+    events = []
+    run_phase(phase, specs, progress=events.append)
+    assert [e.skipped for e in events] == [True, True]
+    here = Phase("pids", MemoryStore(), pid, local=True)
+    with Runner(jobs=2) as runner:
+        recs = runner.run_phase(here, {("p", x): {"x": x} for x in range(3)})
+        assert runner._own is None and {r["pid"] for r in recs} == {os.getpid()}
+        count, report = counting()
+        runner.run_phase(Phase("pids", MemoryStore(), pid), {("q", x): {"x": x} for x in range(3)}, progress=report)
+        assert count == [3] and runner._own is not None
 
 
 def test_worker_threads():

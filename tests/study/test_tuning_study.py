@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from toolkit.optimize.ipopt_options import ipopt_info
-from toolkit.study import (SCHEMA, load_results, read_unit, run_study, unit_path,
+from toolkit.study import (SCHEMA, Runner, load_results, read_unit, run_study, unit_path,
                             unit_seed)
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -189,8 +189,9 @@ def test_process_pool_executor_matches_default_pool_and_serial(study, tmp_path):
     out, recs, _ = study
     ctx = multiprocessing.get_context("spawn")
     with cf.ProcessPoolExecutor(2, mp_context=ctx) as ex:
-        par = run_study(tmp_path / "passed", seed0=7, executor=ex, jobs=2, **TINY)
-    pool = run_study(tmp_path / "default", seed0=7, jobs=2, **TINY)
+        par = run_study(tmp_path / "passed", seed0=7, runner=Runner(ex, 2), **TINY)
+    with Runner(jobs=2) as runner:
+        pool = run_study(tmp_path / "default", seed0=7, runner=runner, **TINY)
     assert all(r["threads"] == max(1, (os.cpu_count() or 1) // 2) for r in par)
     assert [_strip(r) for r in par] == [_strip(r) for r in pool]
     strip = lambda r: {k: v for k, v in _strip(r).items() if k != "threads"}
@@ -201,7 +202,7 @@ def test_thread_pool_executor_matches_serial(study, tmp_path):
     """Any concurrent.futures.Executor serves (the seam a Dask executor uses); the parent writes the files."""
     out, recs, _ = study
     with cf.ThreadPoolExecutor(1) as ex:
-        got = run_study(tmp_path, seed0=7, executor=ex, jobs=1, **TINY)
+        got = run_study(tmp_path, seed0=7, runner=Runner(ex, 1), **TINY)
         assert ex.submit(int, 1).result() == 1  # a passed executor is not shut down by the study
     assert [_strip(r) for r in got] == [_strip(r) for r in recs]
     assert [_strip(read_unit(unit_path(tmp_path, r["plant"], r["algorithm"], r["run"]))) for r in got] == \

@@ -7,7 +7,7 @@ gain-independent tables, before the EA), of the EA's cost evaluations, of the st
 guard's verdicts (by the step that decided them: the neutral operator, the real-axis screen, the
 Nyquist count, the sampled spectral-radius fallback), of the optimizer itself, of the polish and
 of the final checks. The paper's plants run at their default steps, the n x n plants at the
-steps of ``studies/nxn.py`` (``STUDY_STEPS``).
+steps of the n x n study (:data:`toolkit.study.nxn_checks.STUDY_STEPS`).
 
 Run it alone on the machine (``flock /work/timing.lock`` where machines are shared).
 """
@@ -21,31 +21,28 @@ import sys
 import time
 from pathlib import Path
 
+from ..plants import paper
+
 __all__ = ["breakdown_rows", "format_breakdown", "record_shares", "format_record_shares", "study_steps", "main", "DEFAULT_ALGORITHMS", "guard_replay_rows",
            "format_guard_replay", "load_reference_stability", "REPLAY_PLANTS"]
 
 ROOT = Path(__file__).resolve().parents[2]
-#: The algorithms of the default printout.
-DEFAULT_ALGORITHMS = ("ga", "es")
+#: The algorithms of the default printout: the paper's first two (GA, ES).
+DEFAULT_ALGORITHMS = paper.ALGORITHMS[:2]
 #: The plants of the default guard replay: those whose guard took longest against their cost.
 REPLAY_PLANTS = ("WB", "OLMR", "TY")
 
 
 def study_steps() -> dict:
-    """``STUDY_STEPS`` of ``studies/nxn.py`` (the n x n study's sample steps), ``{}`` without the script.
+    """The n x n study's sample steps (:data:`toolkit.study.nxn_checks.STUDY_STEPS`).
 
     Returns
     -------
     dict
         ``{plant: step}``.
     """
-    path = ROOT / "studies" / "nxn.py"
-    if not path.exists():
-        return {}
-    spec = importlib.util.spec_from_file_location("_nxn_study_script", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return dict(mod.STUDY_STEPS)
+    from ..study.nxn_checks import STUDY_STEPS
+    return dict(STUDY_STEPS)
 
 
 def breakdown_rows(plants=None, algorithms=DEFAULT_ALGORITHMS, budget: int | None = None, seed0: int = 0,

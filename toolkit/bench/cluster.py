@@ -36,13 +36,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from ..study.analysis_study import ALGORITHMS as ANALYSIS_ALGORITHMS  # the analysis study's optimizers
+
 __all__ = ["run_cluster_bench", "format_cluster_bench", "project_wall", "noop_overhead", "analysis_unit_times",
            "ANALYSIS_RUNS", "ANALYSIS_ALGORITHMS", "ANALYSIS_METHODS", "PROJECTED_WORKERS"]
 
 ROOT = Path(__file__).resolve().parents[2]
 #: The 30-run analysis (``studies/analysis.py`` defaults) that is projected.
 ANALYSIS_RUNS = 30
-ANALYSIS_ALGORITHMS = ("ga", "es", "ca", "de", "cmaes")
 #: Robustness units per plant (at most: :data:`toolkit.study.analysis_study.METHODS`) and their corners.
 ANALYSIS_METHODS = 9
 ANALYSIS_CORNERS_OVER_PAPER = 64 / 32

@@ -10,7 +10,8 @@ upper limit (``MAX_*``), so that a typo of a few zeros is an error, not a run of
 week. A loop's steps, horizon and plant are checked together by
 :func:`check_loop` before anything is built, and a refusal of the library
 (:class:`toolkit.loop.limits.LimitError`) is spelled with the command line's options
-(:data:`CLI_SPELLING`). :func:`clock` prints elapsed times as ``m:ss`` or ``h:mm:ss``.
+(:data:`CLI_SPELLING`). Progress lines, signals and exit statuses of a running study are
+the study stage's (:mod:`toolkit.study.console`).
 """
 
 from __future__ import annotations
@@ -19,16 +20,13 @@ import argparse
 import contextlib
 import math
 import os
-import signal
 import sys
-import time
 import warnings
 
 __all__ = ["Parser", "names", "positive_int", "nonneg_int", "seed_int", "budget_int", "runs_int", "jobs_int",
            "count_int", "positive_float", "float_list", "plant_arg", "check_loop", "spelled", "one_line_warnings",
-           "CLI_SPELLING", "first_line", "clock", "raise_interrupt", "run_with_progress", "unit_line", "phase_line",
-           "add_stability_flags", "stability_mode", "add_polish_flags", "polish_options",
-           "add_cluster_flags", "study_executor", "worker_note", "fraction", "perturb_kinds", "models_spec",
+           "CLI_SPELLING", "first_line", "add_stability_flags", "stability_mode", "add_polish_flags", "polish_options",
+           "add_cluster_flags", "add_worker_flags", "study_executor", "fraction", "perturb_kinds", "models_spec",
            "add_robust_flags", "robust_requested", "model_set", "guard_models_spec", "guard_model_set", "add_refine_flags", "refine_options", "rounds_int", "refine_rounds"]
 
 #: Largest accepted seed (numpy's seeds are unbounded; 2**64 - 1 keeps every record an unsigned 64-bit int).
@@ -220,14 +218,6 @@ def one_line_warnings():
         warnings.showwarning = old
 
 
-def clock(seconds) -> str:
-    """``m:ss`` (or ``h:mm:ss`` from an hour on); ``"?"`` for None or non-finite."""
-    if seconds is None or not math.isfinite(seconds):
-        return "?"
-    s = int(round(seconds))
-    return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:d}:{s % 60:02d}"
-
-
 def add_stability_flags(parser: argparse.ArgumentParser) -> None:
     """``--allow-unstable`` and ``--settle``, mutually exclusive (see :func:`stability_mode`)."""
     group = parser.add_mutually_exclusive_group()
@@ -280,93 +270,6 @@ def _number_or_text(text: str):
     return text
 
 
-def raise_interrupt(signum, frame):
-    """Signal handler (for SIGTERM) that raises KeyboardInterrupt, so a study stops as on Ctrl-C."""
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
-def unit_line(p) -> str:
-    """The progress line of one unit of :func:`toolkit.run_study` (a :class:`toolkit.study.Progress`)."""
-    width = len(str(p.total))
-    what = "already done" if p.skipped else f"J = {p.J:.10g}"
-    return (f"[{p.done:{width}d}/{p.total}] {p.plant} {p.algorithm} run {p.run}: {what}; "
-            f"best {p.plant} J {p.best:.10g}; elapsed {clock(p.elapsed)}, remaining ~{clock(p.remaining)}"
-            + worker_note(p))
-
-
-def phase_line(what: str):
-    """The progress line of a stored phase's units (``p.unit.key[1]`` names the plant,
-    ``p.unit.spec["kind"]`` the computation): a ``line`` for :func:`run_with_progress` that
-    prints nothing for a unit found stored."""
-    def line(p):
-        if p.skipped:
-            return None
-        return (f"[{what} {p.done}/{p.total}] {p.unit.key[1]} {p.unit.spec['kind']} ({p.record['seconds']:.1f} s); "
-                f"elapsed {clock(p.elapsed)}" + worker_note(p))
-    return line
-
-
-def run_with_progress(total: int | None, run, line=unit_line, what: str = "units") -> tuple[int, float, dict]:
-    """Call ``run(progress)`` (a study or one of its phases), printing ``line(p)`` per unit.
-
-    SIGTERM stops the study as Ctrl-C does; either way the units already
-    finished stay on disk and one line on stderr says how to resume.
-
-    Parameters
-    ----------
-    total : int or None
-        Number of units (for the message of an interrupted run), if known.
-    run : callable
-        ``run(progress)``; ``progress`` is the callback to pass to the study
-        (:func:`toolkit.run_study`, or the runner of a phase).
-    line : callable
-        ``line(p) -> str or None`` for the progress object ``p`` of a unit (it has
-        ``skipped``; None prints nothing); default :func:`unit_line`.
-    what : str
-        What the units are, in the closing line.
-
-    Returns
-    -------
-    (int, float, dict)
-        Exit status (0, or 130 when interrupted), wall time in seconds, and the
-        counts ``{"computed", "skipped"}`` of units computed now and found finished.
-    """
-    state = {"computed": 0, "skipped": 0}
-
-    def progress(p):
-        state["skipped" if p.skipped else "computed"] += 1
-        text = line(p)
-        if text is not None:
-            print(text, flush=True)
-
-    old = signal.signal(signal.SIGTERM, raise_interrupt)
-    t0 = time.perf_counter()
-    try:
-        run(progress)
-    except KeyboardInterrupt:
-        n = state["computed"] + state["skipped"]
-        print(f"\ninterrupted after {clock(time.perf_counter() - t0)}: {n} "
-              f"{f'of {total} ' if total is not None else ''}{what} finished and kept; run the same command "
-              f"again to resume", file=sys.stderr)
-        return 130, time.perf_counter() - t0, state
-    finally:
-        signal.signal(signal.SIGTERM, old)
-    wall = time.perf_counter() - t0
-    print(f"total wall time {wall:.1f} s ({clock(wall)}) for {state['computed']} computed and "
-          f"{state['skipped']} already finished {what}", flush=True)
-    return 0, wall, state
-
-
-def worker_note(p) -> str:
-    """``"; on WORKER; units per worker A 3, B 2"`` for a unit computed on a Dask worker (a progress
-    object with ``worker`` and ``workers``, :class:`toolkit.study.UnitProgress`), else ``""``."""
-    worker = getattr(p, "worker", None)
-    if worker is None:
-        return ""
-    counts = ", ".join(f"{w} {n}" for w, n in getattr(p, "workers", ()))
-    return f"; on {worker}; units per worker {counts}"
-
-
 def add_cluster_flags(parser: argparse.ArgumentParser) -> None:
     """``--scheduler ADDRESS`` and ``--local-cluster N``, mutually exclusive (see :func:`study_executor`).
 
@@ -378,6 +281,16 @@ def add_cluster_flags(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--local-cluster", metavar="N", type=jobs_int, default=None,
                        help="run the units on a Dask LocalCluster of N single-threaded worker processes "
                             "started here")
+
+
+def add_worker_flags(parser: argparse.ArgumentParser) -> None:
+    """``--jobs N``, the cluster flags (:func:`add_cluster_flags`) and ``--seed S`` (the root seed of
+    every unit's seed) of a study script."""
+    parser.add_argument("--jobs", type=jobs_int, default=None,
+                        help=f"worker processes of the local pool (default: the CPU count, {os.cpu_count() or 1})")
+    add_cluster_flags(parser)
+    parser.add_argument("--seed", type=seed_int, default=0,
+                        help="root seed (seed0) of every unit's seed (default 0)")
 
 
 @contextlib.contextmanager

@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from .. import PlantError, convergence_rows
+from .. import OPTIMIZERS, PlantError, convergence_rows
 from ..analysis.robust_validation import VALIDATION_PERTURB, VALIDATION_SAMPLES  # defaults of --robust
 from .args import (budget_int, count_int, first_line, float_list, fraction, one_line_warnings, perturb_kinds,
                    plant_arg, positive_float, seed_int, spelled)
@@ -418,6 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="auto: compile to C (cached), else CasADi's VM; vm: never compile")
         p.add_argument("--json", action="store_true", help="print a JSON object")
 
+    from .studies import STUDIES
+    sub.add_parser("study", help=f"run a study: NAME [args], NAME one of {', '.join(STUDIES)} "
+                                 "(python -m toolkit study NAME --help)", add_help=False)
+
     p = sub.add_parser("plants", help="the catalogue: every plant and whether its data are verified")
     p.add_argument("--json", action="store_true", help="print a JSON object")
     p.set_defaults(func=cmd_plants)
@@ -480,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tune", help="tune with an EA, optionally polish with Ipopt")
     common(p, gains=False)
-    p.add_argument("--algorithm", required=True, choices=["ga", "es", "ca", "de", "cmaes"])
+    p.add_argument("--algorithm", required=True, choices=list(OPTIMIZERS))
     p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--budget", type=budget_int, help="cost evaluations (default: the shared EA budget)")
     p.add_argument("--polish", action="store_true", help="polish the EA's best with Ipopt")
@@ -535,6 +539,10 @@ def main(argv=None) -> int:
         The exit status: 0, 2 (a user error) or 130 (interrupted).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["study"]:  # each study parses its own arguments
+        from .studies import main as study_main
+        with one_line_warnings():
+            return study_main(argv[1:])
     try:
         with one_line_warnings():
             args = build_parser().parse_args(_join_negative_values(argv))

@@ -59,13 +59,14 @@ from .latex import (ALG_LABEL, DASH, Macros, fmt, fmt_g, fmt_p, fmt_sig, fmt_tex
                     table, tex_escape)
 from .records import corner_parameters
 from ..study.store import as_float, decode  # the study stores' JSON codec and float coercion
+from ..study.analysis_study import ALGORITHMS
 from ..study.analysis_inputs import read_inputs  # the checks the analysis study's report-inputs phase stored
 from ..analysis.statistics import ALPHA, PAPER_EAS, SUCCESS_TOL, best_known, study_statistics
 
 __all__ = ["generate", "summarize", "render", "load_analysis", "LABEL", "METHOD_ORDER", "ALGORITHM_ORDER"]
 
-#: Statistics-study optimizers and comparison methods, in report order.
-ALGORITHM_ORDER = ("ga", "es", "ca", "de", "cmaes")
+#: Statistics-study optimizers (the study's own list) and comparison methods, in report order.
+ALGORITHM_ORDER = ALGORITHMS
 METHOD_ORDER = ("ga", "es", "ca", "polished", "zn", "blt", "de", "cmaes", "paper_ca")
 LABEL = {**ALG_LABEL, "de": "DE", "cmaes": "CMA-ES", "zn": "ZN", "blt": "BLT", "paper_ca": "Paper CA"}
 #: Letters-only names of the methods inside macro names.

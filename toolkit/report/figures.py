@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .latex import ALG_LABEL, sci
-from .records import as_float
+from .records import cost_float
 
 __all__ = ["COLORS", "POOR", "style", "drawing", "save", "finish", "draw_all", "submit_figure", "write_figure", "figure_env", "write_text",
            "response_curves", "plot_loop", "step_curve", "convergence_figure"]
@@ -182,7 +182,7 @@ def plot_loop(ay, au, sims, i: int, pol_label: str = "polished optimum") -> None
 def step_curve(hist, grid):
     """Best J so far at each evaluation count of ``grid`` (NaN before the first record and where
     nothing finite was found)."""
-    h = np.asarray([[row[0], as_float(row[1])] for row in hist], dtype=float).reshape(-1, 2)
+    h = np.asarray([[row[0], cost_float(row[1])] for row in hist], dtype=float).reshape(-1, 2)
     if h.size == 0:
         return np.full(grid.size, np.nan)
     idx = np.searchsorted(h[:, 0], grid, side="right") - 1

@@ -47,7 +47,7 @@ from .command import section_main
 from .figures import convergence_figure, drawing, figure_env, finish, plot_loop, response_curves, style, write_text
 from .latex import (ALG_LABEL, DASH, Macros, element_tex, fmt, fmt_sig, fmt_text, j_decimals, macro_suffix,
                     table, tex_escape)
-from .records import as_float, rel_pct, run_statistics
+from .records import cost_float, rel_pct, run_statistics
 from ..study import atomic_write_json, load_results, read_unit
 # the checks are computed and stored by the n x n study's check phase
 from ..study.nxn_checks import MAX_NYQUIST_POINTS, read_checks, select_records as _select, study_plant as _load_plant
@@ -273,8 +273,8 @@ def _accuracy_table(keys, entries, checks) -> str:
     body = []
     for key in keys:
         c = checks[key]["convergence"]
-        J = [as_float(v) for v in c["J"]]
-        lim = as_float(c["J_limit"])
+        J = [cost_float(v) for v in c["J"]]
+        lim = cost_float(c["J_limit"])
         d = j_decimals(J + [lim])
         err = [rel_pct(v, lim) for v in J[:2]]
         cells = [_key_tex(key), f"{c['step']:g}"] + [fmt(v, d) for v in J] + \
@@ -453,7 +453,7 @@ def _plant_facts(pl, e, c, a) -> dict:
     lo, hi = e["bounds"]
     gopt = np.asarray(e["optimum"]["gains"], float)
     conv = c["convergence"]
-    lim = as_float(conv["J_limit"])
+    lim = cost_float(conv["J_limit"])
     pol = [x for x in c["controllers"] if x["kind"] == "polished"]
     opt_ctrl = next((x for x in pol if x["algorithm"] == e["optimum"]["algorithm"]
                      and x["run"] == e["optimum"]["run"]), pol[0])
@@ -473,7 +473,7 @@ def _plant_facts(pl, e, c, a) -> dict:
         "polish_gain": rel_pct(e["ea_best"], e["optimum"]["J"]),
         "blt_ratio": c["blt_J"] / e["optimum"]["J"] if math.isfinite(c["blt_J"]) else None,
         "blt_capped": bool(c["blt"].get("w_max")),
-        "err": rel_pct(as_float(conv["J"][0]), lim), "err_half": rel_pct(as_float(conv["J"][1]), lim), "J_limit": lim,
+        "err": rel_pct(cost_float(conv["J"][0]), lim), "err_half": rel_pct(cost_float(conv["J"][1]), lim), "J_limit": lim,
         "diag_ok": bool(dg["feasible"]),
         # 0: no acceptable pairing, 1: the diagonal, 2: another pairing
         "recommended": 0 if rec is None else 1 if rec["pairing"] == dg["pairing"] else 2,

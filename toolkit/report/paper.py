@@ -77,7 +77,8 @@ from .figures import (COLORS, draw_all, figure_env, finish, step_curve, style, s
                       write_text)
 from .latex import (ALG_LABEL, DASH, Macros, dagger, element_tex, fmt, fmt_exact, fmt_g, fmt_sig, fmt_text,
                     j_decimals, macro_name, sig_decimals, table, tex_escape)
-from .records import NEAR, as_float, corner_parameters, rel_pct, run_statistics, slowest_tau
+from .records import NEAR, corner_parameters, rel_pct, run_statistics, slowest_tau
+from .records import cost_float as as_float  # a missing cost is inf
 
 __all__ = ["generate", "summarize", "render", "ROB_CORNERS", "ROB_CORNERS_QUICK", "ROB_FILE", "ROB_SEED"]
 

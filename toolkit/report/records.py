@@ -7,17 +7,18 @@ Pure functions (records in, plain data out); imports only :mod:`toolkit.plants` 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
 from ..plants import paper as paper
 from ..plants.paper import ALGORITHMS
-from ..study.store import as_float as _as_float
+from ..study.store import as_float
 # which runs may be "best": one rule for the tables and the study's robustness phase
 from ..study.tuning_study import best_index as _best, may_be_best as _ok, plant_order
 
-__all__ = ["NEAR", "as_float", "rel_pct", "slowest_tau", "corner_parameters", "plant_order",
+__all__ = ["NEAR", "cost_float", "rel_pct", "slowest_tau", "corner_parameters", "plant_order",
            "run_statistics"]
 
 #: A run "reaches" the optimum when its J is within this relative distance.
@@ -25,10 +26,9 @@ NEAR = 0.01
 
 
 # ================================================================== numbers
-def as_float(v) -> float:
-    """A record's cost as a float: None (JSON null, a non-finite value) as ``inf``
-    (:func:`toolkit.study.store.as_float` with that default)."""
-    return _as_float(v, math.inf)
+#: A record's cost as a float, None (JSON null: a non-finite value) as ``inf``: the one
+#: :func:`toolkit.study.store.as_float` with ``default=inf``.
+cost_float = functools.partial(as_float, default=math.inf)
 
 
 def rel_pct(a, b):
@@ -85,8 +85,8 @@ def run_statistics(records: list[dict], *, stable_best: bool = False) -> dict:
         entry = {"algorithms": {}, "units": len(recs_p)}
         for a in [a for a in ALGORITHMS if any(r["algorithm"] == a for r in recs_p)]:
             rs = sorted((r for r in recs_p if r["algorithm"] == a), key=lambda r: r["run"])
-            J = np.array([as_float(r["J"]) for r in rs])
-            Jp = np.array([as_float(r["J_polished"]) for r in rs])
+            J = np.array([cost_float(r["J"]) for r in rs])
+            Jp = np.array([cost_float(r["J_polished"]) for r in rs])
             ib = _best(rs, J, "stable_ea", stable_best)
             ip = _best(rs, Jp, "stable", stable_best)
             fin = J[np.isfinite(J)]
@@ -112,19 +112,19 @@ def run_statistics(records: list[dict], *, stable_best: bool = False) -> dict:
                 st.update(paper_mean=pm, paper_std=ps, rel_mean_pct=rel_pct(st["mean"], pm))
             entry["algorithms"][a] = st
         algs = entry["algorithms"]
-        ipol = _best(recs_p, [as_float(r["J_polished"]) for r in recs_p], "stable", stable_best)
+        ipol = _best(recs_p, [cost_float(r["J_polished"]) for r in recs_p], "stable", stable_best)
         best_pol = recs_p[ipol]
-        entry["optimum"] = {"J": as_float(best_pol["J_polished"]), "gains": list(best_pol["polished_gains"]),
+        entry["optimum"] = {"J": cost_float(best_pol["J_polished"]), "gains": list(best_pol["polished_gains"]),
                             "algorithm": best_pol["algorithm"], "run": int(best_pol["run"]),
                             "stable": best_pol.get("stable"),
                             "spectral_radius": best_pol.get("spectral_radius"),
                             "slowest_time_constant": best_pol.get("slowest_time_constant")}
         may_ea = [r for r in recs_p if not stable_best or _ok(r, "stable_ea")]
-        entry["ea_best"] = min((as_float(r["J"]) for r in may_ea), default=math.inf)
+        entry["ea_best"] = min((cost_float(r["J"]) for r in may_ea), default=math.inf)
         Jopt = entry["optimum"]["J"]
-        entry["near_optimum"] = {a: int(sum(as_float(r["J"]) <= Jopt * (1 + NEAR) + 1e-300
+        entry["near_optimum"] = {a: int(sum(cost_float(r["J"]) <= Jopt * (1 + NEAR) + 1e-300
                                             for r in may_ea if r["algorithm"] == a)) for a in algs}
-        entry["polished_near_optimum"] = int(sum(as_float(r["J_polished"]) <= Jopt * (1 + 1e-6)
+        entry["polished_near_optimum"] = int(sum(cost_float(r["J_polished"]) <= Jopt * (1 + 1e-6)
                                                  for r in recs_p if not stable_best or _ok(r)))
         entry["stable_runs"] = int(sum(r.get("stable") is True for r in recs_p))
         entry["stable_ea_runs"] = int(sum(r.get("stable_ea") is True for r in recs_p))

@@ -1,9 +1,12 @@
-"""Stage 5, studies: the one study runner (units, executor, atomic store, resume, progress,
-interruption) and the study definitions that run on it.
+"""Stage 5, studies: the one study runner (phases of units, executor, atomic store, resume, progress,
+interruption) and the study definitions that run on it. A study builds one :class:`Runner` and hands
+it to each of its phases (``runner=``); a phase is data (:class:`Phase`: its name, store, unit and
+where each record is kept).
 
 =====================================  ==========================================================
 :mod:`toolkit.study.store`             atomic JSON files, the one JSON codec, keyed files
-:mod:`toolkit.study.runner`            :class:`Runner`, :class:`Unit`, the default process pool
+:mod:`toolkit.study.runner`            :class:`Runner`, :class:`Phase`, :class:`Unit`, the default process pool
+:mod:`toolkit.study.console`           progress lines, SIGTERM and exit statuses of a study on the console
 :mod:`toolkit.study.tuning_study`      :func:`run_study`: (plant, algorithm, run) -> :func:`toolkit.tune`
 :mod:`toolkit.study.tabulated`         the reproduce study's robustness phase
 :mod:`toolkit.study.paper_inputs`      the reproduce study's report-inputs phase (fidelity, RGA, responses)
@@ -17,12 +20,14 @@ interruption) and the study definitions that run on it.
 Imports only upstream stages.
 """
 
-from .runner import FileStore, KeyedStore, MemoryStore, Runner, Unit, UnitProgress, cached_problem, run_units, worker_threads
-from .store import KeyedFile, as_float, atomic_write_json, decode, encode, read_unit
+from .runner import FileStore, KeyedStore, MemoryStore, Phase, Runner, Unit, UnitProgress, run_phase, run_units
+from .store import atomic_write_json, read_unit
 from .tuning_study import (ALGORITHMS, SCHEMA, Progress, load_results, plant_digest, run_study, unit_path,
                            unit_seed, versions, write_study_meta)
 
+# what a user calls: a study, the runner it is handed, phases and their stores, the records;
+# the JSON codec, keyed files, the per-process Problem cache and the thread decision are
+# plumbing, imported from their modules (toolkit.study.store, toolkit.study.runner)
 __all__ = ["run_study", "load_results", "unit_seed", "unit_path", "plant_digest", "versions", "write_study_meta",
-           "Progress", "SCHEMA", "ALGORITHMS", "Runner", "Unit", "UnitProgress", "FileStore", "KeyedStore", "MemoryStore",
-           "run_units", "worker_threads", "cached_problem", "KeyedFile", "atomic_write_json", "read_unit",
-           "encode", "decode", "as_float"]
+           "Progress", "SCHEMA", "ALGORITHMS", "Runner", "Phase", "Unit", "UnitProgress", "run_phase", "run_units",
+           "FileStore", "KeyedStore", "MemoryStore", "atomic_write_json", "read_unit"]

@@ -18,7 +18,6 @@ recomputes nothing and the report only reads them (:func:`read_inputs`).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import itertools
 import math
 import time
@@ -29,7 +28,7 @@ import numpy as np
 
 from ..plants import paper
 from .analysis_study import paper_study_records
-from .runner import KeyedStore, Unit, UnitProgress, cached_problem, run_phase
+from .runner import KeyedStore, Phase, UnitProgress, cached_problem, counting, run_phase
 from .store import KeyedFile
 from .tuning_study import plant_digest
 
@@ -195,8 +194,8 @@ def statistics_steps(out_dir) -> dict:
     return steps
 
 
-def run_analysis_inputs(out_dir, paper_results, rel: float, *, executor: cf.Executor | None = None, jobs: int = 1,
-                        fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None) -> dict:
+def run_analysis_inputs(out_dir, paper_results, rel: float, *, fresh: bool = False,
+                        progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the phase for every plant of the statistics records in ``out_dir``.
 
     Parameters
@@ -207,11 +206,12 @@ def run_analysis_inputs(out_dir, paper_results, rel: float, *, executor: cf.Exec
         The paper study's results folder.
     rel : float
         Relative perturbation of the worst case.
-    executor : concurrent.futures.Executor, optional
-    jobs : int
     fresh : bool
     progress : callable, optional
         ``progress(p)`` per check; ``p.unit.key`` is ``(store key, plant)``, ``p.unit.spec["kind"]`` the check.
+    runner : toolkit.study.runner.Runner, optional
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases.
 
     Returns
     -------
@@ -219,12 +219,12 @@ def run_analysis_inputs(out_dir, paper_results, rel: float, *, executor: cf.Exec
         ``computed``, ``checks``, ``seconds``.
     """
     t0 = time.perf_counter()
-    store = inputs_store(out_dir)
     steps = statistics_steps(out_dir)
-    units = [Unit((k, s["plant"]), inputs_unit, s, store, k) for k, s in _specs(list(steps), steps,
-                                                                                 paper_results, rel)]
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress)
-    return {"computed": computed, "checks": len(units), "seconds": time.perf_counter() - t0}
+    specs = {(k, s["plant"]): s for k, s in _specs(list(steps), steps, paper_results, rel)}
+    computed, report = counting(progress)
+    run_phase(Phase("report inputs", inputs_store(out_dir), inputs_unit), specs, fresh=fresh, progress=report,
+              runner=runner)
+    return {"computed": computed[0], "checks": len(specs), "seconds": time.perf_counter() - t0}
 
 
 def read_inputs(out_dir, plants, steps: dict, paper_results, rel: float) -> dict:

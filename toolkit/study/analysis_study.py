@@ -26,16 +26,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ..optimize import OPTIMIZERS
 from ..plants import paper
-from .runner import FileStore, Unit, cached_problem
+from .runner import FileStore, Phase, cached_problem, run_phase
 from .store import atomic_write_json, decode, encode
 from .tuning_study import load_results, unit_path, unit_seed, versions
 
 __all__ = ["ALGORITHMS", "METHODS", "SCHEMA", "REL", "run_statistics", "method_specs", "run_robustness",
            "statistics_unit", "robustness_unit", "robustness_path", "robustness_key", "paper_study_records"]
 
-#: Optimizers of the statistics study, in report order.
-ALGORITHMS = ("ga", "es", "ca", "de", "cmaes")
+#: Optimizers of the statistics study, in report order: the paper's, then the other optimizers.
+ALGORITHMS = paper.ALGORITHMS + tuple(a for a in OPTIMIZERS if a not in paper.ALGORITHMS)
 #: Methods of the stability/robustness comparison, in table order.
 METHODS = ("ga", "es", "ca", "polished", "zn", "blt", "de", "cmaes", "paper_ca")
 #: Layout version of this study's files.
@@ -193,13 +194,12 @@ def _robustness_finished(rec, spec) -> bool:
 
 
 # ====================================================================== the two parts
-def run_statistics(runner, out_dir, plants, algorithms=ALGORITHMS, runs: int = 30, budget: int | None = None,
-                   seed0: int = 0, fresh: bool = False, progress=None) -> list[dict]:
-    """Part (a): run or resume every (plant, algorithm, run) unit on ``runner``.
+def run_statistics(out_dir, plants, algorithms=ALGORITHMS, runs: int = 30, budget: int | None = None,
+                   seed0: int = 0, fresh: bool = False, progress=None, runner=None) -> list[dict]:
+    """Part (a): run or resume every (plant, algorithm, run) unit.
 
     Parameters
     ----------
-    runner : toolkit.study.runner.Runner
     out_dir : path
     plants, algorithms : sequence of str
     runs : int
@@ -209,6 +209,9 @@ def run_statistics(runner, out_dir, plants, algorithms=ALGORITHMS, runs: int = 3
     fresh : bool
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit.
+    runner : toolkit.study.runner.Runner, optional
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases.
 
     Returns
     -------
@@ -218,17 +221,14 @@ def run_statistics(runner, out_dir, plants, algorithms=ALGORITHMS, runs: int = 3
     from ..optimize.common import DEFAULT_BUDGET, check_budget
     budget = check_budget(DEFAULT_BUDGET if budget is None else budget)
     plants, algorithms = list(plants), list(algorithms)
-    units = []
-    for p in plants:
-        for a in algorithms:
-            for r in range(int(runs)):
-                spec = dict(plant=p, algorithm=a, run=r, seed=unit_seed(seed0, p, a, r), seed0=int(seed0),
-                            budget=budget)
-                units.append(Unit((p, a, r), statistics_unit, spec, _STORE, unit_path(out_dir, p, a, r),
-                                  lambda rec, spec=spec: _stat_finished(rec, spec)))
+    specs = {(p, a, r): dict(plant=p, algorithm=a, run=r, seed=unit_seed(seed0, p, a, r), seed0=int(seed0),
+                             budget=budget)
+             for p in plants for a in algorithms for r in range(int(runs))}
     # round robin over plants and algorithms so that the workers share the load evenly
-    order = lambda u: (u.key[2], algorithms.index(u.key[1]), plants.index(u.key[0]))  # noqa: E731
-    return runner.run(units, fresh=fresh, progress=progress, order=order)
+    phase = Phase("statistics", _STORE, statistics_unit, location=lambda key, spec: unit_path(out_dir, *key),
+                  matches=_stat_finished,
+                  order=lambda u: (u.key[2], algorithms.index(u.key[1]), plants.index(u.key[0])))
+    return run_phase(phase, specs, fresh=fresh, progress=progress, runner=runner)
 
 
 def _best(recs, key="J", gains="gains"):
@@ -338,36 +338,38 @@ def method_specs(out_dir, plants, stat_records, paper_results, corners, corner_s
     return specs
 
 
-def run_robustness(runner, specs, fresh: bool = False, progress=None) -> list[dict]:
-    """Part (b): analyze (or take from the store) every method's controller on ``runner``.
+def run_robustness(specs, fresh: bool = False, progress=None, runner=None) -> list[dict]:
+    """Part (b): analyze (or take from the store) every method's controller.
 
     A stored record whose only change is its ``source`` description gets the new one
     without a recomputation.
 
     Parameters
     ----------
-    runner : toolkit.study.runner.Runner
     specs : list of dict
         :func:`method_specs`.
     fresh : bool
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit.
+    runner : toolkit.study.runner.Runner, optional
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases.
 
     Returns
     -------
     list of dict
         The records in ``specs`` order.
     """
-    units = []
     for spec in specs:
         path = robustness_path(spec["out_dir"], spec["plant"], spec["method"])
         rec = None if fresh else _STORE.read(path)
         if _robustness_finished(rec, spec) and rec.get("source") != spec["source"]:
             rec["source"] = spec["source"]  # only the description changed: no recomputation
             atomic_write_json(path, rec, nonfinite="string")
-        units.append(Unit((spec["plant"], spec["method"]), robustness_unit, spec, _STORE, path,
-                          lambda rec, spec=spec: _robustness_finished(rec, spec)))
     # the slow plants (longest worst-case sweeps) first
     cost = {"VL": 0, "OR": 1, "WW": 2, "WB": 3}
-    order = lambda u: (cost.get(u.spec["plant"], -1), u.spec["gains"] is not None)  # noqa: E731
-    return runner.run(units, fresh=fresh, progress=progress, order=order)
+    phase = Phase("robustness", _STORE, robustness_unit,
+                  location=lambda key, spec: robustness_path(spec["out_dir"], *key), matches=_robustness_finished,
+                  order=lambda u: (cost.get(u.spec["plant"], -1), u.spec["gains"] is not None))
+    return run_phase(phase, {(s["plant"], s["method"]): s for s in specs}, fresh=fresh, progress=progress,
+                     runner=runner)

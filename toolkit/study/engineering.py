@@ -32,7 +32,6 @@ recomputes nothing; the report only reads the store (:func:`read_engineering`).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
 import time
 from pathlib import Path
@@ -41,7 +40,7 @@ from typing import Callable
 import numpy as np
 
 from ..plants import paper
-from .runner import KeyedStore, Unit, UnitProgress, cached_problem, run_phase
+from .runner import KeyedStore, Phase, UnitProgress, cached_problem, counting, run_phase
 from .store import KeyedFile
 from .tabulated import tabulated_controllers
 from .tuning_study import load_results, plant_digest
@@ -228,7 +227,7 @@ def engineering_unit(spec: dict, threads: int = 1) -> dict:
     return {"case": case, "results": res, "seconds": time.perf_counter() - t0}
 
 
-def run_engineering(results_dir, *, executor: cf.Executor | None = None, jobs: int = 1, fresh: bool = False,
+def run_engineering(results_dir, *, fresh: bool = False,
                     progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the phase for the study in ``results_dir``.
 
@@ -236,17 +235,14 @@ def run_engineering(results_dir, *, executor: cf.Executor | None = None, jobs: i
     ----------
     results_dir : path
         The study's results (:func:`toolkit.load_results`); the figures go to ``ENGINEERING_FILE`` there.
-    executor : concurrent.futures.Executor, optional
-    jobs : int
-        As :func:`toolkit.run_study`.
     fresh : bool
         Recompute what is stored.
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit; its key is
         ``(store key, plant)`` and its spec has ``kind`` (the case).
     runner : toolkit.study.runner.Runner, optional
-        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
-        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases.
 
     Returns
     -------
@@ -257,18 +253,20 @@ def run_engineering(results_dir, *, executor: cf.Executor | None = None, jobs: i
     t0 = time.perf_counter()
     store = engineering_store(results_dir)
     records = load_results(results_dir)
-    units = [Unit((c["key"], p), controllers_unit, {"kind": "controllers", "plant": p,
-                                                                     "optimum": c["optimum"]}, store, c["key"])
-             for p, c in engineering_controllers(records).items()]
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
-    n_ctrl, units = len(units), []
+    computed, report = counting(progress)
+    specs = {(c["key"], p): {"kind": "controllers", "plant": p, "optimum": c["optimum"]}
+             for p, c in engineering_controllers(records).items()}
+    run_phase(Phase("engineering controllers", store, controllers_unit), specs, fresh=fresh, progress=report,
+              runner=runner)
+    n_ctrl, specs = len(specs), {}
     for p, c in engineering_controllers(records, engineering_store(results_dir)).items():
         for case in cases(p, load_plant(p).shape[0]):
             k = engineering_key(p, c["step"], c["horizon"], case, c["controllers"])
-            spec = {"kind": case, "plant": p, "step": float(c["step"]), "case": case, "controllers": c["controllers"]}
-            units.append(Unit((k, p), engineering_unit, spec, store, k))
-    computed += run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
-    return {"computed": computed, "units": len(units) + n_ctrl, "seconds": time.perf_counter() - t0}
+            specs[(k, p)] = {"kind": case, "plant": p, "step": float(c["step"]), "case": case,
+                             "controllers": c["controllers"]}
+    run_phase(Phase("engineering figures", store, engineering_unit), specs, fresh=fresh, progress=report,
+              runner=runner)
+    return {"computed": computed[0], "units": len(specs) + n_ctrl, "seconds": time.perf_counter() - t0}
 
 
 def read_engineering(results_dir, records: list[dict]) -> dict:

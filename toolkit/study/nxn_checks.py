@@ -36,7 +36,6 @@ one BLAS thread each).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import hashlib
 import json
 import math
@@ -47,15 +46,19 @@ from typing import Callable
 import numpy as np
 
 from ..plants import paper
-from .runner import ONE_BLAS_THREAD, KeyedStore, Runner, Unit, UnitProgress, cached_problem
+from .runner import KeyedStore, Phase, UnitProgress, cached_problem, run_phase
 from .responses import run_responses
 from .store import as_float, read_unit
 from .tabulated import tabulated_controllers
 from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest
 
-__all__ = ["run_checks", "read_checks", "check_unit", "check_key", "describe", "select_records", "study_plant",
+__all__ = ["STUDY_STEPS", "run_checks", "read_checks", "check_unit", "check_key", "describe", "select_records", "study_plant",
            "study_entries", "response_controllers", "stability", "blt_reference", "nyquist_cap", "grid_size",
            "MAX_NYQUIST_POINTS", "BLT_MAX_POINTS", "SAME_GAINS", "CHECKS_FILE", "CHECKS_SCHEMA"]
+
+#: Sample step of the catalogue plants in the n x n study (the notes of :mod:`toolkit.cli.studies.nxn`);
+#: other plants: their default step.
+STUDY_STEPS = {"OLMR": 0.05, "TY": 0.1, "A1": 0.1}
 
 #: Largest Nyquist frequency grid used as is; a plant whose default grid is larger gets ``w_max`` capped.
 MAX_NYQUIST_POINTS = 100_000
@@ -380,8 +383,8 @@ def _plans2(keys, plants, entries, recs_by, plans, get) -> dict:
             for k in keys}
 
 
-def run_checks(results_dir, meta: dict | None = None, *, executor: cf.Executor | None = None, jobs: int = 1,
-               fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None) -> dict:
+def run_checks(results_dir, meta: dict | None = None, *, fresh: bool = False,
+               progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the check phase of the n x n study in ``results_dir``.
 
     Parameters
@@ -390,16 +393,14 @@ def run_checks(results_dir, meta: dict | None = None, *, executor: cf.Executor |
         The study's results; the checks go to ``CHECKS_FILE`` there.
     meta : dict, optional
         The study's settings; default ``results_dir/study.json``.
-    executor : concurrent.futures.Executor, optional
-        Where the heavy checks run (see :class:`toolkit.study.runner.Runner`); the
-        timing, cost and response checks run in this process.
-    jobs : int
-        Workers of the default pool (one BLAS thread each).
     fresh : bool
         Recompute what is stored.
     progress : callable, optional
         ``progress(p)`` per check with a :class:`toolkit.study.runner.UnitProgress`
         (``p.unit.key`` is ``(store key, label)``, ``p.unit.spec`` the check).
+    runner : toolkit.study.runner.Runner, optional
+        Where the heavy checks run (default: serial, in this process; a local pool with
+        ``env=ONE_BLAS_THREAD``); the timing, cost and response checks run in this process.
 
     Returns
     -------
@@ -418,19 +419,19 @@ def run_checks(results_dir, meta: dict | None = None, *, executor: cf.Executor |
         if progress is not None:
             progress(p)
 
-    def run(runner, plan):
-        runner.run([Unit((k, lab), check_unit, t, store, k) for k, t, lab in _todo(plan)], fresh=fresh,
-                   progress=report)
+    heavy = Phase("checks", store, check_unit)
+    light = Phase("checks", store, check_unit, local=True)  # timing, cost: a pool would only slow them
+
+    def run(phase, plan):
+        run_phase(phase, {(k, lab): t for k, t, lab in _todo(plan)}, fresh=fresh, progress=report, runner=runner)
 
     plans = {k: _plan(k, plants[k], entries[k], recs_by[k]) for k in keys}
     # round robin over the plants, so that the workers start on different plants
     lists = [plans[k][0] for k in keys]
-    with Runner(executor, jobs, env=ONE_BLAS_THREAD) as runner:
-        run(runner, [lst[i] for i in range(max(map(len, lists))) for lst in lists if i < len(lst)])
-        plans2 = _plans2(keys, plants, entries, recs_by, plans, store.read)
-        run(runner, [x for k in keys for x in plans2[k][0] if x[1]["kind"] == "stability"])
-    with Runner() as here:
-        run(here, [x for k in keys for x in plans2[k][0] if x[1]["kind"] != "stability"])
+    run(heavy, [lst[i] for i in range(max(map(len, lists))) for lst in lists if i < len(lst)])
+    plans2 = _plans2(keys, plants, entries, recs_by, plans, store.read)
+    run(heavy, [x for k in keys for x in plans2[k][0] if x[1]["kind"] == "stability"])
+    run(light, [x for k in keys for x in plans2[k][0] if x[1]["kind"] != "stability"])
     resp = run_responses(results_dir, response_controllers(keys, plants, records), progress=report)
     return dict(count, seconds=time.perf_counter() - t0, responses=resp["controllers"])
 

@@ -14,7 +14,6 @@ A resumed phase recomputes nothing; the report only reads the stores.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import time
 from pathlib import Path
 from typing import Callable
@@ -23,12 +22,12 @@ import numpy as np
 
 from ..plants import paper
 from .responses import run_responses
-from .runner import KeyedStore, Unit, UnitProgress, cached_problem, run_phase
+from .runner import KeyedStore, Phase, UnitProgress, cached_problem, counting, run_phase
 from .store import KeyedFile
 from .tabulated import tabulated_controllers
 from .tuning_study import load_results, plant_digest
 
-__all__ = ["INPUTS_FILE", "INPUTS_SCHEMA", "inputs_key", "inputs_store", "fidelity_unit", "rga_unit",
+__all__ = ["INPUTS_FILE", "INPUTS_SCHEMA", "inputs_key", "inputs_store", "fidelity_unit", "rga_unit", "inputs_unit",
            "drawn_controllers", "run_paper_inputs", "read_paper_inputs"]
 
 #: The store of the fidelity and RGA figures, in the results folder.
@@ -103,6 +102,12 @@ def rga_unit(spec: dict, threads: int = 1) -> dict:
             "seconds": time.perf_counter() - t0}
 
 
+def inputs_unit(spec: dict, threads: int = 1) -> dict:
+    """One unit of the phase, by its ``kind``: :func:`rga_unit` or :func:`fidelity_unit`
+    (top level: executors pickle it)."""
+    return (rga_unit if spec["kind"] == "rga" else fidelity_unit)(spec, threads)
+
+
 def _paper_sets(plant: str) -> tuple[list[str], list[list[float]]]:
     algs = list(paper.ALGORITHMS)
     return algs, [paper.gains(plant, a).tolist() for a in algs]
@@ -127,7 +132,7 @@ def drawn_controllers(records: list[dict]) -> list[tuple]:
             for p, c in tabulated_controllers(records, paper_sets=False).items() for g in c["gains"]]
 
 
-def run_paper_inputs(results_dir, *, executor: cf.Executor | None = None, jobs: int = 1, fresh: bool = False,
+def run_paper_inputs(results_dir, *, fresh: bool = False,
                      progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the phase for the study in ``results_dir``.
 
@@ -136,17 +141,14 @@ def run_paper_inputs(results_dir, *, executor: cf.Executor | None = None, jobs: 
     results_dir : path
         The study's results (:func:`toolkit.load_results`); the figures go to ``INPUTS_FILE``
         and the responses to :data:`toolkit.study.responses.RESPONSES_FILE` there.
-    executor : concurrent.futures.Executor, optional
-    jobs : int
-        As :func:`toolkit.run_study`.
     fresh : bool
         Recompute what is stored.
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit; its key is
         ``(store key, plant)`` and its spec has ``kind``.
     runner : toolkit.study.runner.Runner, optional
-        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
-        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases.
 
     Returns
     -------
@@ -155,20 +157,19 @@ def run_paper_inputs(results_dir, *, executor: cf.Executor | None = None, jobs: 
     """
     t0 = time.perf_counter()
     records = load_results(results_dir)
-    store = inputs_store(results_dir)
-    units = []
+    specs = {}
     for p, c in tabulated_controllers(records).items():
-        k = inputs_key("rga", p)
-        units.append(Unit((k, p), rga_unit, {"kind": "rga", "plant": p}, store, k))
+        specs[(inputs_key("rga", p), p)] = {"kind": "rga", "plant": p}
         if p in paper.GAINS:
             algs, gains = _paper_sets(p)
             k = inputs_key("fidelity", p, c["step"], c["horizon"], gains)
-            spec = {"kind": "fidelity", "plant": p, "step": float(c["step"]), "algorithms": algs, "gains": gains}
-            units.append(Unit((k, p), fidelity_unit, spec, store, k))
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
-    resp = run_responses(results_dir, drawn_controllers(records), executor=executor, jobs=jobs, fresh=fresh,
-                         progress=progress, runner=runner)
-    return {"computed": computed + resp["computed"], "units": len(units) + resp["controllers"],
+            specs[(k, p)] = {"kind": "fidelity", "plant": p, "step": float(c["step"]), "algorithms": algs,
+                             "gains": gains}
+    computed, report = counting(progress)
+    run_phase(Phase("report inputs", inputs_store(results_dir), inputs_unit), specs, fresh=fresh, progress=report,
+              runner=runner)
+    resp = run_responses(results_dir, drawn_controllers(records), fresh=fresh, progress=progress, runner=runner)
+    return {"computed": computed[0] + resp["computed"], "units": len(specs) + resp["controllers"],
             "seconds": time.perf_counter() - t0}
 
 

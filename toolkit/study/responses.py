@@ -15,14 +15,13 @@ n x n study: :func:`toolkit.study.nxn_checks.run_checks`).
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import time
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from .runner import KeyedStore, Unit, UnitProgress, cached_problem, run_phase
+from .runner import KeyedStore, Phase, UnitProgress, cached_problem, counting, run_phase
 from .store import KeyedFile
 from ..plants.registry import plant_digest
 
@@ -82,8 +81,7 @@ def response_unit(spec: dict, threads: int = 1) -> dict:
             "J": float(sim.J), "seconds": time.perf_counter() - t0}
 
 
-def run_responses(results_dir, controllers, *, executor: cf.Executor | None = None, jobs: int = 1,
-                  fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
+def run_responses(results_dir, controllers, *, fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the response phase: simulate and store each controller not stored yet.
 
     Parameters
@@ -93,16 +91,13 @@ def run_responses(results_dir, controllers, *, executor: cf.Executor | None = No
     controllers : iterable of (label, plant, step, horizon, gains)
         ``plant`` a catalogue key or a :class:`toolkit.Plant`; ``label`` names the unit in
         progress reports (its key is ``(store key, label)``).
-    executor : concurrent.futures.Executor, optional
-    jobs : int
-        As :func:`toolkit.run_study`.
     fresh : bool
         Recompute what is stored.
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per controller.
     runner : toolkit.study.runner.Runner, optional
-        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
-        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases.
 
     Returns
     -------
@@ -110,16 +105,17 @@ def run_responses(results_dir, controllers, *, executor: cf.Executor | None = No
         ``computed`` (simulated now), ``controllers`` (distinct ones), ``seconds``.
     """
     t0 = time.perf_counter()
-    store = responses_store(results_dir)
-    units, seen = [], set()
+    specs, seen = {}, set()
     for label, plant, step, horizon, gains in controllers:
         k = response_key(plant_digest(plant), step, horizon, gains)
         if k not in seen:
             seen.add(k)
-            spec = {"kind": "trajectory", "plant": plant, "step": float(step), "gains": [float(g) for g in gains]}
-            units.append(Unit((k, label), response_unit, spec, store, k))
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, runner=runner)
-    return {"computed": computed, "controllers": len(units), "seconds": time.perf_counter() - t0}
+            specs[(k, label)] = {"kind": "trajectory", "plant": plant, "step": float(step),
+                                 "gains": [float(g) for g in gains]}
+    computed, report = counting(progress)
+    run_phase(Phase("responses", responses_store(results_dir), response_unit), specs, fresh=fresh,
+              progress=report, runner=runner)
+    return {"computed": computed[0], "controllers": len(specs), "seconds": time.perf_counter() - t0}
 
 
 def read_response(results_dir, plant, step: float, horizon: float, gains, *, store: KeyedStore | None = None) -> dict:

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner import FileStore, Unit, cached_problem
+from .runner import FileStore, Phase, cached_problem, run_phase
 from .store import decode, encode
 from .tuning_study import load_results, unit_seed, versions
 
@@ -416,19 +416,18 @@ def _robust_polish(plant: str, options: dict) -> dict:
     return {**NXN_POLISH, **options} if load_plant(plant).shape[0] >= 3 else dict(options)
 
 
-def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, nominal_results=(),
+def run_robust_study(out_dir, plants, steps: dict, *, seed0: int = 0, nominal_results=(),
                      budget: int | None = None, robust_budget: int = ROBUST_BUDGET, sizes=SIZES,
                      perturb=PERTURB, tuning_models: int = TUNING_MODELS,
                      validation_models: int = VALIDATION_MODELS, band_models: int = BAND_MODELS,
                      polish_options: dict | None = None, backend: str = "auto", settle: bool = SETTLE,
                      tuning_sample: str = TUNING_SAMPLE, guard_models: dict | None = GUARD_MODELS,
                      refine: dict | None = REFINE,
-                     fresh: bool = False, progress=None) -> dict:
+                     fresh: bool = False, progress=None, runner=None) -> dict:
     """Run or resume the three phases for ``plants``; return every record by plant and unit.
 
     Parameters
     ----------
-    runner : toolkit.study.runner.Runner
     out_dir : path
     plants : sequence of str
         Catalogue keys.
@@ -466,6 +465,9 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
         Recompute stored units.
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per unit.
+    runner : toolkit.study.runner.Runner, optional
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases.
 
     Returns
     -------
@@ -478,9 +480,11 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
     seeds = {p: study_seeds(seed0, p) for p in plants}
     po = dict(polish_options or {})
 
-    def units_of(specs, compute):
-        return [Unit((s["plant"], s["unit"]), compute, s, _STORE, unit_file(out_dir, s["plant"], s["unit"]),
-                     lambda rec, s=s: _finished(rec, s)) for s in specs]
+    def run(name, compute, specs, order=None):
+        phase = Phase(name, _STORE, compute, location=lambda key, spec: unit_file(out_dir, *key), matches=_finished,
+                      order=order)
+        return run_phase(phase, {(s["plant"], s["unit"]): s for s in specs}, fresh=fresh, progress=progress,
+                         runner=runner)
 
     specs = []
     for p in plants:
@@ -488,7 +492,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
         specs.append(dict(unit="nominal", plant=p, step=float(steps[p]), gains=found and found[0],
                           source=found and found[1], seed=None if found else seeds[p]["nominal"],
                           budget=None if found else budget, polish_options=None if found else po))
-    nominal = {r["plant"]: r for r in runner.run(units_of(specs, nominal_unit), fresh=fresh, progress=progress)}
+    nominal = {r["plant"]: r for r in run("nominal", nominal_unit, specs)}
 
     specs = [dict(unit="robust", plant=p, step=float(steps[p]), x0=nominal[p]["gains"],
                   sizes=[float(s) for s in sizes], perturb=list(perturb), tuning_models=int(tuning_models),
@@ -498,8 +502,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
                   **({"guard_models": dict(guard_models)} if guard_models else {}),
                   **({} if backend == "auto" else {"backend": backend}))
              for p in plants]
-    robust = {r["plant"]: r for r in runner.run(units_of(specs, robust_unit), fresh=fresh, progress=progress,
-                                                 order=lambda u: -len(u.spec["x0"]))}
+    robust = {r["plant"]: r for r in run("robust", robust_unit, specs, order=lambda u: -len(u.spec["x0"]))}
 
     specs = []
     for p in plants:
@@ -510,7 +513,7 @@ def run_robust_study(runner, out_dir, plants, steps: dict, *, seed0: int = 0, no
                               seed=seeds[p]["validation"], tuning_seed=seeds[p]["tuning"],
                               tuning_seeds=[int(v) for v in robust[p].get("seeds", ())],
                               band=int(band_models) if c == "robust" else 0))
-    val = runner.run(units_of(specs, validation_unit), fresh=fresh, progress=progress)
+    val = run("validation", validation_unit, specs)
     out = {p: {"nominal": nominal[p], "robust": robust[p]} for p in plants}
     for r in val:
         out[r["plant"]][r["unit"]] = r

@@ -63,12 +63,13 @@ import signal
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any, Callable, Hashable, NamedTuple, Sequence
 
 from .store import KeyedFile, atomic_write_json, decode, read_unit, roundtrip
 
-__all__ = ["Unit", "UnitProgress", "FileStore", "KeyedStore", "MemoryStore", "Runner", "run_units", "worker_threads",
-           "cached_problem", "run_phase", "dask_worker", "ORPHAN_POLL", "ONE_BLAS_THREAD"]
+__all__ = ["Unit", "UnitProgress", "Phase", "FileStore", "KeyedStore", "MemoryStore", "Runner", "run_units",
+           "worker_threads", "cached_problem", "run_phase", "counting", "dask_worker", "ORPHAN_POLL", "ONE_BLAS_THREAD"]
 
 #: Seconds between a default-pool worker's checks that the process that started it is alive.
 ORPHAN_POLL = 1.0
@@ -475,6 +476,28 @@ class Runner:
                     raise
         return [records[u.key] for u in units]
 
+    def run_phase(self, phase: Phase, specs: dict, *, fresh: bool = False,
+                  progress: Callable[[UnitProgress], None] | None = None) -> list[dict]:
+        """Run (or take from the store) every unit of ``phase``; return the records in ``specs`` order.
+
+        Parameters
+        ----------
+        phase : Phase
+        specs : dict
+            ``{key: spec}``: the units' identities (unique) and their arguments.
+        fresh, progress
+            As :meth:`run`.
+
+        Returns
+        -------
+        list of dict
+        """
+        units = phase.units(specs)
+        if phase.local and (self.executor is not None or self.jobs > 1):
+            with Runner() as here:
+                return here.run(units, fresh=fresh, progress=progress, order=phase.order)
+        return self.run(units, fresh=fresh, progress=progress, order=phase.order)
+
     def _submit(self, executor, todo) -> dict:
         env = self.env if executor is self._own else {}
         old = {k: os.environ.get(k) for k in env}
@@ -489,21 +512,61 @@ class Runner:
                     os.environ[k] = v
 
 
-def run_units(units: Sequence[Unit], *, executor: cf.Executor | None = None, jobs: int = 1,
-              fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None,
-              order: Callable[[Unit], Any] | None = None, env: dict | None = None,
-              runner: Runner | None = None) -> list[dict]:
-    """One phase: ``runner.run(units, ...)``, on a :class:`Runner` of its own unless one is given.
+@dataclass(frozen=True)
+class Phase:
+    """One phase of a study, declared as data: what its units compute and where their records are kept.
+
+    A phase's units are its ``specs`` (``{key: spec}``, the key the unit's identity): each is
+    ``unit(spec, threads=...)``, stored in ``store`` at ``location(key, spec)``. The runner a study
+    hands over runs it (:meth:`Runner.run_phase`, or :func:`run_phase` with a runner of its own).
+
+    Parameters
+    ----------
+    name : str
+        What the units are, in progress and closing lines (e.g. ``"robustness analyses"``).
+    store : FileStore, KeyedStore or MemoryStore
+        Where the records are kept.
+    unit : callable
+        ``unit(spec, threads=...) -> record``, top level (executors pickle it).
+    location : callable, optional
+        ``location(key, spec)``: where a unit's record is kept; default ``key[0]`` (a keyed
+        store's entry key).
+    matches : callable, optional
+        ``matches(record, spec)``: whether a stored record is this unit's (default: any stored record).
+    order : callable, optional
+        Sort key of the units to compute (a :class:`Unit`): the order they are submitted in.
+    local : bool
+        Run every unit in this process, whatever the runner's executor (light units, that a
+        pool would only slow down).
+    """
+    name: str
+    store: Any
+    unit: Callable[..., dict]
+    location: Callable[[Hashable, Any], Any] | None = None
+    matches: Callable[[dict, Any], bool] | None = None
+    order: Callable[[Unit], Any] | None = None
+    local: bool = False
+
+    def units(self, specs: dict) -> list[Unit]:
+        """The :class:`Unit` of every ``(key, spec)`` of ``specs``, in its order."""
+        where = self.location or (lambda key, spec: key[0])
+        match = self.matches
+        return [Unit(key, self.unit, spec, self.store, where(key, spec),
+                     None if match is None else (lambda rec, spec=spec: match(rec, spec)))
+                for key, spec in specs.items()]
+
+
+def run_units(units: Sequence[Unit], *, fresh: bool = False, progress: Callable[[UnitProgress], None] | None = None,
+              order: Callable[[Unit], Any] | None = None, runner: Runner | None = None) -> list[dict]:
+    """``runner.run(units, ...)``, on a serial :class:`Runner` of its own unless one is given.
 
     Parameters
     ----------
     units, fresh, progress, order
         As :meth:`Runner.run`.
-    executor, jobs, env
-        As :class:`Runner` (the phase's own runner; ignored with ``runner``).
     runner : Runner, optional
-        Run on this runner and leave it open: a study of several phases passes one, so
-        that its pool starts once and its workers keep what they loaded between phases.
+        Run on this runner and leave it open: a study of several phases hands one to every
+        phase, so that its pool starts once and its workers keep what they loaded between phases.
 
     Returns
     -------
@@ -512,32 +575,40 @@ def run_units(units: Sequence[Unit], *, executor: cf.Executor | None = None, job
     """
     if runner is not None:
         return runner.run(units, fresh=fresh, progress=progress, order=order)
-    with Runner(executor, jobs, env) as own:
+    with Runner() as own:
         return own.run(units, fresh=fresh, progress=progress, order=order)
 
 
-def run_phase(units: Sequence[Unit], *, executor: cf.Executor | None = None, jobs: int = 1, fresh: bool = False,
-              progress: Callable[[UnitProgress], None] | None = None, env: dict | None = None,
-              runner: Runner | None = None) -> int:
-    """A stored phase of a study: :func:`run_units`, counting the units computed now.
+def run_phase(phase: Phase, specs: dict, *, fresh: bool = False,
+              progress: Callable[[UnitProgress], None] | None = None, runner: Runner | None = None) -> list[dict]:
+    """:meth:`Runner.run_phase` on ``runner``, or on a serial :class:`Runner` of its own.
 
     Parameters
     ----------
-    units, executor, jobs, fresh, progress, env, runner
-        As :func:`run_units`.
+    phase, specs, fresh, progress
+        As :meth:`Runner.run_phase`.
+    runner : Runner, optional
+        The study's runner (default: serial, in this process).
 
     Returns
     -------
-    int
-        How many units were computed (not found stored).
+    list of dict
+        The records in ``specs`` order.
     """
-    computed = 0
+    if runner is not None:
+        return runner.run_phase(phase, specs, fresh=fresh, progress=progress)
+    with Runner() as own:
+        return own.run_phase(phase, specs, fresh=fresh, progress=progress)
+
+
+def counting(progress: Callable[[UnitProgress], None] | None = None):
+    """``(count, report)``: a progress callback ``report`` that counts the units computed now
+    (``count[0]``; units found stored are not counted) and passes each unit on to ``progress``."""
+    count = [0]
 
     def report(u):
-        nonlocal computed
-        computed += not u.skipped
+        count[0] += not u.skipped
         if progress is not None:
             progress(u)
 
-    run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, env=env, runner=runner)
-    return computed
+    return count, report

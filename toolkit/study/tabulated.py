@@ -14,7 +14,6 @@ recomputes nothing and the report only reads the file.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from ..plants import paper
-from .runner import ONE_BLAS_THREAD, KeyedStore, Unit, UnitProgress, cached_problem, run_phase
+from .runner import KeyedStore, Phase, UnitProgress, cached_problem, counting, run_phase
 from .store import KeyedFile, as_float
 from .tuning_study import ALGORITHMS, best_index, load_results, plant_digest, plant_order
 
@@ -145,8 +144,7 @@ def robustness_unit(spec: dict, threads: int = 1) -> dict:
     return dict(r, seconds=time.perf_counter() - t0)
 
 
-def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, executor: cf.Executor | None = None,
-                   jobs: int = 1, fresh: bool = False,
+def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, fresh: bool = False,
                    progress: Callable[[UnitProgress], None] | None = None, runner=None) -> dict:
     """Run (or resume) the phase for the study in ``results_dir``.
 
@@ -158,17 +156,14 @@ def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, executor:
         Worst-case corners sampled (:data:`ROB_CORNERS`, :data:`ROB_CORNERS_QUICK`).
     seed : int
         Seed of the corner sample.
-    executor : concurrent.futures.Executor, optional
-    jobs : int
-        As :func:`toolkit.run_study`; the default pool's workers run one BLAS thread each.
     fresh : bool
         Recompute what is stored.
     progress : callable, optional
         ``progress(p)`` with a :class:`toolkit.study.runner.UnitProgress` per controller; the
         unit's key is ``(store key, plant)``.
     runner : toolkit.study.runner.Runner, optional
-        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
-        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
+        Where the units run (default: serial, in this process); a study hands the same
+        runner to each of its phases (with ``env=ONE_BLAS_THREAD`` for a local pool).
 
     Returns
     -------
@@ -176,15 +171,16 @@ def run_robustness(results_dir, *, corners: int, seed: int = ROB_SEED, executor:
         ``computed`` (controllers analyzed now), ``controllers`` (distinct ones), ``seconds``.
     """
     t0 = time.perf_counter()
-    store = robustness_store(results_dir)
-    units, seen = [], set()
+    specs, seen = {}, set()
     for p, c in tabulated_controllers(load_results(results_dir)).items():
         for g in c["gains"]:
             k = robustness_key(p, c["step"], c["horizon"], g, corners, seed)
             if k not in seen:
                 seen.add(k)
-                spec = {"plant": p, "step": float(c["step"]), "gains": g, "n": int(corners), "seed": int(seed)}
-                units.append(Unit((k, p), robustness_unit, spec, store, k, has_stable_worst))
-    computed = run_phase(units, executor=executor, jobs=jobs, fresh=fresh, progress=progress, env=ONE_BLAS_THREAD,
-                         runner=runner)
-    return {"computed": computed, "controllers": len(units), "seconds": time.perf_counter() - t0}
+                specs[(k, p)] = {"plant": p, "step": float(c["step"]), "gains": g, "n": int(corners),
+                                 "seed": int(seed)}
+    phase = Phase("robustness analyses", robustness_store(results_dir), robustness_unit,
+                  matches=lambda rec, spec: has_stable_worst(rec))
+    computed, report = counting(progress)
+    run_phase(phase, specs, fresh=fresh, progress=report, runner=runner)
+    return {"computed": computed[0], "controllers": len(specs), "seconds": time.perf_counter() - t0}

@@ -55,14 +55,13 @@ Parallelism
 See :mod:`toolkit.study.runner`. Each unit evaluates its EA generations on
 ``max(1, cpu_count // workers on that machine)`` CasADi threads (one on a Dask
 worker; recorded as ``threads``), so that processes times threads never exceeds the
-CPU count. ``executor=Client(address).get_executor()`` (or
+CPU count. ``runner=Runner(Client(address).get_executor(), n)`` (or an executor of
 :func:`toolkit.study.cluster.cluster_executor`) runs the units on a Dask cluster. The
 Ipopt polish runs in the unit's own process, never inside a CasADi thread map.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
 import os
 import platform
@@ -75,7 +74,7 @@ import numpy as np
 from ..optimize.stable_cost import STABILITY_MODES  # the values of run_study(stability=...)
 from ..plants.paper import ALGORITHMS, PLANTS as PAPER_PLANTS
 from ..plants.registry import plant_digest
-from .runner import FileStore, Unit, cached_problem, run_units
+from .runner import FileStore, Phase, cached_problem, run_phase
 from .store import as_float, atomic_write_json, read_unit, remove_stale_tmp
 
 __all__ = ["run_study", "unit_seed", "unit_path", "load_results", "finished", "tuning_unit", "tuning_record",
@@ -550,8 +549,7 @@ def _check_names(values, allowed, what) -> list[str]:
 
 
 def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORITHMS, runs: int = 5,
-              budget: int | None = None, seed0: int = 0, executor: cf.Executor | None = None,
-              jobs: int = 1, fresh: bool = False, progress: Callable[[Progress], None] | None = None,
+              budget: int | None = None, seed0: int = 0, fresh: bool = False, progress: Callable[[Progress], None] | None = None,
               step: float | dict | None = None, polish_options: dict | None = None,
               sources: dict | None = None, stability: str = "require", runner=None) -> list[dict]:
     """Run (or resume) the tuning study and return its records, in plant/algorithm/run order.
@@ -570,13 +568,6 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
         Cost evaluations per EA run; default ``DEFAULT_BUDGET``.
     seed0 : int
         Root of every unit's seed (see the module notes).
-    executor : concurrent.futures.Executor, optional
-        Where units run; not shut down here. Default: a local process pool of
-        ``jobs`` workers when ``jobs > 1``, else serial (:mod:`toolkit.study.runner`).
-    jobs : int
-        Workers of the default pool; also the number of workers sharing a machine,
-        which divides its CPU count into the CasADi threads per unit (for a passed
-        executor, give its number of workers per machine here).
     fresh : bool
         Recompute units that are already finished.
     progress : callable, optional
@@ -601,8 +592,8 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
         mode has a time constant of at most T; ``"ignore"``: the paper's plain
         cost. Recorded, and part of what a finished unit must match.
     runner : toolkit.study.runner.Runner, optional
-        Run on this runner instead (``executor`` and ``jobs`` are then its own): a study of
-        several phases passes one, so that its pool starts once (:func:`~toolkit.study.runner.run_units`).
+        Where the units run (its executor, or its local pool of ``jobs`` workers); default
+        serial, in this process. A study of several phases hands the same runner to each.
 
     Returns
     -------
@@ -643,17 +634,14 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
     out_dir.mkdir(parents=True, exist_ok=True)
     remove_stale_tmp(out_dir)
 
-    store = FileStore()
-    units = []
+    specs = {}
     for p in plants:
         for a in algorithms:
             for r in range(int(runs)):
-                spec = dict(plant=p, algorithm=a, run=r, seed=unit_seed(seed0, p, a, r), seed0=int(seed0),
+                specs[(p, a, r)] = dict(plant=p, algorithm=a, run=r, seed=unit_seed(seed0, p, a, r), seed0=int(seed0),
                             budget=budget, step=steps[p], polish_options=dict(polish_options or {}),
                             stability=stability,
                             **({"source": sources[p], "plant_digest": digests[p]} if p in sources else {}))
-                units.append(Unit((p, a, r), tuning_unit, spec, store, unit_path(out_dir, p, a, r),
-                                  lambda rec, spec=spec: finished(rec, spec)))
     best = {p: math.inf for p in plants}
 
     def report(u):
@@ -671,5 +659,7 @@ def run_study(out_dir, plants: Sequence[str], algorithms: Sequence[str] = ALGORI
     # rather than with one worker busy on a long one while the others wait
     weight = {p: unit_weight(loaded[p], steps[p]) for p in plants}
     by_weight = sorted(plants, key=lambda p: (-weight[p], plants.index(p)))
-    order = lambda u: (u.key[2], algorithms.index(u.key[1]), by_weight.index(u.key[0]))  # noqa: E731
-    return run_units(units, executor=executor, jobs=jobs, fresh=fresh, progress=report, order=order, runner=runner)
+    phase = Phase("units", FileStore(), tuning_unit, location=lambda key, spec: unit_path(out_dir, *key),
+                  matches=finished,
+                  order=lambda u: (u.key[2], algorithms.index(u.key[1]), by_weight.index(u.key[0])))
+    return run_phase(phase, specs, fresh=fresh, progress=report, runner=runner)
