@@ -1,19 +1,14 @@
-"""studies/convergence.py on the one runner: a small run, every unit with the seed of its identity."""
+"""The convergence study (studies/convergence.py, toolkit.cli.studies.convergence) on the one runner:
+a small run, every unit with the seed of its identity."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import toolkit
-
-SCRIPT = Path(__file__).resolve().parents[2] / "studies" / "convergence.py"
+from toolkit.cli.studies import convergence
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("convergence_study", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return convergence
 
 
 def test_small_run_records_every_unit_with_its_seed(tmp_path, capsys):

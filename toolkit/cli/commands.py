@@ -1,4 +1,5 @@
-"""``python -m toolkit``: plants, cost, convergence, fidelity, bench, tune, analyze and baseline commands.
+"""``python -m toolkit``: plants, cost, convergence, fidelity, bench, tune, analyze and baseline commands,
+and ``study NAME [args]`` (the studies of :mod:`toolkit.cli.studies`, each parsing its own arguments).
 
 A user of the public API like any other: it imports the names of :mod:`toolkit` (and the paper's
 numbers, :mod:`toolkit.plants.paper`, and the benchmark, :mod:`toolkit.bench`).

@@ -40,10 +40,10 @@ from . import ROOT
 from toolkit.cli.args import (Parser, add_cluster_flags, budget_int, count_int, jobs_int, names,
                               rounds_int, seed_int, study_executor)
 from toolkit.study.console import clock, run_with_progress, worker_note
+# the n x n plants at the n x n study's steps; the paper's plants: their default step
+from toolkit.study.nxn_checks import STUDY_STEPS
 
 DEFAULT_PLANTS = ("WB", "VL", "WW", "OR", "OLMR")
-#: Sample step of the n x n plants (as studies/nxn.py); the paper's plants: their default step.
-STUDY_STEPS = {"OLMR": 0.05, "TY": 0.1, "A1": 0.1}
 QUICK = {"plants": ["WB"], "budget": 2000, "robust_budget": 300, "tuning_models": 4, "validation_models": 20,
          "band_models": 4, "polish_options": {"max_iter": 12},
          "refine": {"rounds": 1, "n_search": 8, "add": 2, "budget": 100, "sigma0": 0.1}}
