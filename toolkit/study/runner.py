@@ -11,6 +11,14 @@ only compute and return records; the process that runs the study (the *parent*)
 writes every file, whole (:func:`toolkit.study.store.atomic_write_json`), because a
 worker on another machine does not share the results folder.
 
+Phases
+------
+A study declares each phase as data (:class:`Phase`: its name, store, unit function,
+where each record is kept, which stored record counts as finished, the submission
+order) and builds one :class:`Runner`, which it hands to every phase
+(:meth:`Runner.run_phase`, :func:`run_phase`): the pool starts once, and no phase
+takes an executor of its own.
+
 Resume
 ------
 A unit whose stored record matches its identity (``matches(record)``; default: any
@@ -44,7 +52,8 @@ Interruption
 ------------
 Ctrl-C or SIGTERM while units run: outstanding futures are cancelled, the runner's own
 pool is stopped, every finished unit stays stored, and KeyboardInterrupt propagates
-(the study scripts turn it into exit status 130 and one line on how to resume). A
+(:func:`toolkit.study.console.run_with_progress` turns it into exit status 130 and one
+line on how to resume). A
 signal that arrives while a unit computes in this process marks the unit as
 interrupted, and it is not stored even when the signal was swallowed on the way (CasADi
 turns a KeyboardInterrupt inside Ipopt into a failed solve).
