@@ -31,7 +31,7 @@ from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_M
                        RefineResult, ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, refine_robust, tune)
 from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, validate_robust,
                        worst_case_cost, ziegler_nichols)
-from .study import load_results, run_study
+from .study import Runner, load_results, run_study
 
 __all__ = [
     # plants
@@ -47,7 +47,7 @@ __all__ = [
     # analysis
     "analyze", "Analysis", "loop_margins", "luyben_lcm", "worst_case_cost", "convergence_rows",
     "ziegler_nichols", "blt", "validate_robust",
-    # studies
-    "run_study", "load_results",
+    # studies (a Runner: where a study's units run, handed to it as runner=)
+    "run_study", "load_results", "Runner",
 ]
 __version__ = "0.1.0"
