@@ -117,7 +117,7 @@ def test_a_phase_is_data_run_by_the_runner_it_is_handed(tmp_path):
     assert read_unit(tmp_path / "2.json")["y"] == 4
     events = []
     run_phase(phase, specs, progress=events.append)
-    assert [e.skipped for e in events] == [True, True]
+    assert [(e.skipped, e.phase) for e in events] == [(True, "squares"), (True, "squares")]
     here = Phase("pids", MemoryStore(), pid, local=True)
     with Runner(jobs=2) as runner:
         recs = runner.run_phase(here, {("p", x): {"x": x} for x in range(3)})

@@ -171,6 +171,7 @@ class UnitProgress(NamedTuple):
     skipped: bool        # the unit was already stored
     worker: str | None = None     # the Dask worker that computed the unit (None: local)
     workers: tuple = ()           # ((worker, units computed there in this run), ...) of the Dask workers
+    phase: str | None = None      # the name of the unit's phase (:class:`Phase`), if it was run as one
 
 
 # ------------------------------------------------------------------ where units run
@@ -394,7 +395,7 @@ class Runner:
 
     def run(self, units: Sequence[Unit], *, fresh: bool = False,
             progress: Callable[[UnitProgress], None] | None = None,
-            order: Callable[[Unit], Any] | None = None) -> list[dict]:
+            order: Callable[[Unit], Any] | None = None, phase: str | None = None) -> list[dict]:
         """Compute (or take from the store) every unit; return the records in ``units`` order.
 
         Parameters
@@ -407,6 +408,8 @@ class Runner:
             ``progress(p)`` with a :class:`UnitProgress` after every unit, stored ones included.
         order : callable, optional
             Sort key of the units to compute: the order they are submitted in.
+        phase : str, optional
+            The units' phase, named in their progress (``UnitProgress.phase``).
 
         Returns
         -------
@@ -436,7 +439,7 @@ class Runner:
                 by_worker[worker] = by_worker.get(worker, 0) + 1
             if progress is not None:
                 progress(UnitProgress(state["done"], total, now - t_start, remaining, unit, rec, skipped,
-                                      worker, tuple(sorted(by_worker.items()))))
+                                      worker, tuple(sorted(by_worker.items())), phase))
 
         todo = []
         for u in units:
@@ -504,8 +507,8 @@ class Runner:
         units = phase.units(specs)
         if phase.local and (self.executor is not None or self.jobs > 1):
             with Runner() as here:
-                return here.run(units, fresh=fresh, progress=progress, order=phase.order)
-        return self.run(units, fresh=fresh, progress=progress, order=phase.order)
+                return here.run(units, fresh=fresh, progress=progress, order=phase.order, phase=phase.name)
+        return self.run(units, fresh=fresh, progress=progress, order=phase.order, phase=phase.name)
 
     def _submit(self, executor, todo) -> dict:
         env = self.env if executor is self._own else {}
@@ -532,7 +535,8 @@ class Phase:
     Parameters
     ----------
     name : str
-        What the units are, in progress and closing lines (e.g. ``"robustness analyses"``).
+        What the units are (e.g. ``"robustness analyses"``); each unit's progress names it
+        (``UnitProgress.phase``).
     store : FileStore, KeyedStore or MemoryStore
         Where the records are kept.
     unit : callable

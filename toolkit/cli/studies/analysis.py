@@ -132,7 +132,7 @@ def main(argv=None) -> int:
         times, n_rob = {}, [0]
 
         def line(p):
-            part = "statistics" if p.unit.compute.__name__ == "statistics_unit" else "robustness"
+            part = p.phase  # "statistics" or "robustness"
             counts[part][1 if p.skipped else 0] += 1
             width = len(str(p.total))
             spec, rec = p.unit.spec, p.record
