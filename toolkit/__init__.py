@@ -39,12 +39,12 @@ from .loop import (AGGREGATES, GAIN_BOUNDS, LimitError, LimitWarning, Problem, R
 from .stability import is_stable, nyquist_stable, sampled_spectral_radius, stable_on_all
 from .optimize import (DEFAULT_BUDGET, OPTIMIZERS, PAPER_ALGORITHMS, STABILITY_MODES, StableCost, TuneResult,
                        RefineResult, ca, cmaes, de, es, ga, ipopt_info, linear_solvers, polish, refine_robust, tune)
-from .analysis import (Analysis, analyze, blt, convergence_rows, loop_margins, luyben_lcm, validate_robust,
-                       worst_case_cost, ziegler_nichols, best_at, best_by_median, best_known, convergence_speed, cost_parts, disturbance_plant,
-                       distribution, evaluations_to, frequency_response, holm, input_disturbance, load_problem,
-                       load_response, mann_whitney, most_effective, pairwise_tests, plant_statistics, step_metrics,
-                       study_statistics, success_rate)
-from .study import load_results, run_study
+from .analysis import (Analysis, analyze, best_at, best_by_median, best_known, blt, convergence_rows,
+                       convergence_speed, cost_parts, disturbance_plant, distribution, evaluations_to,
+                       frequency_response, holm, input_disturbance, load_problem, load_response, loop_margins,
+                       luyben_lcm, mann_whitney, most_effective, pairwise_tests, plant_statistics, step_metrics,
+                       study_statistics, success_rate, validate_robust, worst_case_cost, ziegler_nichols)
+from .study import Runner, load_results, run_study
 
 __all__ = [
     # plants
@@ -67,7 +67,7 @@ __all__ = [
     "frequency_response", "distribution", "best_known", "success_rate", "holm", "mann_whitney", "pairwise_tests",
     "best_by_median", "most_effective", "plant_statistics", "study_statistics", "best_at", "evaluations_to",
     "convergence_speed",
-    # studies
-    "run_study", "load_results",
+    # studies (a Runner: where a study's units run, handed to it as runner=)
+    "run_study", "load_results", "Runner",
 ]
 __version__ = "0.1.0"

@@ -82,7 +82,7 @@ from .latex import (ALG_LABEL, DASH, dagger, element_tex, fmt, fmt_exact, fmt_si
                     table, tex_escape)
 from .paper_numbers import WORST_SIG, numbers_tex, worst_cell
 from .paper_summary import FLOOR_FACTOR, fidelity_floor, read_robustness, summarize
-from .records import as_float, corner_parameters, rel_pct, run_statistics, slowest_tau
+from .records import corner_parameters, cost_float, rel_pct, run_statistics, slowest_tau
 
 __all__ = ["generate", "summarize", "render", "ROB_CORNERS", "ROB_CORNERS_QUICK", "ROB_FILE", "ROB_SEED"]
 
@@ -262,12 +262,13 @@ def _runs_table(records, summary) -> str:
              r"\bottomrule", r"\endfoot"]
     for p in summary["order"]:
         rs = [r for r in records if r["plant"] == p]
-        d = j_decimals([as_float(r["J_polished"]) for r in rs])
+        d = j_decimals([cost_float(r["J_polished"]) for r in rs])
         for r in sorted(rs, key=lambda r: (ALGORITHMS.index(r["algorithm"]), r["run"])):
             pol = r.get("polish", {})
             it = pol.get("iterations")
-            cells = [p, ALG_LABEL[r["algorithm"]], str(r["run"]), dagger(fmt(as_float(r["J"]), d), r.get("stable_ea")),
-                     dagger(fmt(as_float(r["J_polished"]), d), r.get("stable")), fmt(r.get("spectral_radius"), 6),
+            cells = [p, ALG_LABEL[r["algorithm"]], str(r["run"]),
+                     dagger(fmt(cost_float(r["J"]), d), r.get("stable_ea")),
+                     dagger(fmt(cost_float(r["J_polished"]), d), r.get("stable")), fmt(r.get("spectral_radius"), 6),
                      tex_escape(pol.get("status", "")).replace(r"\_", r"\_\allowbreak "),
                      str(it) if it is not None else DASH, fmt(r.get("wall_time", {}).get("total"), 1)]
             lines.append(" & ".join(cells) + r" \\")
@@ -449,7 +450,7 @@ def _summary_csv(records) -> str:
                + [f"polished_gain{i + 1}" for i in range(ng)])
     for r in records:
         w.writerow([r["plant"], r["algorithm"], r["run"], r["seed"], r["budget"], r["nfev"],
-                    repr(as_float(r["J"])), repr(as_float(r["J_polished"])), r.get("polish", {}).get("status"),
+                    repr(cost_float(r["J"])), repr(cost_float(r["J_polished"])), r.get("polish", {}).get("status"),
                     r.get("polish", {}).get("iterations"), f"{r.get('wall_time', {}).get('total', 0.0):.3f}"]
                    + [repr(float(g)) for g in r["gains"]] + [""] * (ng - len(r["gains"]))
                    + [repr(float(g)) for g in r["polished_gains"]] + [""] * (ng - len(r["gains"])))

@@ -16,7 +16,7 @@ from ..study import ALGORITHMS
 from ..study.tabulated import ROB_REL, ROB_SEED
 from ..study.tuning_study import convergence_comparison
 from .latex import ALG_LABEL, fmt, j_decimals
-from .records import as_float, rel_pct, run_statistics, slowest_tau
+from .records import cost_float, rel_pct, run_statistics, slowest_tau
 
 __all__ = ["summarize", "read_robustness", "fidelity_floor", "FLOOR_FACTOR", "CONVERGED"]
 
@@ -98,9 +98,9 @@ def _polish_gain(records, stats) -> dict:
     rel, same = [], 0
     for p in stats["order"]:
         rs = [r for r in records if r["plant"] == p]
-        d = j_decimals([as_float(r["J_polished"]) for r in rs])
+        d = j_decimals([cost_float(r["J_polished"]) for r in rs])
         for r in rs:
-            J, Jp = as_float(r["J"]), as_float(r["J_polished"])
+            J, Jp = cost_float(r["J"]), cost_float(r["J_polished"])
             same += fmt(J, d) == fmt(Jp, d)
             if r.get("polish", {}).get("improved") and np.isfinite(J) and np.isfinite(Jp) and J > 0:
                 rel.append((100.0 * (J - Jp) / J, p, r["algorithm"], int(r["run"])))
