@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: all setup main test bench study report analysis robust clean
+.PHONY: all setup main test test-fast bench study report analysis robust clean
 
 all: main
 
@@ -48,6 +48,10 @@ robust: setup
 
 test: setup
 	$(PY) -m pytest tests
+
+# The fast tier: every test but those marked `slow` (they run a study, a subprocess or a cluster).
+test-fast: setup
+	$(PY) -m pytest -m "not slow" tests
 
 bench: setup
 	$(PY) -m toolkit bench

@@ -122,6 +122,7 @@ def test_optimizers_share_one_signature():
     assert toolkit.PAPER_ALGORITHMS == ("ga", "es", "ca")
 
 
+@pytest.mark.slow
 def test_import_is_light():
     """``import toolkit`` needs no report, CLI, plotting or cluster machinery."""
     import subprocess
@@ -150,6 +151,7 @@ print("tune", t.fun <= t.fun_ea, t.stable)
 """
 
 
+@pytest.mark.slow
 def test_a_fresh_script_with_public_names_only(tmp_path):
     """The issue's acceptance script: tune WB with every optimizer, polish, analyze -- public names only."""
     import subprocess

@@ -41,6 +41,7 @@ def test_blt_wood_berry_matches_luyben():
     assert b["Lcm_db"] == pytest.approx(4.0, abs=1e-6) and b["stable"]
 
 
+@pytest.mark.slow
 def test_blt_three_by_three_hits_6_db():
     pl = toolkit.load_plant("OLMR")
     b = blt(pl)

@@ -15,6 +15,7 @@ from toolkit.stability import return_difference
 from toolkit.plants import paper
 
 
+@pytest.mark.slow
 def test_cost_parts_constant_and_horizon_sensitivity():
     """J_ss is w2 T |G(0)^-1 r|^2, and dJ/dT agrees with J at a longer horizon (finite difference)."""
     prob = Problem("VL", backend="vm")
@@ -64,6 +65,7 @@ def test_load_response_open_loop_is_the_plant_column():
     assert np.all(sim.u == 0) and sim.y.shape[0] == 2
 
 
+@pytest.mark.slow
 def test_load_response_closed_loop_rejects_the_load():
     """A stabilizing PI(D) with integral action ends with y = 0 and u = -(the load) at that input."""
     orp = load_plant("OR")

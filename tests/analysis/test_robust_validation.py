@@ -24,6 +24,7 @@ def wb_validation(wb):
     return toolkit.validate_robust(wb, WB_CA, 0.2, n=12, seed=5)
 
 
+@pytest.mark.slow
 def test_counts_and_convention(wb_validation):
     v = wb_validation
     assert v["drawn"] == 12 and v["evaluated"] + v["excluded"] == 12
@@ -39,6 +40,7 @@ def test_counts_and_convention(wb_validation):
     json.dumps(v)  # JSON-ready as it is
 
 
+@pytest.mark.slow
 def test_same_sample_as_model_set_and_cost_equals_problem(wb, wb_validation):
     """The sample is ModelSet.box(lhs, seed); a model's J is that model's Problem cost."""
     v = wb_validation
@@ -54,6 +56,7 @@ def test_same_sample_as_model_set_and_cost_equals_problem(wb, wb_validation):
     assert st
 
 
+@pytest.mark.slow
 def test_finds_unstable_models_and_is_reproducible(wb):
     a = toolkit.validate_robust(wb, WB_CA, 0.2, n=30, seed=3)
     b = toolkit.validate_robust(wb, WB_CA, 0.2, n=30, seed=3)
@@ -63,6 +66,7 @@ def test_finds_unstable_models_and_is_reproducible(wb):
     assert small["unstable"] == 0 and small["worst_J"] < 1.1 * small["nominal_J"]
 
 
+@pytest.mark.slow
 def test_tuning_seed_refused(wb):
     rp = toolkit.RobustProblem(ModelSet.box("WB", 0.2, sample="corners", n=2, seed=4), backend="vm")
     with pytest.raises(ValueError, match="seed 4 is a seed the tuning used"):
@@ -75,12 +79,14 @@ def test_tuning_seed_refused(wb):
         toolkit.validate_robust(wb, WB_CA[:3], n=3)
 
 
+@pytest.mark.slow
 def test_decay_counts_unsettled_models(wb):
     # the paper's WB optimum has a mode slower than the horizon (the README): every stable model as well
     v = toolkit.validate_robust(wb, WB_CA, 0.02, n=3, seed=2, decay=1 / wb.horizon)
     assert v["unsettled"] == v["evaluated"] - v["unstable"] == 3
 
 
+@pytest.mark.slow
 def test_cli_analyze_robust_json(capsys):
     argv = ["analyze", "--plant", "WB", "--gains", ",".join(map(str, WB_CA)), "--robust", "0.2",
             "--samples", "4", "--seed", "3", "--perturb", "gain,delay", "--backend", "vm", "--json"]

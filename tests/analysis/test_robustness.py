@@ -82,6 +82,7 @@ def test_sampled_cost_matches_problem(paper_gains):
     assert sampled_cost(SampledLoop(pp, p.step, p.horizon), g) == pytest.approx(q.cost(g), rel=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ["WB", "OR"])
 def test_kernel_corners_agree_with_the_fold(paper_gains, key):
     """The default evaluator (every corner in the set's compiled cost) gives the per-corner VM
@@ -132,6 +133,7 @@ def test_worst_case_sample_wood_berry(paper_gains):
         worst_case_cost(p, g, max_corners=100)
 
 
+@pytest.mark.slow
 def test_stable_worst_case_excludes_unstable_corners(paper_gains):
     """WB with the paper's GA gains at +-20 %: some sampled corners are unstable and their
     finite-horizon J dwarfs the stable ones'; the stable-only worst J is the largest J of the

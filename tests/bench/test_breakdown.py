@@ -42,6 +42,7 @@ def test_the_nxn_plants_run_at_the_study_steps():
     assert study_steps() == nxn.STUDY_STEPS
 
 
+@pytest.mark.slow
 def test_bad_arguments_are_one_line_and_exit_2(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--plants", "NOPE"])

@@ -8,6 +8,7 @@ from toolkit.bench.ipopt_solvers import format_ipopt_bench, run_ipopt_bench
 from toolkit.optimize.ipopt_options import ipopt_info
 
 
+@pytest.mark.slow
 def test_every_loading_solver_polishes_the_same_start_to_the_same_j():
     res = run_ipopt_bench(plants=["WW"], budget=100, repeats=1)
     rows = res["rows"]
@@ -25,6 +26,7 @@ def test_every_loading_solver_polishes_the_same_start_to_the_same_j():
     assert all(r["linear_solver"] in text for r in rows) and "custom: not available" in text
 
 
+@pytest.mark.slow
 def test_hsllib_without_ipopt_is_a_one_line_error():
     proc = subprocess.run([sys.executable, "-m", "toolkit", "bench", "--hsllib", "/x.so"], capture_output=True,
                           text=True, timeout=60)

@@ -1,8 +1,11 @@
 """The robust benchmark end to end on a small set: its rows, ratios and the check against each model's Problem."""
 
+import pytest
+
 from toolkit.bench.robust import format_robust_bench, run_robust_bench
 
 
+@pytest.mark.slow
 def test_small_robust_bench_runs_and_checks_every_model():
     res = run_robust_bench(["WB"], K=3, m=2, kinds=("lhs",), quick=True)
     (row,) = res["rows"]

@@ -3,6 +3,7 @@ import pytest
 from toolkit.bench.speed import bench_one, format_bench
 
 
+@pytest.mark.slow
 def test_bench_one_measures_against_baselines():
     r = bench_one("WB", None, quick=True)
     assert r["J"] == pytest.approx(r["J_c_loop"], rel=1e-12)  # the baselines compute the same J

@@ -25,6 +25,7 @@ def test_cost_text_and_negative_first_gain(capsys):
     assert "J = 34.88" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv, msg", [
     (["cost", "--plant", "nope", "--gains", CA_WB], "unknown plant 'nope'"),
     (["cost", "--plant", "WB", "--gains", "1,2,3"], "expected 6 gains"),
@@ -46,6 +47,7 @@ def test_bad_input_one_line_exit_2(argv, msg):
     assert len(lines) == 1 and msg in lines[0] and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_malformed_plant_file(tmp_path):
     f = tmp_path / "bad.toml"
     f.write_text("gain = [[1, 2], [3]]\n")
@@ -54,6 +56,7 @@ def test_malformed_plant_file(tmp_path):
     assert proc.returncode == 2 and "bad.toml" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_fidelity_and_convergence(capsys):
     assert main(["fidelity", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["rows"]
@@ -78,6 +81,7 @@ def test_baseline_blt_olmr_prints_luybens_figures(capsys):
     assert "UNVERIFIED" not in text
 
 
+@pytest.mark.slow
 def test_baseline_labels_unverified_plants_and_files(capsys, tmp_path):
     assert main(["baseline", "--plant", "TY", "--method", "zn", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -222,6 +226,7 @@ def _cost_steps(plant, step, horizon):
 WB_CA = ",".join(map(repr, GAINS["WB"]["ca"]))
 
 
+@pytest.mark.slow
 @settings(max_examples=45, deadline=None, suppress_health_check=list(HealthCheck))
 @given(plant=st.sampled_from(["WB", "OR", "VL", "WW", "wood-berry", "XX", ""]),
        step=st.one_of(st.none(), st.none(), _numbers(_EXTREME, 0.005, 2.0)),
@@ -261,6 +266,7 @@ def _ints(lo, hi):
                      st.sampled_from(["1.5", "x", "", "1e3", "nan", "-0", " 7"]))
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
 @given(command=st.sampled_from(["tune", "tune", "analyze", "convergence", "baseline"]), seed=_ints(0, 2**32),
        budget=_ints(1, 30), samples=_ints(1, 2), algorithm=st.sampled_from(["ga", "es", "ca", "de", "cmaes", "nope"]))
@@ -349,6 +355,7 @@ FAR = b'horizon = 100.0\ngain = [[1.0, 0.5], [0.5, 1.0]]\ndelay = [[1e12, 1.0], 
 NO_HORIZON = b'gain = [[1.0, 0.5], [0.5, 1.0]]\ndelay = [[1.0, 1.0], [1.0, 1.0]]\nlags = [[5.0, 5.0], [5.0, 5.0]]\n'
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
 @given(content=plant_files(), horizon=st.one_of(st.none(), st.sampled_from(["50", "1e12", "0"])))
 @example(content=FAR, horizon=None)
@@ -384,6 +391,7 @@ def test_tune_robust_json(capsys):
     assert err.strip().splitlines()[0].startswith(f"note: tuning over {r['models']} models")
 
 
+@pytest.mark.slow
 def test_tune_robust_guard_models(capsys):
     argv = ["tune", "--plant", "WB", "--algorithm", "ga", "--budget", "40", "--robust", "0.2", "--models", "lhs:2",
             "--guard-models", "corners:3", "--model-seed", "1", "--backend", "vm"]
@@ -402,6 +410,7 @@ def test_tune_robust_guard_models(capsys):
         assert rc == 2 and needle in err and err.count("\n") == 1, err
 
 
+@pytest.mark.slow
 def test_tune_robust_refine_json_and_text(capsys):
     argv = ["tune", "--plant", "WB", "--algorithm", "cmaes", "--budget", "30", "--robust", "0.2", "--step", "0.05",
             "--models", "corners:2", "--model-seed", "3", "--x0", "0.31202,0.0465099,0.397351,-0.175697,-0.0136746,"
@@ -520,6 +529,7 @@ def test_study_command_unknown_or_missing_name(capsys):
     assert main(["study", "--help"]) == 0 and "reproduce" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_study_command_and_script_share_the_checks():
     """The script and the command run the same parser: the same one-line error, status 2."""
     root = Path(__file__).resolve().parents[2]

@@ -21,6 +21,7 @@ def _plant():
                  name="odd2", horizon=15.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("Tf,block", [(0.0, 40), (0.3, 7), (0.0, 2)])
 def test_gradient_is_casadis_bit_for_bit(Tf, block, tmp_path):
     """Blocks longer and shorter than the delay lines (the history then shifts in part or in whole)."""
@@ -37,6 +38,7 @@ def test_gradient_is_casadis_bit_for_bit(Tf, block, tmp_path):
         np.testing.assert_array_equal(dJ, np.array(dJv).ravel())
 
 
+@pytest.mark.slow
 def test_problem_gradient_uses_it(tmp_path, monkeypatch, paper_gains):
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
     p = toolkit.Problem("WB", horizon=20.0)
@@ -47,6 +49,7 @@ def test_problem_gradient_uses_it(tmp_path, monkeypatch, paper_gains):
     np.testing.assert_array_equal(dJ, np.array(dJv).ravel())
 
 
+@pytest.mark.slow
 def test_the_adjoint_is_a_program_and_the_forward_pass_short_code():
     """The adjoint block runs as data (no C of its own); only the short forward block is emitted."""
     loop = SampledLoop(toolkit.load_plant("WB"), 0.05, 100.0)
@@ -60,6 +63,7 @@ def test_the_adjoint_is_a_program_and_the_forward_pass_short_code():
         adj.instruction_id(k) == ca.OP_CONST for k in range(adj.n_instructions()))
 
 
+@pytest.mark.slow
 def test_wide_indices_use_the_32_bit_interpreter(tmp_path):
     """A program whose fields do not fit in 16 bits runs on the 32-bit interpreter, with the same values."""
     loop = SampledLoop(_plant(), 0.05, 15.0, block=7)

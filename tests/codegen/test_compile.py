@@ -31,6 +31,7 @@ def test_compiled_equals_vm_and_is_cached(tmp_path):
     assert how2 == "cached" and len(list(tmp_path.glob("*.so"))) == 1
 
 
+@pytest.mark.slow
 def test_second_process_does_not_recompile(tmp_path):
     env = dict(os.environ, TOOLKIT_CACHE=str(tmp_path))
     first = json.loads(subprocess.check_output([sys.executable, "-c", SNIPPET], env=env))
@@ -49,6 +50,7 @@ def test_falls_back_to_vm_with_warning(tmp_path, monkeypatch):
     assert how == "vm" and float(f([1, 2, 3])) == pytest.approx(14 + np.sin(1))
 
 
+@pytest.mark.slow
 def test_concurrent_processes_compile_once(tmp_path):
     """Two processes that need the same library at the same time: one compiles it, the other waits
     for it (lock file) and loads it; neither sees a partial file."""

@@ -29,6 +29,7 @@ def _inputs(F, rng):
             for i in range(F.n_in())]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("Tf,block", [(0.0, 40), (0.3, 7)])
 def test_block_and_derivatives_are_the_sx_ones(Tf, block, tmp_path):
     """block, adj1_block, and their tangents in 1, 2, 4 directions (native) and 3 (CasADi's map of fwd1)."""
@@ -61,6 +62,7 @@ def test_program_runs_group_independent_instructions():
     assert ops == F.n_instructions() and runs < ops / 4 and nv <= F.sz_w() * 4
 
 
+@pytest.mark.slow
 def test_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains):
     """The solver on the External and on the SX block (backend='vm'): the same Hessian and the same polish."""
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
@@ -95,6 +97,7 @@ def test_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains):
     assert a.fun == b.fun and np.array_equal(a.x, b.x) and (a.nit, a.status) == (b.nit, b.status)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("aggregate", ["max", "mean"])
 def test_robust_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains, aggregate):
     """A RobustProblem's polish (the epigraph NLP of every model's J, or their mean) on the External of
@@ -110,6 +113,7 @@ def test_robust_polish_is_the_vms_bit_for_bit(tmp_path, monkeypatch, paper_gains
     assert a.nit > 1
 
 
+@pytest.mark.slow
 def test_no_compiler_polishes_on_the_vm(tmp_path, monkeypatch, paper_gains):
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
     p = toolkit.Problem("WB", horizon=20.0)
@@ -122,6 +126,7 @@ def test_no_compiler_polishes_on_the_vm(tmp_path, monkeypatch, paper_gains):
     assert r.fun == ref.fun and np.array_equal(r.x, ref.x)
 
 
+@pytest.mark.slow
 def test_32_bit_programs_run_the_same(tmp_path):
     """A program whose fields do not fit 16 bits runs on the 32-bit interpreter: the same values."""
     loop = SampledLoop(_plant(), 0.05, 15.0, block=40)

@@ -26,6 +26,7 @@ def _bits(a):
     return np.ascontiguousarray(a, dtype=float).view(np.int64)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("Tf", [0.0, 0.3])
 @pytest.mark.parametrize("block", [16, 7])
 def test_kernel_is_the_casadi_cost_bit_for_bit(Tf, block, tmp_path, odd_plant):
@@ -43,6 +44,7 @@ def test_kernel_is_the_casadi_cost_bit_for_bit(Tf, block, tmp_path, odd_plant):
     np.testing.assert_array_equal(_bits(isco), _bits(isv))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ["WB", "VL", "WW", "OR", "OLMR", "TY", "A1"])
 def test_catalogue_plants_bit_for_bit(key, tmp_path):
     plant = toolkit.load_plant(key)
@@ -61,6 +63,7 @@ def test_threads_and_lanes_split_the_rows_only(tmp_path):
     np.testing.assert_array_equal(_bits(one[5:6]), _bits(k(G[5:6], np.ones(2), np.ones(2))))
 
 
+@pytest.mark.slow
 def test_problem_costs_run_in_the_kernel(tmp_path, monkeypatch, paper_gains):
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
     p = toolkit.Problem("WB")

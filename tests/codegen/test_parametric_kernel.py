@@ -47,6 +47,7 @@ def _box_set(key, kind, K=4, horizon=None):
     return p, ParametricLoop(loops)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["corners", "lhs"])
 @pytest.mark.parametrize("key", ["WB", "VL", "WW", "OR", "OLMR"])
 def test_box_sets_bit_for_bit(key, kind, tmp_path, paper_gains):
@@ -64,6 +65,7 @@ def test_box_sets_bit_for_bit(key, kind, tmp_path, paper_gains):
     np.testing.assert_array_equal(_bits(J), _bits(ref))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("block", [8, 5])
 def test_filtered_derivative_setpoints_tapped_delays_and_a_tail(block, tmp_path, odd_plant):
     """A filtered derivative, biproper and second-order elements, delays under a step and crossing one,
@@ -87,6 +89,7 @@ def test_filtered_derivative_setpoints_tapped_delays_and_a_tail(block, tmp_path,
     np.testing.assert_array_equal(_bits(k(G, pl.params, r, wJ)), _bits(_casadi(pl, G, r, wJ)))
 
 
+@pytest.mark.slow
 def test_a1_one_step_delay_is_tapped(tmp_path):
     p, pl = _box_set("A1", "lhs", K=3, horizon=30.0)
     assert not all(x.gathered for x in pl._layout)
@@ -96,6 +99,7 @@ def test_a1_one_step_delay_is_tapped(tmp_path):
                                   _bits(_casadi(pl, G, p.setpoints, p.weights)))
 
 
+@pytest.mark.slow
 def test_threads_and_lanes_split_the_units_only(tmp_path, paper_gains):
     p, pl = _box_set("WB", "lhs", K=5, horizon=30.0)
     k = ParametricKernel(pl, cache=tmp_path)
@@ -123,6 +127,7 @@ def test_every_set_of_one_structure_shares_the_source():
     assert parametric_kernel_source(a, patterns=pa)[0] == parametric_kernel_source(b, patterns=pb)[0]
 
 
+@pytest.mark.slow
 def test_specialized_blocks_give_the_general_blocks_bits(tmp_path, paper_gains):
     """A Latin-hypercube set runs its off-grid models and its nominal one in blocks specialized to their
     zero and equal coefficients; the general block gives the same bits (finite and not)."""
@@ -148,6 +153,7 @@ def test_delayed_reads_are_the_cost_graphs_gather():
     np.testing.assert_array_equal(idx, want)
 
 
+@pytest.mark.slow
 def test_parametric_cost_and_robust_problem_run_in_the_kernel(tmp_path, monkeypatch, paper_gains):
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
     p = toolkit.Problem("WB")
@@ -165,6 +171,7 @@ def test_parametric_cost_and_robust_problem_run_in_the_kernel(tmp_path, monkeypa
     np.testing.assert_array_equal(vm.costs(G[:2]), J[:2])
 
 
+@pytest.mark.slow
 def test_an_operation_the_kernel_does_not_emit_falls_back_to_casadi(tmp_path, monkeypatch, paper_gains):
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
 

@@ -21,6 +21,7 @@ def _short(key, Tf=0.0):
     return SampledLoop(p.plant, p.step, p.horizon / 4, Tf)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("Tf", (0.0, 0.4))
 def test_both_paths_build_their_block_with_the_one_builder(monkeypatch, Tf):
     calls = []
@@ -43,6 +44,7 @@ def test_both_paths_build_their_block_with_the_one_builder(monkeypatch, Tf):
     assert len(calls[1].y) == lp.L and not calls[0].y
 
 
+@pytest.mark.slow
 def test_a_change_in_the_builder_reaches_both_paths(monkeypatch, paper_gains):
     """The controller's step patched once, in block.py: the nominal and the parametric costs both change.
 
@@ -106,6 +108,7 @@ def _block_of_symbols(lp: SampledLoop) -> ca.Function:
                        ["s", "hist", "gains", "r", "w"], ["s_next", "u_new"], {"cse": True})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", PAPER)
 def test_coefficients_as_symbols_give_the_nominal_numbers_exactly(key, paper_gains):
     """The builder fed the plant's coefficients as symbols, at the nominal values: the nominal J and gradient, ==.
@@ -124,6 +127,7 @@ def test_coefficients_as_symbols_give_the_nominal_numbers_exactly(key, paper_gai
     assert np.array_equal(np.array(grad_sym), np.array(grad_nom))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", PAPER)
 def test_the_parametric_path_at_the_nominal_coefficients_is_the_nominal_path(key, paper_gains):
     """ParametricLoop of the nominal model alone against SampledLoop: J and gradient to rounding.

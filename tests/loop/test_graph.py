@@ -43,6 +43,7 @@ def test_general_plant_vm_numpy_and_c_agree(Tf, odd_plant):
     assert Jc == pytest.approx(ref["J"], rel=1e-11)
 
 
+@pytest.mark.slow
 def test_block_length_does_not_change_result(paper_gains):
     p = toolkit.load_plant("WB")
     g = paper_gains["WB"]["ga"]
@@ -50,6 +51,7 @@ def test_block_length_does_not_change_result(paper_gains):
     assert Js[0] == pytest.approx(Js[1], rel=1e-13) and Js[1] == pytest.approx(Js[2], rel=1e-13)
 
 
+@pytest.mark.slow
 def test_trajectories_match_cost(paper_gains):
     prob = toolkit.Problem("OR", backend="vm")
     g = paper_gains["OR"]["ca"]

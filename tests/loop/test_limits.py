@@ -19,6 +19,7 @@ def _plant(n, delay=1.0, lag=10.0, horizon=100.0):
     return Plant(rows, name=f"p{n}", horizon=horizon)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key, h", [("WB", 0.05), ("OR", 0.01), ("OLMR", 0.05), ("A1", 0.1)])
 def test_estimate_matches_the_graph(key, h):
     """Steps, history and block are the graph's own; the block's size within 30 % of CasADi's count."""
@@ -68,6 +69,7 @@ def test_the_notice_models_the_kernels_not_casadis_chain():
     assert len(notices) == 1 and "building and compiling the cost and its gradient will take about" in notices[0]
 
 
+@pytest.mark.slow
 def test_history_and_block_limits():
     far = Plant(((Element.from_lags(1.0, [5.0], [], 1e12), Element(0.5, delay=1.0)),
                  (Element(0.5, delay=1.0), Element.from_lags(1.0, [5.0], [], 1.0))), name="far", horizon=100.0)
@@ -95,6 +97,7 @@ def test_messages_spell_options_for_their_caller(tmp_path):
     assert LimitError(f"try {option('backend_vm')}").spelled({}) == "try backend_vm"
 
 
+@pytest.mark.slow
 def test_long_compile_says_so_while_it_runs(tmp_path, monkeypatch, capfd):
     cc = compile_mod.find_compiler()
     if cc is None:

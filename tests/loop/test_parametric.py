@@ -48,6 +48,7 @@ def _set(key, K=4, seed=0, lags=True):
     return [toolkit.Problem(pl, step=p.step, horizon=T, backend="vm") for pl in plants]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", PLANTS)
 def test_every_model_matches_its_own_problem(key, paper_gains):
     probs = _set(key)
@@ -62,6 +63,7 @@ def test_every_model_matches_its_own_problem(key, paper_gains):
     assert pc.how in ("compiled", "cached")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ("WB", "OLMR"))
 def test_gradients_match_problem_and_finite_differences(key, paper_gains):
     probs = _set(key, K=3)
@@ -92,6 +94,7 @@ def test_both_input_stores_give_the_same_j_bit_for_bit(paper_gains):
         assert np.array_equal(np.array(a[1]), np.array(b[1]))
 
 
+@pytest.mark.slow
 def test_filtered_derivative_and_setpoints(paper_gains):
     p = toolkit.Problem("WB")
     plants = [p.plant, _corner(p.plant, 1.1, 0.85), _corner(p.plant, 0.9, 1.13)]
@@ -102,6 +105,7 @@ def test_filtered_derivative_and_setpoints(paper_gains):
     np.testing.assert_allclose(pc.costs(g)[0], [q.cost(g) for q in probs], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_general_elements_biproper_second_order_and_sub_step_delays():
     """A biproper lead-lag (D != 0), a second-order element, a zero path, and delays under one step."""
     E = Element.from_lags
@@ -120,6 +124,7 @@ def test_general_elements_biproper_second_order_and_sub_step_delays():
         np.testing.assert_allclose(dJ[k], q.gradient(g)[1], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_one_compile_serves_two_sets_of_one_structure(tmp_path, monkeypatch, paper_gains):
     monkeypatch.setenv("TOOLKIT_CACHE", str(tmp_path))
     monkeypatch.setattr(parametric, "_LIBRARIES", {})
@@ -171,6 +176,7 @@ def test_mixed_structures_are_refused_in_one_line(change, words):
     assert words in msg and "\n" not in msg
 
 
+@pytest.mark.slow
 def test_short_and_crossing_delays_are_tapped(paper_gains):
     """Delays of one step, under one step, and crossing from under a step to many: tapped, the same J."""
     wb = toolkit.load_plant("WB")

@@ -36,6 +36,7 @@ def test_paper_gains_reproduce_table3(problems, paper_gains, key):
         assert abs(J / mean - 1) < 0.015
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", PAPER)
 def test_default_step_within_0p1_percent_of_limit(paper_gains, key):
     from toolkit.analysis.step_accuracy import convergence_rows
@@ -108,6 +109,7 @@ def test_cost_batch_matches_cost(problems, paper_gains):
     assert p.cost_batch(G, workers=1)[:-1] == pytest.approx(J[:-1], rel=1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("g", [np.full(6, 6.0), np.full(6, -6.0), [6, -6, 6, -6, 6, -6]])
 def test_unstable_gains_never_nan(problems, g):
     for key in PAPER:
@@ -169,6 +171,7 @@ def test_pairing_and_setpoints(paper_gains):
 stable_gains = st.tuples(*[st.floats(0.8, 1.2)] * 6)
 
 
+@pytest.mark.slow
 @settings(max_examples=8, deadline=None)
 @given(stable_gains)
 def test_against_independent_fine_step_reference(problems, paper_gains, scale):

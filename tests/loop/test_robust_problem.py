@@ -85,6 +85,7 @@ def test_bad_arguments(wb_set):
     assert math.isfinite(rp.simulate(X_WB, model=2).J)
 
 
+@pytest.mark.slow
 def test_one_library_for_the_set_and_its_cost_function(rp, wb_set):
     assert rp.evaluator == "parametric"
     J = rp.model_costs(X_WB)

@@ -12,6 +12,7 @@ def wb_problem():
     return toolkit.Problem("WB", backend="vm")
 
 
+@pytest.mark.slow
 def test_cmaes_budget_and_seed(wb_problem, check_run):
     pytest.importorskip("cma")
     state = np.random.get_state()

@@ -14,6 +14,7 @@ def wb_problem():
     return toolkit.Problem("WB", backend="vm")
 
 
+@pytest.mark.slow
 def test_de_budget_and_seed(wb_problem, check_run):
     r = de(wb_problem.cost_batch, wb_problem.bounds, budget=360, seed=5)
     check_run(r, 360)

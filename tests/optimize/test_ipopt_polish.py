@@ -181,6 +181,7 @@ def vm_gradient(p, x):
     return np.array(ca.Function("grad", [g], [ca.gradient(J, g)])(x)).ravel()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", list(PAPER_GAINS))
 def test_polish_lowers_j_from_the_paper_gains(key):
     p = problem(key)
@@ -238,6 +239,7 @@ def test_non_finite_start_returns_cleanly():
     assert r.status == "invalid start" and "expected 6 gains" in r.message
 
 
+@pytest.mark.slow
 def test_polish_many_serial_and_on_processes():
     p = problem("WB")
     starts = np.array([PAPER_GAINS["WB"], np.array(PAPER_GAINS["WB"]) * 1.1])
@@ -251,6 +253,7 @@ def test_polish_many_serial_and_on_processes():
         np.testing.assert_allclose(b.x, a.x, rtol=1e-8, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_astronomical_but_finite_start_is_restarted_rescaled():
     # [6]*6 destabilizes Wood-Berry; J stays finite (~7e144) over the horizon.
     # One pass on J / J0 "converges" at J ~ 1e131; the rescaled restarts go on.
@@ -266,6 +269,7 @@ def test_astronomical_but_finite_start_is_restarted_rescaled():
 OLMR_STABLE = [-0.878693, 0.000117, 3.384623, -0.773806, -0.018389, -0.059701, 2.245666, 1.308257, -0.750782]
 
 
+@pytest.mark.slow
 def test_require_stable_keeps_the_polish_stable():
     from toolkit.stability import is_stable
     p = toolkit.Problem("OLMR", step=0.05)
@@ -284,6 +288,7 @@ def test_require_stable_keeps_the_polish_stable():
     assert "unstable" in guarded.message
 
 
+@pytest.mark.slow
 def test_require_stable_from_an_unstable_start_says_so():
     p = toolkit.Problem("VL")
     unstable = [-1.35749, -0.17572, -0.707481, 1.599109, -0.071907, 0.794382]
@@ -322,6 +327,7 @@ def test_polish_refuses_bad_ipopt_options_in_one_line(kw, needle):
         assert needle in str(e.value) and len(str(e.value).splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_ipopt_options_reach_ipopt():
     p = problem("WB")
     r = polish(p, PAPER_GAINS["WB"], max_iter=2)
@@ -394,6 +400,7 @@ def model_gradients_vm(rp, x):
     return np.array(ca.Function("grads", [g], [ca.horzcat(*rows).T])(x))
 
 
+@pytest.mark.slow
 def test_robust_polish_worst_case_is_the_epigraph_kkt_point(wb_models):
     from toolkit.stability import is_stable
     ms, x_nom = wb_models
@@ -421,6 +428,7 @@ def test_robust_polish_worst_case_is_the_epigraph_kkt_point(wb_models):
     assert r.model_fun[0] > J0[0]
 
 
+@pytest.mark.slow
 def test_robust_polish_mean(wb_models):
     ms, x_nom = wb_models
     rp = toolkit.RobustProblem(ms, aggregate="mean")
@@ -435,6 +443,7 @@ def test_robust_polish_mean(wb_models):
     assert np.max(np.abs(grad[free])) < 1e-6, grad
 
 
+@pytest.mark.slow
 def test_robust_polish_of_bad_starts(wb_models):
     ms, _ = wb_models
     rp = toolkit.RobustProblem(ms)

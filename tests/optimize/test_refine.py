@@ -41,6 +41,7 @@ def _independent_search(rp, x, r):
     return drawn, J, ok
 
 
+@pytest.mark.slow
 def test_the_worst_search_models_are_added(wb_set, refined):
     first = refined.rounds[0]
     drawn, J, ok = _independent_search(wb_set, WB_ROBUST, 0)
@@ -63,6 +64,7 @@ def test_the_worst_search_models_are_added(wb_set, refined):
     assert [a["index"] for a in refined.added] == [a["index"] for a in first["added"]]
 
 
+@pytest.mark.slow
 def test_retune_on_the_refined_set_and_the_final_check(wb_set, refined):
     first = refined.rounds[0]
     assert refined.problem.K == wb_set.K + len(first["added"]) and refined.problem is not wb_set
@@ -79,6 +81,7 @@ def test_retune_on_the_refined_set_and_the_final_check(wb_set, refined):
     assert refined.rounds[1]["added"] == []
 
 
+@pytest.mark.slow
 def test_search_seeds_come_from_the_tuning_seed_and_validation_refuses_them(wb_set, refined):
     seeds = [e["search_seed"] for e in refined.rounds]
     assert seeds == [search_seed(7, 0), search_seed(7, 1)] and len(set(seeds)) == 2 and 7 not in seeds
@@ -93,6 +96,7 @@ def test_search_seeds_come_from_the_tuning_seed_and_validation_refuses_them(wb_s
     assert wb_set.models.seeds == (7,) and wb_set.models.added == ()
 
 
+@pytest.mark.slow
 def test_a_retune_that_cannot_stabilize_the_refined_set_stops(wb_set):
     # the nominal optimum is unstable on some search models, and a short polish cannot fix that
     rr = toolkit.refine_robust(wb_set, WB_OPT, rounds=2, n_search=8, add=2, retune=_cheap_retune)
@@ -103,6 +107,7 @@ def test_a_retune_that_cannot_stabilize_the_refined_set_stops(wb_set):
     assert toolkit.stable_on_all(rr.problem, rr.x) is False
 
 
+@pytest.mark.slow
 def test_rounds_zero_searches_once_and_changes_nothing(wb_set):
     rr = toolkit.refine_robust(wb_set, WB_OPT, rounds=0, n_search=4, retune=_cheap_retune)
     assert len(rr.rounds) == 1 and rr.rounds[0]["added"] == [] and "J_set" not in rr.rounds[0]
@@ -110,6 +115,7 @@ def test_rounds_zero_searches_once_and_changes_nothing(wb_set):
     assert rr.problem.K == wb_set.K and rr.seeds == [7, search_seed(7, 0)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kw, msg", [({"rounds": -1}, "rounds must be"), ({"n_search": 0}, "n_search must be"),
                                      ({"add": 0}, "add must be"), ({"tol": -1.0}, "tol must be"),
                                      ({"search": "grid"}, "search must be one of"),
@@ -136,6 +142,7 @@ def test_refusals():
         toolkit.tune(rp, "cmaes", budget=10, refine=-2)
 
 
+@pytest.mark.slow
 def test_tune_with_refine_records_the_rounds(wb_set):
     r = toolkit.tune(wb_set, "cmaes", budget=40, seed=0, x0=WB_OPT, polish=False,
                      refine={"rounds": 1, "n_search": 6, "add": 1})

@@ -21,6 +21,7 @@ def vl():
     return toolkit.Problem("VL")
 
 
+@pytest.mark.slow
 def test_the_fixture_is_what_it_says(vl):
     """Independent checks (cost, Nyquist, sampled spectral radius) of the two points."""
     Ju, Js = vl.cost(VL_UNSTABLE), vl.cost(VL_STABLE)

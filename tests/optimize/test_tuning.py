@@ -13,6 +13,7 @@ def wb_problem():
     return toolkit.Problem("WB")
 
 
+@pytest.mark.slow
 def test_tune_polish_lowers_and_is_reproducible(wb_problem):
     a = tune(wb_problem, "ca", seed=3, budget=400)
     b = tune(wb_problem, "ca", seed=3, budget=400)
@@ -57,6 +58,7 @@ def test_tune_checks_polish_options_before_the_optimizer(wb_problem, monkeypatch
         tune(wb_problem, "ga", budget=100, polish_options={"linear_solver": "nope"})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv, msg", [
     (["--polish", "--linear-solver", "nope"], "'nope' is not a valid setting"),
     (["--polish", "--ipopt", "acceptable_toll=1e-6"], "unknown Ipopt option 'acceptable_toll'"),
@@ -72,6 +74,7 @@ def test_tune_cli_bad_ipopt_options_one_line_exit_2(argv, msg):
     assert proc.returncode == 2 and len(lines) == 1 and msg in lines[0], proc.stderr
 
 
+@pytest.mark.slow
 def test_tune_cli_polish_options_reach_the_polish(capsys):
     assert main(["tune", "--plant", "WB", "--algorithm", "ca", "--budget", "200", "--polish",
                  "--linear-solver", "mumps", "--ipopt", "max_iter=3", "--json"]) == 0
@@ -140,6 +143,7 @@ def wb_robust():
     return toolkit.RobustProblem(toolkit.ModelSet.from_plants(wb, models))
 
 
+@pytest.mark.slow
 def test_robust_tune_from_the_nominal_optimum(wb_robust):
     rp = wb_robust
     r = tune(rp, "cmaes", budget=150, seed=0, x0="nominal")

@@ -197,6 +197,7 @@ _element = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(st.integers(1, 3).flatmap(lambda n: st.integers(1, 3).flatmap(
     lambda m: st.lists(st.lists(_element, min_size=m, max_size=m), min_size=n, max_size=n))))

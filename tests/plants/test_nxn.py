@@ -82,6 +82,7 @@ def test_round_up(x, up):
     assert bm._round_up(x) == pytest.approx(up)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key, horizon", [("OLMR", 160.0), ("TY", 660.0), ("A1", 480.0)])
 def test_study_horizon(key, horizon):
     plant = toolkit.load_plant(key)

@@ -57,6 +57,7 @@ def test_encode_decode_roundtrip():
 
 
 # ------------------------------------------------------------------ end to end
+@pytest.mark.slow
 def test_quick_run_writes_results_and_section(quick):
     res, gen = quick["res"], quick["gen"]
     stats = sorted((res / PLANT).glob("*.json"))
@@ -111,6 +112,7 @@ def _used(tex: str) -> set[str]:
     return {n[2:] if n.startswith("ifAn") else n for n in re.findall(r"\\((?:if)?An[A-Za-z]+)", tex)}
 
 
+@pytest.mark.slow
 def test_section_text_uses_only_its_own_macros(quick):
     section = _section()
     macros_tex = (quick["gen"] / "macros.tex").read_text()
@@ -131,6 +133,7 @@ def test_section_text_uses_only_its_own_macros(quick):
     assert not re.search(r"\d", text), re.findall(r".{20}\d.{20}", text)
 
 
+@pytest.mark.slow
 def test_resume_recomputes_nothing(quick):
     before = _mtimes(quick["res"] / PLANT) | _mtimes(quick["res"] / "robustness")
     proc = _run(quick["args"], quick["tmp"])
@@ -142,6 +145,7 @@ def test_resume_recomputes_nothing(quick):
     assert (quick["gen"] / "macros.tex").is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="no pdflatex")
 def test_section_compiles(quick, tmp_path):
     (tmp_path / "generated").mkdir()
@@ -204,6 +208,7 @@ def test_robustness_cache_key(tmp_path):
     assert mod._robustness_finished(rec, {**spec, "source": "another description", "threads": 2})
 
 
+@pytest.mark.slow
 def test_bad_plant_is_one_line_exit_2(tmp_path):
     proc = _run(["--plants", "NOPE", "--out", str(tmp_path)], tmp_path)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "NOPE" in proc.stderr
@@ -273,6 +278,7 @@ def test_render_defines_every_macro_the_template_quotes(tmp_path):
                                                "fragile_controllers": 1, "unstable_controllers": 1}
 
 
+@pytest.mark.slow
 def test_report_computes_nothing(quick, tmp_path, forbid_computing):
     """generate() only reads the stores (the report-inputs phase included); without them it says what to run."""
     from toolkit.report.analysis import generate

@@ -44,6 +44,7 @@ def age(path: Path, seconds: float):
     os.utime(path, (t, t))
 
 
+@pytest.mark.slow
 def test_a_section_that_appears_or_goes_forces_latexmk(report_dir):
     d = report_dir
     assert len(build(d)) == 1

@@ -79,6 +79,7 @@ def study(tmp_path_factory):
 
 
 # ------------------------------------------------------------------ the study
+@pytest.mark.slow
 def test_results_written_and_keyed_by_safe_name(study):
     out = study["out"]
     files = sorted(p.name for p in (out / KEY).glob("*.json"))
@@ -118,6 +119,7 @@ def _section() -> str:
     return re.sub(r"(?<!\\)%.*", "", SECTION.read_text())
 
 
+@pytest.mark.slow
 def test_section_tables_and_figures(study):
     gen = study["gen"] / "nxn"
     tex = _generated(gen)
@@ -187,6 +189,7 @@ def _check_macros(gen: Path):
     return macros_tex
 
 
+@pytest.mark.slow
 def test_text_quotes_numbers_by_macro_only(study):
     _check_macros(study["gen"] / "nxn")
     # prose: outside the loops' machinery and the center box, no digit is typed by hand
@@ -202,6 +205,7 @@ def test_text_quotes_numbers_by_macro_only(study):
     assert not re.findall(r".{0,30}\d.{0,30}", prose)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_section_compiles(study, tmp_path):
     shutil.copytree(study["gen"], tmp_path / "generated")
@@ -232,6 +236,7 @@ def _inputs(study):
     return records, meta, plant, checks, _advice(plant)
 
 
+@pytest.mark.slow
 def test_summarize_is_plain_data(study):
     from toolkit.report.nxn import summarize
     from toolkit.study.store import encode
@@ -279,6 +284,7 @@ def _assert_rendered(tmp_path, macro_lines, phrases):
     return text
 
 
+@pytest.mark.slow
 def test_render_variants_define_every_macro(study, tmp_path):
     """Two plants, the second with every branch the quick study does not reach: the optimum unstable
     and growing with a wrong-sign integral gain, the Nyquist and BLT grids capped, an output not
@@ -321,6 +327,7 @@ def test_render_variants_define_every_macro(study, tmp_path):
     assert "Quick study" not in text and f"On {KEY} the polished optimum does not track" not in text
 
 
+@pytest.mark.slow
 def test_unverified_catalogue_plants_are_labelled(study, tmp_path):
     """A plant keyed as an unverified catalogue entry (TY) is marked in every table, figure and the
     section's text, from toolkit.verification; a verified one (OLMR) and a plant file are not."""
@@ -356,6 +363,7 @@ def test_unverified_catalogue_plants_are_labelled(study, tmp_path):
 
 
 # ------------------------------------------------------------------ accuracy of the cost
+@pytest.mark.slow
 def test_default_step_matches_fine_c_reference(study):
     """J at the default step against the independent plain-C loop at h/16, for stabilizing gains."""
     from toolkit.analysis.classical import blt
@@ -376,6 +384,7 @@ def test_default_step_matches_fine_c_reference(study):
 
 
 # ------------------------------------------------------------------ resume
+@pytest.mark.slow
 def test_resume_recomputes_nothing(study):
     out = study["out"]
     files = sorted(out.rglob("*.json"))
@@ -424,6 +433,7 @@ def test_bad_arguments_one_line_exit_2(args, tmp_path):
     assert not (tmp_path / "res").exists()
 
 
+@pytest.mark.slow
 def test_capped_frequency_grid_agrees(study):
     """The grid cap used for plants with huge Nyquist grids (A1) changes neither BLT nor a verdict."""
     from toolkit.study.nxn_checks import blt_reference, nyquist_cap, stability
@@ -438,6 +448,7 @@ def test_capped_frequency_grid_agrees(study):
     assert a["spectral_radius"] == b["spectral_radius"] and a["encirclements"] == b["encirclements"] == 0
 
 
+@pytest.mark.slow
 def test_report_computes_nothing(study, tmp_path, forbid_computing):
     """generate() draws the response figure from the stored trajectories; without them it says what to run."""
     from toolkit.report.nxn import generate

@@ -70,6 +70,7 @@ def _rows(tex: str) -> list[list[str]]:
     return rows
 
 
+@pytest.mark.slow
 def test_files_written(generated):
     _, gen, summary = generated
     for name in ("table1.tex", "table2.tex", "table3.tex", "rga.tex", "fidelity.tex", "runs.tex", "plants.tex",
@@ -79,6 +80,7 @@ def test_files_written(generated):
     assert not list(gen.glob(".*.tmp"))
 
 
+@pytest.mark.slow
 def test_gain_tables_rows(generated):
     _, gen, _ = generated
     for loop in (1, 2):
@@ -96,6 +98,7 @@ def test_gain_tables_rows(generated):
                 assert re.fullmatch(r"\$-?\d+\.\d{6}\$", c), c
 
 
+@pytest.mark.slow
 def test_table3_rows(generated):
     _, gen, summary = generated
     rows = _rows((gen / "table3.tex").read_text())
@@ -107,6 +110,7 @@ def test_table3_rows(generated):
     assert st["rel_mean_pct"] == pytest.approx(100 * (st["mean"] - st["paper_mean"]) / st["paper_mean"])
 
 
+@pytest.mark.slow
 def test_fidelity_and_rga_tables(generated):
     _, gen, summary = generated
     rows = _rows((gen / "fidelity.tex").read_text())
@@ -120,6 +124,7 @@ def test_fidelity_and_rga_tables(generated):
     assert [r[1] for r in rga_rows] == ["this study", "paper, eq.~(7)", "this study", "paper, eq.~(9)"]
 
 
+@pytest.mark.slow
 def test_runs_and_plants_tables(generated):
     _, gen, _ = generated
     runs = (gen / "runs.tex").read_text()
@@ -127,6 +132,7 @@ def test_runs_and_plants_tables(generated):
     assert _rows((gen / "plants.tex").read_text())[1][0] == "Wardle and Wood (WW)"
 
 
+@pytest.mark.slow
 def test_settings_table_and_numbers_name_the_recorded_ipopt(generated, tmp_path):
     base, gen, _ = generated
     recs = load_results(base / "results")
@@ -146,6 +152,7 @@ def test_settings_table_and_numbers_name_the_recorded_ipopt(generated, tmp_path)
     assert rows["Ipopt"] == "9.9.9" and rows["Ipopt linear solver"] == "ma57"
 
 
+@pytest.mark.slow
 def test_figures_are_pdf(generated):
     _, gen, _ = generated
     for p in PLANTS:
@@ -163,6 +170,7 @@ def _macros(gen) -> dict[str, str]:
     return dict(re.findall(r"\\renewcommand\{\\([A-Za-z]+)\}\{(.*)\}$", text, flags=re.M))
 
 
+@pytest.mark.slow
 def test_numbers_tex(generated):
     _, gen, summary = generated
     m = _macros(gen)
@@ -178,6 +186,7 @@ def test_numbers_tex(generated):
     assert r"\quickstudytrue" in (gen / "numbers.tex").read_text()
 
 
+@pytest.mark.slow
 def test_report_tex_uses_only_defined_macros(generated):
     _, gen, _ = generated
     defined = set(_macros(gen))
@@ -192,6 +201,7 @@ def test_report_tex_uses_only_defined_macros(generated):
     assert not re.search(r"(?<![\\{a-zA-Z])\d", concl.replace("10^{-6}", ""))
 
 
+@pytest.mark.slow
 def test_summary_files(generated):
     _, gen, summary = generated
     js = json.loads((gen / "summary.json").read_text())
@@ -201,6 +211,7 @@ def test_summary_files(generated):
     assert float(rows[0]["J_polished"]) <= float(rows[0]["J"])
 
 
+@pytest.mark.slow
 def test_generate_is_deterministic(generated, tmp_path):
     base, gen, _ = generated
     again = tmp_path / "g"
@@ -209,6 +220,7 @@ def test_generate_is_deterministic(generated, tmp_path):
         assert (again / name).read_text() == (gen / name).read_text(), name
 
 
+@pytest.mark.slow
 def test_figures_drawn_on_an_executor_are_the_same_files(generated, tmp_path):
     """The study's workers may draw the figures (each into a folder of its own, its bytes
     written here): every generated file, PDFs included, is the same as drawn in this process."""
@@ -224,6 +236,7 @@ def test_figures_drawn_on_an_executor_are_the_same_files(generated, tmp_path):
     assert not [p.name for p in again.iterdir() if p.name.startswith(".")]  # no temporary file left
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex not installed")
 def test_generated_files_compile(generated, tmp_path):
     _, gen, _ = generated
@@ -244,6 +257,7 @@ def test_generated_files_compile(generated, tmp_path):
     assert (tmp_path / "t.pdf").read_bytes().startswith(b"%PDF")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("pdflatex") is None or shutil.which("pdftotext") is None,
                     reason="pdflatex or pdftotext not installed")
 def test_report_tex_prose_from_macros_and_conditionals(generated, tmp_path):
@@ -270,6 +284,7 @@ def test_report_tex_prose_from_macros_and_conditionals(generated, tmp_path):
 
 
 # ------------------------------------------------------------------ stability and robustness
+@pytest.mark.slow
 def test_robustness_table(generated):
     base, gen, summary = generated
     tex = (gen / "robustness.tex").read_text()
@@ -316,6 +331,7 @@ def _copy_results(generated, dst: Path, keep_cache: bool = True) -> Path:
     return dst
 
 
+@pytest.mark.slow
 def test_unstable_runs_marked_and_not_best(generated, tmp_path):
     res = _copy_results(generated, tmp_path / "res")
     recs = [r for r in load_results(res) if r["plant"] == "WW"]
@@ -356,6 +372,7 @@ def test_unstable_runs_marked_and_not_best(generated, tmp_path):
     assert m["StableRunsWW"] == "5" and r"\dagger" not in m["JpolWW"]
 
 
+@pytest.mark.slow
 def test_report_only_reads_the_robustness_figures(generated, tmp_path, monkeypatch):
     """The report computes nothing: without the study's robustness store it says what to run."""
     import toolkit.analysis.controller
@@ -369,6 +386,7 @@ def test_report_only_reads_the_robustness_figures(generated, tmp_path, monkeypat
         generate(res, tmp_path / "g2", meta={"quick": True}, figures=False)
 
 
+@pytest.mark.slow
 def test_generate_computes_nothing(generated, tmp_path, forbid_computing):
     """The report only reads the stores: no cost, simulation or stability check; without the
     report-inputs or the response store it says what to run."""
@@ -448,6 +466,7 @@ def _by_plant(rows, n_per: int | None = None):
     return out
 
 
+@pytest.mark.slow
 def test_every_quoted_number_matches_its_table(generated):
     """Each macro the prose quotes is the value of the table it refers to: Table III (optimum, best
     EA run, the paper's best mean, rankings), the fidelity table (largest difference, counts below
@@ -527,6 +546,7 @@ def test_every_quoted_number_matches_its_table(generated):
             assert math.isclose(_num(m["JworstFactorOpt" + p]), _num(pol[11]) / _num(pol[2]), rel_tol=6e-3)
 
 
+@pytest.mark.slow
 def test_settings_table_prints_the_settings_the_runs_used(generated):
     """The polish row says require_stable = True for a study run with stability required, and the
     recorded Ipopt options (max_iter = 3 here), not the function's defaults."""
@@ -539,6 +559,7 @@ def test_settings_table_prints_the_settings_the_runs_used(generated):
     assert f"crossover = {m['GACrossover']}" in ga and f"mutation = {m['GAMutation']}" in ga
 
 
+@pytest.mark.slow
 def test_engineering_numbers_match_their_tables(generated):
     """The controllable part of J, the load recoveries and the unstable baselines the prose quotes
     are the values of Tables costparts and disturbance; each new table is written, captioned."""
@@ -569,6 +590,7 @@ def test_engineering_numbers_match_their_tables(generated):
     assert m["BaselineUnstable"] == (", ".join(daggers) or "none")
 
 
+@pytest.mark.slow
 def test_algorithm_comparison_numbers_match_the_speed_table(generated):
     """The fastest algorithm per plant (fewest median evaluations to 0.1 % of J*, every run there)
     is the one the prose counts; the table is the stored histories' (not the final costs')."""

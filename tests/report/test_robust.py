@@ -85,6 +85,7 @@ def test_summary_criteria(store):
     assert wb["nominal"]["gm_db"] == 4.0 and wb["nominal"]["pm_deg"] == 50.0
 
 
+@pytest.mark.slow
 def test_render_reads_only(store, tmp_path, forbid_computing):
     res = generate(store, tmp_path / "gen" / "robust")
     gen = tmp_path / "gen" / "robust"

@@ -55,6 +55,7 @@ def test_the_library_serves_where_numpy_fuses():
     assert contour_kernel.kernel() is not None
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("key", plant_names())
 def test_compiled_pass_is_numpys_bits(key):
@@ -88,6 +89,7 @@ def test_compiled_pass_leaves_an_uncertain_range_to_numpy():
     assert np.array_equal(_bits(va), _bits(vb)) and ra == rb and ra[-1] is False and repr(wa) == repr(wb)
 
 
+@pytest.mark.slow
 @needs_cc
 def test_probe_rejects_a_library_that_is_not_numpys(tmp_path):
     """A library whose complex product rounds each of its four products (not numpy's fused kernel)

@@ -28,6 +28,7 @@ def test_neutral_difference_operator(siso, a, stable):
     assert not neutral_check(pl, g, derivative_filter=0.1)["neutral"]
 
 
+@pytest.mark.slow
 def test_zeros_inside_circle_against_the_roots():
     rng = np.random.default_rng(0)
     for trial in range(60):
@@ -50,6 +51,7 @@ def test_zeros_inside_circle_against_the_roots():
         zeros_inside_circle(np.zeros(3))
 
 
+@pytest.mark.slow
 def test_perron_bounds_agree_with_eigvals():
     """Where the power-step bounds decide, the Perron root is on that side of 1 (numpy.linalg.eigvals),
     on dense, sparse (zero rows and columns, reducible) and near-critical nonnegative matrices."""
@@ -109,6 +111,7 @@ def test_real_verdict_of_the_neutral_test_is_a_real_zero_inside(key):
     assert found > 10
 
 
+@pytest.mark.slow
 def test_real_segment_sign_change_is_a_zero_inside():
     """A sign change of the neutral polynomial on the real segment is a zero inside the circle."""
     # private: the screen on arbitrary polynomials, which no plant's neutral operator spans
@@ -131,6 +134,7 @@ def test_real_segment_sign_change_is_a_zero_inside():
     assert _real_zero_inside(np.array([1.0, 2.0]), 1.0)            # -1/2 inside
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ("WB", "OR", "OLMR", "A1"))
 def test_neutral_verdict_is_the_roots_verdict(key):
     """Random gains (the neutral operator depends on Kd only): the root-free verdict equals the

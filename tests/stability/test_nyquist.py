@@ -22,6 +22,7 @@ def test_sign_flip_counts_one_real_pole(problems, paper_gains):
     assert ny["encirclements"] == 1 and ny["neutral"]["stable"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ("WB", "OR"))
 def test_marginal_family_boundaries_agree(problems, paper_gains, key):
     """Scale both Kp until instability: the Nyquist boundary brackets the sampled one within 1 %."""
@@ -70,6 +71,7 @@ def test_siso_integrator_sign(siso):
     assert sampled_spectral_radius(loop, [0.5, 0.05, 0.0]) < 1 < sampled_spectral_radius(loop, [0.5, -0.05, 0.0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ["WB", "WW"])
 def test_shifted_count_matches_the_sampled_slowest_mode(problems, paper_gains, key):
     """nyquist_decay(sigma) says 'settled' iff sigma is below 1/tau, tau = -h/ln(rho) from the

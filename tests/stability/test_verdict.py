@@ -11,6 +11,7 @@ from toolkit.stability import (closed_loop_stable, is_stable, neutral_stable, ny
 PAPER = ("WB", "VL", "WW", "OR")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", PAPER)
 @pytest.mark.parametrize("alg", ("ga", "es", "ca"))
 def test_paper_gains_stable_both_ways(problems, paper_gains, key, alg):
@@ -37,6 +38,7 @@ def test_unstable_gains_both_ways(problems, paper_gains, name, scale):
     assert r["nyquist"]["encirclements"] >= 1 or not r["nyquist"]["neutral"]["stable"]
 
 
+@pytest.mark.slow
 def test_filtered_derivative_agrees(paper_gains):
     p = toolkit.Problem("WB", derivative_filter=0.1, backend="vm")
     for scale, stable in ((1.0, True), (3.0, False)):
@@ -44,6 +46,7 @@ def test_filtered_derivative_agrees(paper_gains):
         assert r["agree"] and r["stable"] is stable
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale", [1.0, 10.0, -1.0])
 @pytest.mark.parametrize("key", PAPER)
 def test_is_stable_is_the_nyquist_verdict(problems, paper_gains, key, scale):
@@ -65,6 +68,7 @@ def test_is_stable_matches_the_verdicts_recorded_before_the_cheap_guard(recorded
             assert is_stable(p, g, 1.0 / p.horizon) is settled, (key, g)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ("VL", "OR", "OLMR"))
 def test_is_stable_matches_the_old_computation_on_perturbed_gains(paper_gains, reference_is_stable, key):
     """Around a stabilizing controller (Kp and Kd scaled, including into the neutral-unstable

@@ -47,6 +47,7 @@ def executor():
         yield ex
 
 
+@pytest.mark.slow
 def test_records_identical_to_local_pool(executor, local_records, tmp_path):
     events, held = [], []
 
@@ -70,6 +71,7 @@ def test_records_identical_to_local_pool(executor, local_records, tmp_path):
     assert all(e.skipped and e.worker is None for e in again)
 
 
+@pytest.mark.slow
 def test_killed_worker_unit_reruns_elsewhere(executor, local_records, tmp_path):
     client = executor._client
     pids = client.run(os.getpid)
@@ -98,6 +100,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_one_line_error_in_bounded_time(tmp_path):
     address = f"tcp://127.0.0.1:{_free_port()}"
     t0 = time.perf_counter()
@@ -117,6 +120,7 @@ def test_unreachable_scheduler_is_one_line_error_in_bounded_time(tmp_path):
     assert not list((tmp_path / "res").glob("*/*.json"))
 
 
+@pytest.mark.slow
 def test_jobs_and_cluster_flags_are_exclusive(tmp_path):
     for extra in (["--jobs", "2", "--local-cluster", "2"], ["--scheduler", "tcp://127.0.0.1:1", "--local-cluster", "2"]):
         proc = subprocess.run([sys.executable, str(ROOT / "studies" / "nxn.py"), "--quick", *extra,
@@ -136,6 +140,7 @@ print(json.dumps({"how": cached_problem("WW").how, "rec": {k: v for k, v in rec.
 """ % (VOLATILE,)
 
 
+@pytest.mark.slow
 def test_worker_without_compiler_gives_identical_record(tmp_path):
     """A machine without a C compiler (and an empty cache) runs the unit on CasADi's VM, says so, and
     gives the same record as the compiled cost."""

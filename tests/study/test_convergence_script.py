@@ -3,6 +3,8 @@ a small run, every unit with the seed of its identity."""
 
 import json
 
+import pytest
+
 import toolkit
 from toolkit.cli.studies import convergence
 
@@ -11,6 +13,7 @@ def _script():
     return convergence
 
 
+@pytest.mark.slow
 def test_small_run_records_every_unit_with_its_seed(tmp_path, capsys):
     mod = _script()
     args = ["--runs", "2", "--budget", "300", "--plants", "WB", "--algorithms", "ga,ca", "--jobs", "1",

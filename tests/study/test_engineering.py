@@ -13,6 +13,7 @@ from toolkit.study import load_results
 from toolkit.study.engineering import ENGINEERING_FILE, cases, read_engineering, run_engineering
 
 
+@pytest.mark.slow
 def test_phase_stores_what_the_report_reads(tiny_results, tmp_path):
     res = tmp_path / "res"
     shutil.copytree(tiny_results, res)

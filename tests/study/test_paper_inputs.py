@@ -14,6 +14,7 @@ from toolkit.study.paper_inputs import INPUTS_FILE, drawn_controllers, read_pape
 from toolkit.study.responses import RESPONSES_FILE, read_response
 
 
+@pytest.mark.slow
 def test_phase_stores_what_the_report_reads(tiny_results, tmp_path):
     res = tmp_path / "res"
     shutil.copytree(tiny_results, res)

@@ -40,6 +40,7 @@ def study(tmp_path_factory):
     return out, recs["WB"], seen
 
 
+@pytest.mark.slow
 def test_three_phases_stored_with_seeds_and_versions(study):
     out, recs, seen = study
     assert [k for k, skipped in seen] == [("WB", u) for u in ("nominal", "robust", "validation-nominal",
@@ -59,6 +60,7 @@ def test_three_phases_stored_with_seeds_and_versions(study):
     assert recs["nominal"]["J"] == pytest.approx(14.6405, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_robust_sizes_tried_largest_first(study):
     rob = study[1]["robust"]
     sizes = [a["size"] for a in rob["attempts"]]
@@ -76,6 +78,7 @@ def test_robust_sizes_tried_largest_first(study):
         assert study[1][f"validation-{c}"]["validation"]["sizes"] == {"gain": size, "delay": size}
 
 
+@pytest.mark.slow
 def test_refinement_recorded_and_its_seeds_kept_out_of_the_validation(study):
     from toolkit.optimize.refine import search_seed
     recs = study[1]
@@ -100,6 +103,7 @@ def test_refinement_recorded_and_its_seeds_kept_out_of_the_validation(study):
         assert v["key"]["tuning_seeds"] == rob["seeds"] and v["validation"]["seed"] not in rob["seeds"]
 
 
+@pytest.mark.slow
 def test_guard_models_outside_the_cost():
     from toolkit import ModelSet, RobustProblem, load_plant
     from toolkit.study.robust_study import robust_unit
@@ -118,6 +122,7 @@ def test_guard_models_outside_the_cost():
     assert rec["stable_on_all"] is stable_on_all(rp, rec["gains"]) is True
 
 
+@pytest.mark.slow
 def test_validation_records(study):
     recs = study[1]
     rob = recs["validation-robust"]
@@ -130,6 +135,7 @@ def test_validation_records(study):
     assert recs["validation-nominal"]["band"] is None
 
 
+@pytest.mark.slow
 def test_resume_computes_nothing_and_a_changed_setting_recomputes(study, tmp_path):
     out, recs, _ = study
     seen = []
@@ -148,6 +154,7 @@ def test_resume_computes_nothing_and_a_changed_setting_recomputes(study, tmp_pat
     assert seen == [("nominal", True), ("robust", True), ("validation-nominal", False), ("validation-robust", False)]
 
 
+@pytest.mark.slow
 def test_script_bad_input_and_report_only(tmp_path):
     run = lambda *a: subprocess.run([sys.executable, str(ROOT / "studies" / "robust.py"), *a],  # noqa: E731
                                     capture_output=True, text=True, timeout=120)

@@ -93,6 +93,7 @@ def pid(spec, threads=1):
     return {"x": spec["x"], "pid": os.getpid()}
 
 
+@pytest.mark.slow
 def test_a_passed_runner_keeps_its_pool_from_phase_to_phase(tmp_path):
     """Phases run on a runner passed to them share its pool (started once), which stays open
     between them and closes with the runner."""
@@ -140,6 +141,7 @@ def test_a_failing_unit_stops_the_run_and_keeps_the_finished(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["1.json", "2.json"]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_study_stops_its_pool_and_says_how_to_resume(tmp_path, sig):
@@ -172,6 +174,7 @@ def test_interrupted_study_stops_its_pool_and_says_how_to_resume(tmp_path, sig):
     assert not any(_running(w) for w in workers), "the pool's workers kept running"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_pool_workers_of_a_killed_study_leave(tmp_path, start_study):
     """SIGKILL of the parent (no chance to stop its pool): the workers notice and exit."""

@@ -139,6 +139,7 @@ def test_resume_recomputes_nothing(study):
     assert again == recs
 
 
+@pytest.mark.slow
 def test_changed_budget_or_corrupt_file_is_recomputed(tmp_path):
     out = tmp_path / "r"
     run_study(out, seed0=1, **TINY)
@@ -182,6 +183,7 @@ def test_same_seed_identical_files_other_dir(study, tmp_path):
     assert different[0]["seed"] != recs[0]["seed"]
 
 
+@pytest.mark.slow
 def test_process_pool_executor_matches_default_pool_and_serial(study, tmp_path):
     """An explicit ProcessPoolExecutor gives the records of the default pool (threads included:
     the thread decision is cpu_count // workers on the machine) and, but for threads, of the
@@ -210,6 +212,7 @@ def test_thread_pool_executor_matches_serial(study, tmp_path):
 
 
 # ------------------------------------------------------------------ interruption
+@pytest.mark.slow
 def test_killed_study_keeps_finished_units_and_resumes(tmp_path, start_study):
     out = tmp_path / "killed"
     proc = start_study(out, 2)
@@ -252,6 +255,7 @@ def test_interrupt_swallowed_inside_polish_writes_nothing(tmp_path, monkeypatch)
 
 
 # ------------------------------------------------------------------ CLI
+@pytest.mark.slow
 @pytest.mark.parametrize("args", [["--runs", "0"], ["--plants", "WB,XX"], ["--algorithms", "ga,pso"],
                                   ["--nonsense"], ["--linear-solver", "nope"], ["--ipopt", "tool=1"]])
 def test_cli_bad_arguments_one_line_exit_2(args):
@@ -262,6 +266,7 @@ def test_cli_bad_arguments_one_line_exit_2(args):
     assert r.stdout == ""
 
 
+@pytest.mark.slow
 def test_cli_runs_and_resumes(tmp_path):
     cmd = [PY, str(ROOT / "studies" / "reproduce.py"), "--plants", "WW", "--algorithms", "ca", "--runs", "1",
            "--budget", "60", "--jobs", "1", "--out", str(tmp_path / "res"), "--no-report"]
@@ -277,6 +282,7 @@ def test_cli_runs_and_resumes(tmp_path):
     assert len(load_results(tmp_path / "res")) == 1
 
 
+@pytest.mark.slow
 def test_stability_mode_is_recorded_and_part_of_a_finished_unit(study, tmp_path):
     """The paper's plain cost (stability="ignore") gives records of their own: a study asked in
     the other mode recomputes them, and a bad mode is refused."""
