@@ -3,7 +3,7 @@ import pickle
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 import toolkit
 from toolkit.testing.cloop import CLoop
@@ -174,13 +174,16 @@ stable_gains = st.tuples(*[st.floats(0.8, 1.2)] * 6)
 @pytest.mark.slow
 @settings(max_examples=8, deadline=None)
 @given(stable_gains)
+@example(scale=(1.0,) * 6)  # the paper's CA controllers, stable on both plants: the check runs
 def test_against_independent_fine_step_reference(problems, paper_gains, scale):
-    """J at the default step agrees with the plain C loop at h/16 within 0.2 %."""
+    """J at the default step agrees with the plain C loop at h/16 within 0.2 % for every stabilizing
+    controller near the paper's (an unstable loop's finite-horizon J can look moderate, and its
+    discretization error is not bounded: WB at Kd x 1.19 in both loops gives 33.7 and 0.21 %)."""
     for key in ("WB", "OR"):
         p = problems[key]
         g = paper_gains[key]["ca"] * np.asarray(scale)
-        J = p.cost(g)
-        if not math.isfinite(J) or J > 1e3 * TABLE3[key]["ca"][0]:
+        if not toolkit.is_stable(p, g):
             continue  # not a stabilizing controller
+        J = p.cost(g)
         fine = CLoop(SampledLoop(p.loop.plant, p.step / 16, p.horizon))(g)[0]
         assert J == pytest.approx(fine, rel=2e-3)
