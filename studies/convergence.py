@@ -8,7 +8,10 @@ editable install, or ``PYTHONPATH`` at the checkout).
 
 import sys
 
-from toolkit.cli.studies.convergence import main
+try:
+    from toolkit.cli.studies.convergence import main
+except ModuleNotFoundError as exc:  # not the project's Python: say which one to use
+    sys.exit(f"studies/convergence.py: {exc}; run `make setup`, then .venv/bin/python studies/convergence.py")
 
 if __name__ == "__main__":
     sys.exit(main())

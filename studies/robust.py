@@ -8,7 +8,10 @@ editable install, or ``PYTHONPATH`` at the checkout).
 
 import sys
 
-from toolkit.cli.studies.robust import main
+try:
+    from toolkit.cli.studies.robust import main
+except ModuleNotFoundError as exc:  # not the project's Python: say which one to use
+    sys.exit(f"studies/robust.py: {exc}; run `make setup`, then .venv/bin/python studies/robust.py")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -538,3 +538,16 @@ def test_study_command_and_script_share_the_checks():
                         [sys.executable, str(root / "studies" / "nxn.py"), "--budget", "0"])]
     assert [r.returncode for r in runs] == [2, 2]
     assert runs[0].stderr == runs[1].stderr and "argument --budget: expected a positive integer" in runs[0].stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["reproduce", "analysis", "robust", "nxn", "convergence"])
+def test_study_script_outside_the_venv_says_which_python(name):
+    """A study script run by a Python without the package (-I -S: no site-packages, no PYTHONPATH)
+    says in one line what is missing and which Python to use, instead of a traceback."""
+    root = Path(__file__).resolve().parents[2]
+    r = subprocess.run([sys.executable, "-I", "-S", str(root / "studies" / f"{name}.py")], cwd=root,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.splitlines() == [f"studies/{name}.py: No module named 'toolkit'; run `make setup`, "
+                                     f"then .venv/bin/python studies/{name}.py"]
