@@ -11,7 +11,6 @@ from toolkit import Element, Plant
 from toolkit.codegen import adjoint
 from toolkit.codegen.adjoint import GradientKernel, gradient_source
 from toolkit.loop.graph import SampledLoop
-from toolkit.loop.problem import loop_blocks
 
 
 def _plant():
@@ -26,7 +25,7 @@ def _plant():
 def test_gradient_is_casadis_bit_for_bit(Tf, block, tmp_path):
     """Blocks longer and shorter than the delay lines (the history then shifts in part or in whole)."""
     loop = SampledLoop(_plant(), 0.05, 15.0, derivative_filter=Tf, block=block)
-    k = GradientKernel(loop, loop_blocks(loop), cache=tmp_path)
+    k = GradientKernel(loop, cache=tmp_path)
     f = loop.gradient_function()
     rng = np.random.default_rng(0)
     r, wJ = np.array([1.0, -0.4]), np.array([1.0, 0.5])
@@ -53,7 +52,7 @@ def test_problem_gradient_uses_it(tmp_path, monkeypatch, paper_gains):
 def test_the_adjoint_is_a_program_and_the_forward_pass_short_code():
     """The adjoint block runs as data (no C of its own); only the short forward block is emitted."""
     loop = SampledLoop(toolkit.load_plant("WB"), 0.05, 100.0)
-    src, _, code, consts = gradient_source(loop, loop_blocks(loop))
+    src, _, code, consts = gradient_source(loop)
     adj = loop._block.reverse(1)
     assert "tk_fwd_0(" in src and "tk_rev" not in src and src.count("translation unit") == 2
     # one row per instruction but the adjoints of r and w (dropped outputs), then END
@@ -67,7 +66,7 @@ def test_the_adjoint_is_a_program_and_the_forward_pass_short_code():
 def test_wide_indices_use_the_32_bit_interpreter(tmp_path):
     """A program whose fields do not fit in 16 bits runs on the 32-bit interpreter, with the same values."""
     loop = SampledLoop(_plant(), 0.05, 15.0, block=7)
-    k = GradientKernel(loop, loop_blocks(loop), cache=tmp_path)
+    k = GradientKernel(loop, cache=tmp_path)
     g, r, wJ = np.array([0.3, 0.05, 0.01, -0.2, -0.02, 0.0]), np.array([1.0, -0.4]), np.array([1.0, 0.5])
     J16, dJ16 = k(g, r, wJ)
     k._code = k._code.astype(np.int32)

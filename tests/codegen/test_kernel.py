@@ -7,7 +7,6 @@ import pytest
 import toolkit
 from toolkit.codegen.kernel import CostKernel, UnsupportedGraph, emit_block, kernel_source
 from toolkit.loop.graph import SampledLoop
-from toolkit.loop.problem import loop_blocks
 
 
 def _population(rng, m, d):
@@ -34,7 +33,7 @@ def test_kernel_is_the_casadi_cost_bit_for_bit(Tf, block, tmp_path, odd_plant):
     loop = SampledLoop(odd_plant, 0.05, 20.0, derivative_filter=Tf, block=16)
     G = _population(np.random.default_rng(0), 21, 9)
     r, wJ = np.array([1.0, -0.5, 0.3]), np.array([1.0, 0.7])
-    k = CostKernel(loop, loop_blocks(loop), block, cache=tmp_path)
+    k = CostKernel(loop, block, cache=tmp_path)
     assert k.lanes in (2, 4, 8) and k.layout["block"] == block
     J, itse, isco = k(G, r, wJ, terms=True)
     Jv, itv, isv = _vm(loop, G, r, wJ)
@@ -50,13 +49,13 @@ def test_catalogue_plants_bit_for_bit(key, tmp_path):
     plant = toolkit.load_plant(key)
     p = toolkit.Problem(plant, horizon=min(plant.horizon, 30.0), backend="vm")
     G = _population(np.random.default_rng(1), 11, p.n_gains)
-    J = CostKernel(p.loop, loop_blocks(p.loop), cache=tmp_path)(G, p.setpoints, p.weights, workers=2)
+    J = CostKernel(p.loop, cache=tmp_path)(G, p.setpoints, p.weights, workers=2)
     np.testing.assert_array_equal(_bits(J), _bits(_vm(p.loop, G, p.setpoints)[0]))
 
 
 def test_threads_and_lanes_split_the_rows_only(tmp_path):
     loop = SampledLoop(toolkit.load_plant("WB"), 0.1, 30.0)
-    k = CostKernel(loop, loop_blocks(loop), cache=tmp_path)
+    k = CostKernel(loop, cache=tmp_path)
     G = _population(np.random.default_rng(2), 3 * k.lanes + 1, 6)  # a partly filled last vector
     one = k(G, np.ones(2), np.ones(2), workers=1)
     np.testing.assert_array_equal(_bits(one), _bits(k(G, np.ones(2), np.ones(2), workers=3)))
@@ -81,7 +80,7 @@ def test_problem_costs_run_in_the_kernel(tmp_path, monkeypatch, paper_gains):
 
 def test_source_is_a_short_loop():
     loop = SampledLoop(toolkit.load_plant("WB"), 0.01, 100.0)  # 10 000 steps
-    src, lay = kernel_source(loop, loop_blocks(loop), 8)
+    src, lay = kernel_source(loop, 8)
     assert lay["block"] == 8 and lay["blocks"] * 8 + lay["tail"] == loop.n_blocks * loop.L
     assert len(src) < 100_000 and "memmove" in src and "vector_size" in src
 

@@ -3,8 +3,8 @@ disk cache and loaded.
 
 The stage works on CasADi SX functions (read through one walk of their
 instructions, :mod:`.sx`) and on what its callers pass in: a kernel reads a
-loop through its layout attributes only, and is handed its blocks of another
-length as a ``block_of(length)`` callable. It imports only CasADi and numpy,
+loop through its layout attributes and its ``block_of(length)`` (the SX block
+of another length) only. It imports only CasADi and numpy,
 nothing of :mod:`toolkit.loop` or a later stage.
 
 * :func:`build_library`, :func:`compile_functions`: C source (or CasADi's

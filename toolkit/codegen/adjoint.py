@@ -6,7 +6,7 @@ SX function), with the delay-line history copied between them. CasADi's C for
 it is one unrolled function of all those calls and copies, and gcc's time on
 it grows to tens of seconds at 10,000 steps; even the adjoint block alone, as
 C (tens of thousands of instructions), keeps gcc busy for seconds at ``-O0``
-on the 4x4 plants (the README's speed section has the measurements). So this
+on the 4x4 plants (docs/design.md, "Speed of the compiled cost", has the measurements). So this
 module runs the same two SX functions from a loop, with
 each delay line a linear buffer (no copies) and its adjoint accumulated in
 place:
@@ -172,14 +172,14 @@ def adjoint_program(adj: ca.Function, stream: dict, Hm: list[int], L: int) -> tu
     return narrow(code), np.array(consts, dtype=float)
 
 
-def gradient_source(loop, block_of) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+def gradient_source(loop) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`forward_source` and :func:`adjoint_program` of ``loop``: ``(source, wf, code, K)``."""
-    src, wf = forward_source(loop, block_of)
+    src, wf = forward_source(loop)
     Hm, stream = streams(loop)
-    return (src, wf, *adjoint_program(block_of(loop.L).reverse(1), stream, Hm, loop.L))
+    return (src, wf, *adjoint_program(loop.block_of(loop.L).reverse(1), stream, Hm, loop.L))
 
 
-def forward_source(loop, block_of) -> tuple[str, np.ndarray]:
+def forward_source(loop) -> tuple[str, np.ndarray]:
     """C source of ``int toolkit_grad(g, r, wJ, s0, wts, wf, code, K, nv, adjoint, J, grad)`` for ``loop``, and ``wf``.
 
     The forward pass runs blocks shorter than ``loop``'s, compiled (``wf``:
@@ -192,10 +192,8 @@ def forward_source(loop, block_of) -> tuple[str, np.ndarray]:
     Parameters
     ----------
     loop : SampledLoop
-        The sampled loop (:class:`toolkit.loop.graph.SampledLoop`), read for its layout.
-    block_of : callable
-        ``length -> casadi.Function``, ``loop``'s SX block of ``length`` steps
-        (:func:`toolkit.loop.problem.loop_blocks`); called here for the short block only.
+        The sampled loop (:class:`toolkit.loop.graph.SampledLoop`), read for its layout and
+        its short block (:meth:`~toolkit.loop.graph.SampledLoop.block_of`).
     """
     n, L, nb = loop.n, loop.L, loop.n_blocks
     Hm, stream = streams(loop)
@@ -208,7 +206,7 @@ def forward_source(loop, block_of) -> tuple[str, np.ndarray]:
     # The forward pass needs the state only at the chain's block boundaries: it runs a short block
     # (d steps, d dividing L) whose values are the same bits, in a fraction of the code.
     d = max(k for k in range(1, min(L, FORWARD_BLOCK) + 1) if L % k == 0)
-    short = block_of(d)
+    short = loop.block_of(d)
     check_block(short, NS, sum(Hm), ns, d)
 
     def reads_fwd(i, nz):
@@ -295,9 +293,6 @@ class GradientKernel:
     ----------
     loop : SampledLoop
         The sampled closed loop (:class:`toolkit.loop.graph.SampledLoop`).
-    block_of : callable
-        ``length -> casadi.Function``, ``loop``'s SX block of ``length`` steps
-        (:func:`toolkit.loop.problem.loop_blocks`); the adjoint is that of ``block_of(loop.L)``.
     cache : path, optional
         The compile cache (default :func:`toolkit.codegen.compile.cache_dir`).
     compiler : str, optional
@@ -311,9 +306,9 @@ class GradientKernel:
         No C compiler, or compiling failed (after a :class:`CompilerWarning`).
     """
 
-    def __init__(self, loop, block_of, *, cache=None, compiler=None):
+    def __init__(self, loop, *, cache=None, compiler=None):
         self.loop = loop
-        src, self._wf = forward_source(loop, block_of)
+        src, self._wf = forward_source(loop)
         Hm, stream = streams(loop)
 
         def build(source, flags):
@@ -323,7 +318,7 @@ class GradientKernel:
         else:  # gcc compiles the interpreter (once per machine) and the forward pass while Python builds the block
             with ThreadPoolExecutor(2) as pool:
                 jobs = [pool.submit(build, ADJOINT_SOURCE, ADJOINT_CFLAGS), pool.submit(build, src, GRADIENT_CFLAGS)]
-                adj = block_of(loop.L).reverse(1)
+                adj = loop.block_of(loop.L).reverse(1)
                 self._code, self._K = adjoint_program(adj, stream, Hm, loop.L)
                 interp, lib = (job.result() for job in jobs)
         (interp, how), (lib, self.how) = interp, lib

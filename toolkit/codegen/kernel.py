@@ -24,8 +24,8 @@ padding gives the same non-finite value.
 
 The loop is read through its layout only (``n``, ``L``, ``n_blocks``,
 ``n_state``, ``hist_layout``, ``state_layout``, ``weights``,
-``initial_state``), and its SX blocks come from the caller's ``block_of``
-(``length -> block``): this stage imports no loop code.
+``initial_state``) and its ``block_of(length)``, the SX block of another
+length in the same layout: this stage imports no loop code.
 """
 
 from __future__ import annotations
@@ -214,7 +214,7 @@ def check_block(f: ca.Function, n_state: int, n_hist: int, lines: int, length: i
         raise UnsupportedGraph(f"a block of {length} steps has another layout")
 
 
-def kernel_source(loop, block_of, block: int = KERNEL_BLOCK) -> tuple[str, dict]:
+def kernel_source(loop, block: int = KERNEL_BLOCK) -> tuple[str, dict]:
     """C source of the kernel for ``loop``, and its layout (blocks, weights, work size).
 
     The kernel runs ``loop.n_blocks * loop.L`` steps, the CasADi chain's padded
@@ -223,10 +223,8 @@ def kernel_source(loop, block_of, block: int = KERNEL_BLOCK) -> tuple[str, dict]
     Parameters
     ----------
     loop : SampledLoop
-        The sampled loop (:class:`toolkit.loop.graph.SampledLoop`), read for its layout.
-    block_of : callable
-        ``length -> casadi.Function``: ``loop``'s SX block of ``length`` steps, of
-        ``loop``'s layout (:func:`toolkit.loop.problem.loop_blocks`).
+        The sampled loop (:class:`toolkit.loop.graph.SampledLoop`), read for its layout and
+        its blocks (:meth:`~toolkit.loop.graph.SampledLoop.block_of`).
     block : int
         Steps per kernel block.
 
@@ -257,7 +255,7 @@ def kernel_source(loop, block_of, block: int = KERNEL_BLOCK) -> tuple[str, dict]
 
     blocks = [("block", Lk)] + ([("tail", tail)] if tail else [])
     for name, length in blocks:
-        f = block_of(length)
+        f = loop.block_of(length)
         check_block(f, NS, sum(Hm), ns, length)
 
         def writes(i, nz, length=length):
@@ -388,9 +386,6 @@ class CostKernel(KernelLibrary):
     ----------
     loop : SampledLoop
         The sampled closed loop (:class:`toolkit.loop.graph.SampledLoop`).
-    block_of : callable
-        ``length -> casadi.Function``, ``loop``'s SX block of ``length`` steps
-        (:func:`toolkit.loop.problem.loop_blocks`).
     block : int
         Steps per kernel block (the result does not depend on it).
     cache : path, optional
@@ -406,9 +401,9 @@ class CostKernel(KernelLibrary):
         No C compiler, or compiling failed (after a :class:`CompilerWarning`).
     """
 
-    def __init__(self, loop, block_of, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):
+    def __init__(self, loop, block: int = KERNEL_BLOCK, *, cache=None, compiler=None):
         self.loop = loop
-        src, self.layout = kernel_source(loop, block_of, block)
+        src, self.layout = kernel_source(loop, block)
         super().__init__(src, "the population cost", cache, compiler)
 
     def __call__(self, G, r, wJ, *, workers: int = 1, terms: bool = False):

@@ -45,6 +45,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from ..codegen import UnsupportedGraph
 from .block import loop_block, pid_step, sampled_element  # noqa: F401 (pid_step: its old home)
 from .sampling import MINUS, PLUS, DiscreteElement, discretize
 from ..plants.model import Plant
@@ -243,6 +244,36 @@ class SampledLoop:
         # One instance shared by the cost and gradient graphs, so that code
         # generation emits it (and gcc compiles it) once.
         return self.block_function()
+
+    def block_of(self, length: int) -> ca.Function:
+        """The SX block of ``length`` steps in this loop's layout, as the compiled kernels read it.
+
+        The kernels of :mod:`toolkit.codegen` run short blocks of the chain's layout; this builds
+        them from this loop's own sampled elements (not sampled again), and gives the shared
+        block for the loop's own length.
+
+        Parameters
+        ----------
+        length : int
+            Steps per block.
+
+        Returns
+        -------
+        casadi.Function
+            :meth:`block_function` of a loop of ``length`` steps per block.
+
+        Raises
+        ------
+        toolkit.codegen.UnsupportedGraph
+            Where such a block has another history or state layout.
+        """
+        if length == self.L:
+            return self._block
+        sub = SampledLoop(self.plant, self.h, self.horizon, self.derivative_filter, block=length)
+        sub.__dict__["elements"] = self.elements  # the same sampled elements, not discretized again
+        if sub.L != length or sub.hist_layout != self.hist_layout or sub.n_state != self.n_state:
+            raise UnsupportedGraph(f"a block of {length} steps has another layout")
+        return sub.block_function()
 
     def cost_function(self, name: str = "cost", block: ca.Function | None = None) -> ca.Function:
         """MX function ``(gains, r, wJ) -> (J, itse, isco)``; ``wJ = (w1, w2)``.

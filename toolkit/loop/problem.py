@@ -19,7 +19,7 @@ from .graph import SampledLoop
 from .limits import LimitError, LimitWarning, check_work, option, significant_times
 from ..plants.model import Plant
 
-__all__ = ["Problem", "Simulation", "default_step", "loop_blocks"]
+__all__ = ["Problem", "Simulation", "default_step"]
 
 #: The paper's search box for every gain.
 GAIN_BOUNDS = (-6.0, 6.0)
@@ -27,37 +27,6 @@ GAIN_BOUNDS = (-6.0, 6.0)
 
 #: Cap on the default number of steps ``N = T/h`` (see :func:`default_step`).
 MAX_DEFAULT_STEPS = 20_000
-
-
-def loop_blocks(loop: SampledLoop):
-    """``block_of(length)``: ``loop``'s SX block of ``length`` steps, as the compiled kernels read it.
-
-    The kernels of :mod:`toolkit.codegen` run short blocks of the chain's
-    layout; this builds them from ``loop``'s own sampled elements (not sampled
-    again), and gives ``loop``'s shared block for its own length.
-
-    Parameters
-    ----------
-    loop : SampledLoop
-        The sampled loop.
-
-    Returns
-    -------
-    callable
-        ``length -> casadi.Function`` (:meth:`SampledLoop.block_function` of a
-        loop of ``length`` steps per block); raises
-        :class:`~toolkit.codegen.UnsupportedGraph` where such a block has another
-        history or state layout.
-    """
-    def block_of(length: int) -> ca.Function:
-        if length == loop.L:
-            return loop._block
-        sub = SampledLoop(loop.plant, loop.h, loop.horizon, loop.derivative_filter, block=length)
-        sub.__dict__["elements"] = loop.elements  # the same sampled elements, not discretized again
-        if sub.L != length or sub.hist_layout != loop.hist_layout or sub.n_state != loop.n_state:
-            raise UnsupportedGraph(f"a block of {length} steps has another layout")
-        return sub.block_function()
-    return block_of
 
 
 def _divides_all(c: float, delays) -> bool:
@@ -326,7 +295,7 @@ class Problem:
         with self._lock:
             if which == "grad" and which not in self._fns and self.backend != "vm" and not self._vm_only:
                 try:
-                    k = GradientKernel(self.loop, loop_blocks(self.loop))
+                    k = GradientKernel(self.loop)
                     self._fns[which] = lambda g, r, wJ: k(g, np.array(r).ravel(), np.array(wJ).ravel())
                     self.how = k.how if self.how in (None, k.how) else f"{self.how}+{k.how}"
                 except UnsupportedGraph:
@@ -356,7 +325,7 @@ class Problem:
                 if self.backend != "vm":
                     how = "vm"
                     try:
-                        self._kern = CostKernel(self.loop, loop_blocks(self.loop))
+                        self._kern = CostKernel(self.loop)
                         how = self._kern.how
                     except UnsupportedGraph:
                         how = None
