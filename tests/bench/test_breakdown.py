@@ -70,7 +70,7 @@ def test_guard_replay_times_both_versions_on_the_recorded_verdicts():
 
 
 def test_record_shares_sum_a_study_s_records(tmp_path, capsys):
-    """--records sums every unit record's breakdown.ea per plant (what the README's table shows) and
+    """--records sums every unit record's breakdown.ea per plant (what docs/design.md's table shows) and
     refuses a folder without one, in one line."""
     import json
 

@@ -316,7 +316,7 @@ def record_shares(records) -> list[dict]:
 
 
 def format_record_shares(rows) -> str:
-    """The rows of :func:`record_shares` as the README's Markdown table."""
+    """The rows of :func:`record_shares` as the Markdown table of docs/design.md."""
     lines = ["| plant | cost s | guard s | guard / cost |", "|---|---|---|---|"]
     lines += [f"| {r['plant']} | {r['cost']:.2f} | {r['guard']:.2f} | {r['guard_per_cost']:.2f} |" for r in rows]
     return "\n".join(lines)

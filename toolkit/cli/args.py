@@ -283,14 +283,14 @@ def add_cluster_flags(parser: argparse.ArgumentParser) -> None:
                             "started here")
 
 
-def add_worker_flags(parser: argparse.ArgumentParser) -> None:
+def add_worker_flags(parser: argparse.ArgumentParser,
+                     seed_help: str = "root seed (seed0) of every unit's seed (default 0)") -> None:
     """``--jobs N``, the cluster flags (:func:`add_cluster_flags`) and ``--seed S`` (the root seed of
-    every unit's seed) of a study script."""
+    every unit's seed, described by ``seed_help``) of a study script."""
     parser.add_argument("--jobs", type=jobs_int, default=None,
                         help=f"worker processes of the local pool (default: the CPU count, {os.cpu_count() or 1})")
     add_cluster_flags(parser)
-    parser.add_argument("--seed", type=seed_int, default=0,
-                        help="root seed (seed0) of every unit's seed (default 0)")
+    parser.add_argument("--seed", type=seed_int, default=0, help=seed_help)
 
 
 @contextlib.contextmanager

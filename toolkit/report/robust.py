@@ -288,7 +288,8 @@ def _macros(s) -> Macros:
 
 
 def markdown_table(s: dict) -> str:
-    """The README's table of a robust study: one row per plant, nominal / robust (from :func:`summarize`).
+    """The Markdown table of a robust study (as in docs/robust.md): one row per plant, nominal / robust
+    (from :func:`summarize`).
 
     Parameters
     ----------

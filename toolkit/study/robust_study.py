@@ -75,13 +75,13 @@ ROBUST_BUDGET = 3000
 #: CMA-ES initial step size around the nominal optimum (box units).
 SIGMA0 = 0.3
 #: How the initial tuning set draws from the box: a Latin-hypercube sample, as the validation does
-#: (README, "Validation and the robust study": the worst case over random corners is not the worst case
+#: (docs/robust.md, "Validation and the robust study": the worst case over random corners is not the worst case
 #: over the box's interior, which the validation samples).
 TUNING_SAMPLE = "lhs"
 #: Models of the box whose stability the robust tuning also requires, outside its cost
 #: (:class:`toolkit.RobustProblem`'s ``guard_models``): ``sample`` and ``n`` of :meth:`toolkit.ModelSet.box`,
 #: drawn with the tuning seed. Stability is lost first at the box's corners, while the worst case over
-#: corners is not the worst case over the interior the validation samples (README, "Validation and the
+#: corners is not the worst case over the interior the validation samples (docs/robust.md, "Validation and the
 #: robust study"): the cost takes the Latin-hypercube set, the guard its corners as well.
 GUARD_MODELS = {"sample": "corners", "n": 16}
 #: The refinement of the tuning set (:func:`toolkit.refine_robust`): at most ``rounds`` retunes, each

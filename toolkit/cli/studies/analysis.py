@@ -35,7 +35,7 @@ Both parts run on the one study runner (:mod:`toolkit.study.analysis_study`).
 
 Running the command again resumes every part (``--fresh`` recomputes).
 
-Measured wall and CPU times of the default and quick runs are in the README's performance section.
+Measured wall and CPU times of the default and quick runs are in docs/design.md, "Study run times".
 
 Examples::
 

@@ -36,7 +36,7 @@ steps, whose generated C takes minutes to compile: the delay lines grow as
 evaluation takes over a millisecond and the VM polish is slow, so the study
 samples TY and A1 at **0.1 min** (6600 and 4800 steps) and OLMR at its
 default 0.05 min (the measured cost per evaluation and per unit at each step is in the
-README's performance section). Off-grid delays make the sampled loop
+"Study run times" in docs/design.md). Off-grid delays make the sampled loop
 first order in ``h`` (:mod:`toolkit.loop.sampling`), so the step is verified,
 not assumed: for each plant's polished optimum the report lists
 :func:`toolkit.analysis.step_accuracy.convergence_rows` (J at h, h/2, h/4 and the

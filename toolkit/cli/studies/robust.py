@@ -30,15 +30,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
 import sys
 import time
 from pathlib import Path
 
 from . import ROOT
 
-from toolkit.cli.args import (Parser, add_cluster_flags, budget_int, count_int, jobs_int, names,
-                              rounds_int, seed_int, study_executor)
+from toolkit.cli.args import (Parser, add_worker_flags, budget_int, count_int, names, rounds_int,
+                              study_executor)
 from toolkit.study.console import clock, run_with_progress, worker_note
 # the n x n plants at the n x n study's steps; the paper's plants: their default step
 from toolkit.study.nxn_checks import STUDY_STEPS
@@ -77,10 +76,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--band-models", type=count_int, default=None,
                     help=f"validation models of the step-response band (default {BAND_MODELS}; "
                          f"{QUICK['band_models']} with --quick)")
-    ap.add_argument("--jobs", type=jobs_int, default=None,
-                    help=f"worker processes of the local pool (default: the CPU count, {os.cpu_count() or 1})")
-    add_cluster_flags(ap)
-    ap.add_argument("--seed", type=seed_int, default=0, help="root seed (seed0) of every unit's seeds (default 0)")
+    add_worker_flags(ap, seed_help="root seed (seed0) of every unit's seeds (default 0)")
     ap.add_argument("--nominal-results", type=Path, action="append", default=None,
                     help="tuning-study folder whose best polished stable run is the nominal optimum (repeatable; "
                          "default results/ and results-nxn/ where present; with --quick none: a fresh tune)")
@@ -107,7 +103,7 @@ def parser() -> argparse.ArgumentParser:
                          "(default report/generated)")
     ap.add_argument("--no-report", action="store_true", help="run the study only")
     ap.add_argument("--markdown", action="store_true",
-                    help="print the README's Markdown table of the store there is (as --report-only finds it, "
+                    help="print the Markdown table (docs/robust.md) of the store there is (as --report-only finds it, "
                          "or --out), computing nothing")
     ap.add_argument("--report-only", action="store_true",
                     help="write the report section from the store there is (results-robust/ if it holds a "
